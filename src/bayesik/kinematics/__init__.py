@@ -1,0 +1,20 @@
+"""Pure, batch-first forward kinematics (SI units).
+
+Every function takes arrays whose leading dimensions are batch dimensions and
+returns new arrays; nothing stores a pose. The chain functions accept an array
+namespace ``xp`` (NumPy by default, ``jax.numpy`` for the samplers), so one
+formula serves both the least-squares and the Bayesian code.
+"""
+
+from bayesik.kinematics.angles import wrap_angle
+from bayesik.kinematics.chain import chain_jacobian, chain_markers, joint_positions
+from bayesik.kinematics.rotation import rotate_about, rotation_matrix
+
+__all__ = [
+    "chain_jacobian",
+    "chain_markers",
+    "joint_positions",
+    "rotate_about",
+    "rotation_matrix",
+    "wrap_angle",
+]

@@ -1,0 +1,220 @@
+"""Model descriptions: geometry, parameter names and units.
+
+Two models are described here, both planar and in SI units (m, rad):
+
+- :class:`ChainModel`, an n-link kinematic chain whose segments each carry a
+  rigid plate of markers with known local positions. Its pose is
+  ``q = (rx, ry, phi1, ..., phin)``: ``r`` is the proximal joint of segment 1,
+  ``phi1`` is the global orientation of segment 1 and ``phi2..`` are joint
+  angles, so segment ``i`` points along ``phi1 + ... + phii``.
+- :class:`RotationModel`, one segment observed in two frames, rotated by
+  ``dphi`` about a centre of rotation (CoR) ``r``. Its parameters are
+  ``(rx, ry, dphi)``. The estimators are not told the local marker positions;
+  the geometry here is what the *simulation* uses to place the markers.
+
+Both are frozen dataclasses and hold no pose: a pose is an array passed to the
+pure functions of :mod:`bayesik.kinematics`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+PAPER_SEGMENT_LENGTHS_M = (0.45, 0.35, 0.25)
+"""Segment lengths proximal to distal in the paper (m)."""
+
+
+def paper_plate(length_m: float) -> np.ndarray:
+    """Local positions of the paper's 4-marker plate on a segment.
+
+    A 0.10 x 0.04 m rectangle centred at ``0.7 * length_m`` on the segment's
+    long axis, in the segment frame (x from the proximal towards the distal
+    joint).
+
+    Parameters
+    ----------
+    length_m : float
+        Segment length (m).
+
+    Returns
+    -------
+    ndarray, shape (4, 2)
+        Marker positions in the segment frame (m).
+
+    Examples
+    --------
+    >>> paper_plate(0.45).round(4).tolist()
+    [[0.265, -0.02], [0.365, -0.02], [0.365, 0.02], [0.265, 0.02]]
+    """
+    half_length, half_width = 0.05, 0.02
+    corners = np.array(
+        [
+            [-half_length, -half_width],
+            [half_length, -half_width],
+            [half_length, half_width],
+            [-half_length, half_width],
+        ]
+    )
+    return corners + np.array([0.7 * length_m, 0.0])
+
+
+def _frozen_array(values, shape_tail: tuple[int, ...], what: str) -> np.ndarray:
+    array = np.array(values, dtype=float)
+    if array.ndim != len(shape_tail) + 1 or array.shape[1:] != shape_tail:
+        raise ValueError(
+            f"{what} must have shape (k, {', '.join(map(str, shape_tail))}), got {array.shape}"
+        )
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{what} must be finite")
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True, eq=False)
+class ChainModel:
+    """A planar n-link chain with one rigid marker plate per segment.
+
+    Parameters
+    ----------
+    lengths_m : tuple of float, length n
+        Segment lengths, proximal to distal (m).
+    plates_m : tuple of ndarray, each shape (k_i, 2)
+        Local marker positions of segment ``i`` in its own frame (m); x points
+        from the proximal joint to the distal one. ``k_i >= 2``.
+    segment_names, marker_names : tuple of str, optional
+        Names for reports and user data; defaults ``seg1..`` and ``m1..``.
+    """
+
+    lengths_m: tuple[float, ...]
+    plates_m: tuple[np.ndarray, ...]
+    segment_names: tuple[str, ...] = ()
+    marker_names: tuple[str, ...] = ()
+    kind: str = field(default="chain", init=False)
+
+    def __post_init__(self):
+        lengths = tuple(float(x) for x in self.lengths_m)
+        if len(lengths) < 1:
+            raise ValueError("a chain needs at least one segment")
+        if any(not np.isfinite(x) or x <= 0 for x in lengths):
+            raise ValueError(f"segment lengths must be positive and finite, got {lengths}")
+        if len(self.plates_m) != len(lengths):
+            raise ValueError(f"{len(lengths)} segments but {len(self.plates_m)} marker plates")
+        plates = tuple(
+            _frozen_array(p, (2,), f"plate of segment {i + 1}") for i, p in enumerate(self.plates_m)
+        )
+        for i, plate in enumerate(plates):
+            if len(plate) < 2:
+                raise ValueError(f"segment {i + 1} needs at least 2 markers, has {len(plate)}")
+        object.__setattr__(self, "lengths_m", lengths)
+        object.__setattr__(self, "plates_m", plates)
+        names = self.segment_names or tuple(f"seg{i + 1}" for i in range(len(lengths)))
+        markers = self.marker_names or tuple(f"m{k + 1}" for k in range(self.n_markers))
+        if len(names) != len(lengths):
+            raise ValueError(f"{len(names)} segment names for {len(lengths)} segments")
+        if len(markers) != self.n_markers:
+            raise ValueError(f"{len(markers)} marker names for {self.n_markers} markers")
+        if len(set(markers)) != len(markers):
+            raise ValueError("marker names must be unique")
+        object.__setattr__(self, "segment_names", tuple(names))
+        object.__setattr__(self, "marker_names", tuple(markers))
+
+    @property
+    def n_links(self) -> int:
+        return len(self.lengths_m)
+
+    @property
+    def n_markers(self) -> int:
+        return sum(len(p) for p in self.plates_m)
+
+    @property
+    def n_params(self) -> int:
+        return 2 + self.n_links
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return ("rx", "ry") + tuple(f"phi{i + 1}" for i in range(self.n_links))
+
+    @property
+    def angle_mask(self) -> np.ndarray:
+        """Boolean mask over parameters: True for angles (rad), False for lengths (m)."""
+        return np.array([False, False] + [True] * self.n_links)
+
+    @property
+    def marker_segment(self) -> np.ndarray:
+        """Segment index (0-based) of each marker, shape (n_markers,)."""
+        return np.concatenate([np.full(len(p), i) for i, p in enumerate(self.plates_m)])
+
+    @property
+    def markers_local_m(self) -> np.ndarray:
+        """All local marker positions stacked in segment order, shape (n_markers, 2) (m)."""
+        return np.concatenate(self.plates_m, axis=0)
+
+
+@dataclass(frozen=True, eq=False)
+class RotationModel:
+    """A segment observed before and after a planar rotation about a CoR.
+
+    Parameters
+    ----------
+    length_m : float
+        Segment length (m).
+    plate_m : ndarray, shape (k, 2)
+        Local marker positions in the segment frame (m), used only to simulate;
+        the estimators see markers, not this plate.
+    """
+
+    length_m: float = 0.45
+    plate_m: np.ndarray = field(default_factory=lambda: paper_plate(0.45))
+    kind: str = field(default="rotation", init=False)
+
+    def __post_init__(self):
+        if not np.isfinite(self.length_m) or self.length_m <= 0:
+            raise ValueError(f"segment length must be positive, got {self.length_m}")
+        plate = _frozen_array(self.plate_m, (2,), "rotation plate")
+        if len(plate) < 2:
+            raise ValueError("a rotation needs at least 2 markers")
+        object.__setattr__(self, "plate_m", plate)
+
+    @property
+    def n_markers(self) -> int:
+        return len(self.plate_m)
+
+    @property
+    def n_params(self) -> int:
+        return 3
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return ("rx", "ry", "dphi")
+
+    @property
+    def angle_mask(self) -> np.ndarray:
+        return np.array([False, False, True])
+
+
+def paper_chain(n_links: int) -> ChainModel:
+    """The paper's n-link chain (n = 1, 2 or 3): lengths 0.45, 0.35, 0.25 m, 4-marker plates.
+
+    Examples
+    --------
+    >>> paper_chain(3).param_names
+    ('rx', 'ry', 'phi1', 'phi2', 'phi3')
+    """
+    if n_links not in (1, 2, 3):
+        raise ValueError(f"the paper's chains have 1, 2 or 3 links, got {n_links}")
+    lengths = PAPER_SEGMENT_LENGTHS_M[:n_links]
+    return ChainModel(lengths_m=lengths, plates_m=tuple(paper_plate(x) for x in lengths))
+
+
+MODEL_NAMES = ("chain1", "chain2", "chain3", "rotation")
+
+
+def model_by_name(name: str) -> ChainModel | RotationModel:
+    """The paper's model called ``name``, one of :data:`MODEL_NAMES`."""
+    if name == "rotation":
+        return RotationModel()
+    if name in MODEL_NAMES:
+        return paper_chain(int(name[-1]))
+    raise ValueError(f"unknown model {name!r}; choose one of {', '.join(MODEL_NAMES)}")

@@ -1,0 +1,72 @@
+"""Named oracles: the only way truth may reach an estimator, on purpose.
+
+The 2019 study leaked the true pose into its estimators through an innocent-
+looking method. Here every such use is an object whose name says what it is,
+built only from a :class:`bayesik.truth.Truth` by :func:`from_truth`, so a
+configuration that uses the truth shows it in its code and in its
+``config.json``. The truth-blind configuration builds none of these.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bayesik.truth import Truth
+
+
+@dataclass(frozen=True, eq=False)
+class OracleStart:
+    """Start an optimiser at the true pose (the 2019 and 2021 LS-IK did).
+
+    Parameters
+    ----------
+    q_true : ndarray, shape (n_poses, n_params)
+    """
+
+    q_true: np.ndarray
+
+    def subset(self, index) -> OracleStart:
+        return OracleStart(self.q_true[index])
+
+
+@dataclass(frozen=True, eq=False)
+class OracleNoise:
+    """The true marker noise sd, for noise priors built around it (2019, 2021).
+
+    Parameters
+    ----------
+    sigma_true_m : ndarray, shape (n_poses,)
+    """
+
+    sigma_true_m: np.ndarray
+
+    def subset(self, index) -> OracleNoise:
+        return OracleNoise(self.sigma_true_m[index])
+
+
+@dataclass(frozen=True, eq=False)
+class OraclePose:
+    """The true pose, for priors centred on it (the 2019 leak made explicit).
+
+    Parameters
+    ----------
+    q_true : ndarray, shape (n_poses, n_params)
+    """
+
+    q_true: np.ndarray
+
+    def subset(self, index) -> OraclePose:
+        return OraclePose(self.q_true[index])
+
+
+def from_truth(truth: Truth, kind: type):
+    """Build the oracle ``kind`` (OracleStart, OracleNoise or OraclePose) from a Truth."""
+    if not isinstance(truth, Truth):
+        raise TypeError(f"an oracle is built from a Truth, got {type(truth).__name__}")
+    if kind is OracleNoise:
+        return OracleNoise(np.array(truth.sigma_m))
+    if kind in (OracleStart, OraclePose):
+        return kind(np.array(truth.q))
+    raise TypeError(f"unknown oracle {kind!r}")

@@ -1,0 +1,1 @@
+"""Monte Carlo studies: run estimators on observations, then score against truth."""

@@ -1,0 +1,122 @@
+"""LS-IK: exact recovery, agreement with the paper's BFGS, rotation methods."""
+
+import numpy as np
+import pytest
+
+from bayesik import ls
+from bayesik.kinematics import chain_markers, rotate_about, rotation_matrix
+from bayesik.ls.rigid_fit import rigid_fit
+from bayesik.ls.rotation import soderkvist_transform
+from bayesik.models import RotationModel, paper_chain, paper_plate
+from bayesik.observation import ChainObservation, RotationObservation
+from bayesik.oracle import OracleStart
+from bayesik.simulate import simulate
+from bayesik.study.scoring import errors
+
+
+def random_poses(n_links, n, rng):
+    r = rng.uniform(-0.5, 0.5, (n, 2))
+    return np.concatenate([r, rng.uniform(-np.pi, np.pi, (n, n_links))], axis=-1)
+
+
+@pytest.mark.parametrize("n_links", [1, 2, 3])
+def test_ls_recovers_noise_free_poses_over_the_full_circle(n_links):
+    model = paper_chain(n_links)
+    q_true = random_poses(n_links, 500, np.random.default_rng(n_links))
+    result = ls.fit_chain_ls(ChainObservation(model, chain_markers(q_true, model)))
+    assert result.converged.all()
+    assert np.abs(errors(result.q, q_true, model.angle_mask)).max() < 1e-9
+    assert np.all(result.rss < 1e-20)
+
+
+@pytest.mark.parametrize("n_links", [2, 3])
+def test_ls_and_paper_bfgs_agree_on_noisy_data(n_links):
+    # BFGS stops at the paper's gtol = 1e-6 (m^2 per unit of q): its estimates
+    # sit within ~0.1 mm / 0.01 deg of the optimum, never below its RSS.
+    truth, obs = simulate(paper_chain(n_links), "paper-2019", 60, seed=11)
+    fast = ls.fit_chain_ls(obs)
+    paper = ls.fit_chain_bfgs(obs, init=OracleStart(truth.q))
+    assert np.all(fast.rss <= paper.rss * (1 + 1e-9))
+    difference = np.abs(errors(fast.q, paper.q, obs.model.angle_mask))
+    assert difference[:, :2].max() < 2e-4 and difference[:, 2:].max() < 2e-4
+
+
+def test_ls_uncertainty_matches_the_noise():
+    truth, obs = simulate(paper_chain(2), "code-2021", 400, seed=3)
+    result = ls.fit_chain_ls(obs)
+    # sigma_hat^2 * dof / sigma^2 ~ chi2(dof): its mean ratio is 1 within ~1.5%
+    ratio = (result.sigma_hat_m / truth.sigma_m) ** 2
+    assert abs(ratio.mean() - 1) < 0.05
+    z = errors(result.q, truth.q, obs.model.angle_mask) / result.sd
+    assert np.all(np.abs(z.std(axis=0) - 1) < 0.12)
+
+
+def test_missing_marker_drops_out():
+    model = paper_chain(2)
+    q_true = np.array([[0.01, 0.02, 0.3, -0.4]])
+    markers = chain_markers(q_true, model).copy()
+    markers[0, 5] = np.nan
+    result = ls.fit_chain_ls(ChainObservation(model, markers))
+    np.testing.assert_allclose(result.q, q_true, atol=1e-10)
+
+
+def test_rigid_fit_agrees_with_svd():
+    rng = np.random.default_rng(0)
+    local = rng.normal(size=(50, 5, 2))
+    angle = rng.uniform(-np.pi, np.pi, 50)
+    rotated = np.einsum("nij,nkj->nki", rotation_matrix(angle), local)
+    measured = rotated + rng.normal(size=(50, 1, 2))
+    measured += 0.01 * rng.normal(size=measured.shape)
+    fitted_angle, _ = rigid_fit(local, measured)
+    obs = RotationObservation(
+        RotationModel(plate_m=np.zeros((5, 2)) + np.arange(5)[:, None]), local, measured
+    )
+    rotation, _ = soderkvist_transform(obs)
+    np.testing.assert_allclose(
+        np.arctan2(rotation[:, 1, 0], rotation[:, 0, 0]), fitted_angle, atol=1e-12
+    )
+
+
+def rotation_scene(cor, dphi, phi0=0.3):
+    model = RotationModel()
+    before = cor + paper_plate(0.45) @ rotation_matrix(phi0).T + np.array([0.1, -0.05])
+    after = rotate_about(before, np.asarray(cor), dphi)
+    return model, before, after
+
+
+@pytest.mark.parametrize("method", ["soderkvist", "halvorsen", "ls", "ls-bfgs"])
+@pytest.mark.parametrize("cor", [(0.0, 0.0), (0.3, -0.7), (-2.0, 1.5)])
+def test_rotation_methods_recover_a_rotation_about_any_cor(method, cor):
+    model, before, after = rotation_scene(np.array(cor), np.radians(40))
+    result = ls.estimate(method, RotationObservation(model, before, after))
+    tolerance = 1e-5 if method == "ls-bfgs" else 1e-9
+    np.testing.assert_allclose(result.q[0], [cor[0], cor[1], np.radians(40)], atol=tolerance)
+
+
+def test_rotation_methods_with_noise_are_unbiased_about_an_offset_cor():
+    rng = np.random.default_rng(4)
+    cor = np.array([0.2, 0.1])
+    model, before, after = rotation_scene(cor, np.radians(-50))
+    sigma = 0.5e-3
+    n = 400
+    noisy_before = before + sigma * rng.standard_normal((n,) + before.shape)
+    noisy_after = after + sigma * rng.standard_normal((n,) + after.shape)
+    obs = RotationObservation(model, noisy_before, noisy_after)
+    for method in ("soderkvist", "halvorsen", "ls"):
+        q = ls.estimate(method, obs).q
+        spread = q.std(axis=0) / np.sqrt(n)
+        assert np.all(np.abs(q.mean(axis=0) - [*cor, np.radians(-50)]) < 4 * spread + 1e-4), method
+    # ls on this model is the Procrustes problem: it reproduces Soderkvist
+    np.testing.assert_allclose(
+        ls.estimate("ls", obs).q, ls.estimate("soderkvist", obs).q, atol=1e-10
+    )
+
+
+def test_unknown_method_and_start_are_refused():
+    _, obs = simulate(paper_chain(1), "code-2021", 2, seed=0)
+    with pytest.raises(ValueError, match="unknown LS method"):
+        ls.estimate("soderkvist", obs)
+    with pytest.raises(ValueError, match="unknown start"):
+        ls.estimate("ls", obs, init="truth")
+    with pytest.raises(ValueError, match="OracleStart has shape"):
+        ls.estimate("ls", obs, init=OracleStart(np.zeros((3, 3))))
