@@ -1,0 +1,212 @@
+"""Posterior draws of a batch of poses and their summaries."""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from bayesik.bayes import diagnostics
+from bayesik.kinematics import wrap_angle
+
+RHAT_MAX = 1.01
+"""R-hat above this flags a pose (Vehtari et al. 2021)."""
+
+ESS_MIN = 400
+"""Bulk or tail ESS below this flags a pose (100 per chain for 4 chains)."""
+
+
+def unwrap_about(draws: np.ndarray, reference: np.ndarray, angle_mask: np.ndarray) -> np.ndarray:
+    """Put angle draws on the branch nearest ``reference``, so they are contiguous.
+
+    Parameters
+    ----------
+    draws : ndarray, shape (n, ..., p)
+    reference : ndarray, shape (n, p)
+    angle_mask : ndarray of bool, shape (p,)
+    """
+    ref = reference.reshape(reference.shape[:1] + (1,) * (draws.ndim - 2) + reference.shape[1:])
+    return np.where(angle_mask, ref + wrap_angle(draws - ref), draws)
+
+
+@dataclass(frozen=True, eq=False)
+class Posterior:
+    """MCMC draws for a batch of poses, with estimates, intervals and diagnostics.
+
+    Parameters
+    ----------
+    sampler : str
+        Name of the sampler that made the draws.
+    prior : str
+        Name of the prior.
+    param_names : tuple of str
+    angle_mask : ndarray of bool, shape (p,)
+    draws : ndarray, shape (n_poses, n_chains, n_draws, p)
+        Pose draws (m, rad); angles contiguous (unwrapped about a reference),
+        so summaries need no circular statistics.
+    sigma_draws : ndarray, shape (n_poses, n_chains, n_draws)
+        Marker noise sd draws (m).
+    duration_s : float
+        Wall time of the batch's sampling, compile time excluded (s).
+    compile_s : float
+        Compile (JIT) time spent for this batch (s); 0 when cached.
+    sample_stats : dict of str to ndarray
+        Per-pose sampler statistics, each of shape (n_poses,) or
+        (n_poses, n_chains): e.g. ``acceptance_rate``, ``n_divergent``,
+        ``fallback`` (True where the pose was resampled by a reference sampler).
+    """
+
+    sampler: str
+    prior: str
+    param_names: tuple[str, ...]
+    angle_mask: np.ndarray
+    draws: np.ndarray
+    sigma_draws: np.ndarray
+    duration_s: float
+    compile_s: float = 0.0
+    sample_stats: dict = field(default_factory=dict)
+
+    @property
+    def n_poses(self) -> int:
+        return self.draws.shape[0]
+
+    @property
+    def duration_per_pose_s(self) -> float:
+        return self.duration_s / max(self.n_poses, 1)
+
+    @property
+    def diagnostic_names(self) -> tuple[str, ...]:
+        """Names of the columns of :attr:`rhat`, :attr:`ess_bulk`, :attr:`ess_tail`."""
+        return self.param_names + ("sigma",)
+
+    @cached_property
+    def _all_draws(self) -> np.ndarray:
+        """(n, chains, draws, p + 1): pose and sigma draws together."""
+        return np.concatenate([self.draws, self.sigma_draws[..., None]], axis=-1)
+
+    @cached_property
+    def mean(self) -> np.ndarray:
+        """Posterior means, the B-IK estimate, shape (n, p); angles wrapped to [-pi, pi)."""
+        mean = self.draws.mean(axis=(1, 2))
+        return np.where(self.angle_mask, wrap_angle(mean), mean)
+
+    @cached_property
+    def sd(self) -> np.ndarray:
+        """Posterior standard deviations, shape (n, p)."""
+        return self.draws.std(axis=(1, 2), ddof=1)
+
+    def interval(self, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+        """Equal-tailed credible interval, each bound of shape (n, p).
+
+        Angle bounds lie on the same branch as :attr:`mean` (so ``low <= mean
+        <= high``); they may fall outside [-pi, pi) near the wrap.
+        """
+        if not 0 < level < 1:
+            raise ValueError(f"level must be in (0, 1), got {level}")
+        tail = (1 - level) / 2
+        flat = self.draws.reshape(self.n_poses, -1, len(self.param_names))
+        low, high = np.quantile(flat, [tail, 1 - tail], axis=1)
+        shift = np.where(self.angle_mask, self.mean - self.draws.mean(axis=(1, 2)), 0.0)
+        return low + shift, high + shift
+
+    @cached_property
+    def sigma_mean(self) -> np.ndarray:
+        """Posterior mean of the marker noise sd, shape (n,) (m)."""
+        return self.sigma_draws.mean(axis=(1, 2))
+
+    def sigma_interval(self, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+        tail = (1 - level) / 2
+        flat = self.sigma_draws.reshape(self.n_poses, -1)
+        low, high = np.quantile(flat, [tail, 1 - tail], axis=1)
+        return low, high
+
+    @cached_property
+    def rhat(self) -> np.ndarray:
+        """Rank-normalised split R-hat, shape (n, p + 1) (pose parameters, then sigma)."""
+        return diagnostics.rhat(np.moveaxis(self._all_draws, -1, 1))
+
+    @cached_property
+    def ess_bulk(self) -> np.ndarray:
+        """Bulk ESS, shape (n, p + 1)."""
+        return diagnostics.ess_bulk(np.moveaxis(self._all_draws, -1, 1))
+
+    @cached_property
+    def ess_tail(self) -> np.ndarray:
+        """Tail ESS, shape (n, p + 1)."""
+        return diagnostics.ess_tail(np.moveaxis(self._all_draws, -1, 1))
+
+    def converged(self, rhat_max: float = RHAT_MAX, ess_min: float = ESS_MIN) -> np.ndarray:
+        """True for poses whose every parameter passes R-hat and both ESS checks, shape (n,)."""
+        return (
+            np.all(self.rhat <= rhat_max, axis=-1)
+            & np.all(self.ess_bulk >= ess_min, axis=-1)
+            & np.all(self.ess_tail >= ess_min, axis=-1)
+        )
+
+    def subset(self, index) -> Posterior:
+        """The posterior of poses ``index`` (slice or index array)."""
+        stats = {k: np.asarray(v)[index] for k, v in self.sample_stats.items()}
+        n_sub = len(np.arange(self.n_poses)[index])
+        return Posterior(
+            self.sampler,
+            self.prior,
+            self.param_names,
+            self.angle_mask,
+            self.draws[index],
+            self.sigma_draws[index],
+            self.duration_s * n_sub / max(self.n_poses, 1),
+            self.compile_s,
+            stats,
+        )
+
+    def to_inference_data(self, observed_markers: dict[str, np.ndarray] | None = None):
+        """Export to ArviZ ``InferenceData`` (posterior, sample_stats, observed_data).
+
+        Variables have dims ``(chain, draw, pose)``; no group holds any truth.
+
+        Parameters
+        ----------
+        observed_markers : dict of str to ndarray, optional
+            Observed marker arrays (e.g. ``{"markers": obs.markers_m}``), each
+            with poses first.
+        """
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            import arviz as az
+
+        posterior = {
+            name: np.moveaxis(self.draws[..., j], 0, -1) for j, name in enumerate(self.param_names)
+        }
+        posterior["sigma"] = np.moveaxis(self.sigma_draws, 0, -1)
+        dims = {name: ["pose"] for name in posterior}
+        stats = {}
+        for name, value in self.sample_stats.items():
+            value = np.asarray(value)
+            if value.ndim == 2 and value.shape[1] == self.draws.shape[1]:
+                # per (pose, chain): broadcast over draws
+                value = np.broadcast_to(
+                    value.T[:, None, :], (self.draws.shape[1], self.draws.shape[2], self.n_poses)
+                )
+                stats[name] = np.array(value)
+                dims[name] = ["pose"]
+        observed = {}
+        for name, value in (observed_markers or {}).items():
+            observed[name] = np.asarray(value)
+            dims[name] = ["pose"] + [f"{name}_dim_{i}" for i in range(1, np.ndim(value))]
+        attrs = {
+            "sampler": self.sampler,
+            "prior": self.prior,
+            "duration_s": self.duration_s,
+            "compile_s": self.compile_s,
+            "units": "m, rad",
+        }
+        return az.from_dict(
+            posterior=posterior,
+            sample_stats=stats or None,
+            observed_data=observed or None,
+            dims=dims,
+            coords={"pose": np.arange(self.n_poses)},
+            attrs=attrs,
+        )
