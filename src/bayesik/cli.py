@@ -66,6 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--n", type=_positive_int, default=1000)
     demo.add_argument("--seed", type=int, default=0)
     demo.set_defaults(run=_demo)
+    from bayesik.cli_fit import add_fit_command
+
+    add_fit_command(sub)
     return parser
 
 

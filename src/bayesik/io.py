@@ -508,6 +508,12 @@ def _read_text(path) -> str:
 
 def _column_map(header: list[str], model: ModelFile, source: str):
     """Column index of ``time`` (or None) and of each marker's x and y, shape (M, 2)."""
+    if len(header) == 1 and any(sep in header[0] for sep in ";\t|"):
+        separator = next(sep for sep in ";\t|" if sep in header[0])
+        raise ColumnNameError(
+            f"{source}: the header is one column split by {separator!r}; "
+            "bayesik reads comma-separated values"
+        )
     time_column = None
     seen: dict[str, int] = {}
     found: dict[str, dict[str, int]] = {}

@@ -1,0 +1,428 @@
+"""The fit pipeline: multi-start LS, identifiability, B-IK with the real engine, outputs.
+
+B-IK runs the real engine on small inputs with the ``imh`` sampler (the
+default sampler without its NUTS fallback, whose recompiles would dominate the
+suite's time); the command-line test runs the default sampler.
+"""
+
+import json
+import pathlib
+import warnings
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from bayesik import fitting, io, ls
+from bayesik.bayes import Posterior
+from bayesik.cli import main
+from bayesik.kinematics import chain_markers, rotate_about
+from bayesik.observation import ChainObservation
+from bayesik.simulate import simulate
+
+EXAMPLES = pathlib.Path(__file__).parents[1] / "examples"
+CHAIN_TOML = EXAMPLES / "chain2.toml"
+IMH = fitting.FitOptions(sampler="imh", seed=0)
+LS_ONLY = fitting.FitOptions(bayes_every=0)
+
+
+@pytest.fixture(scope="module")
+def chain2():
+    return io.read_model(CHAIN_TOML)
+
+
+def recording(model_file, markers_m, time=None) -> io.Recording:
+    data = io.MarkerData(np.array(markers_m, dtype=float), time, "test")
+    return io.Recording(model_file, data, "m", None, io.marker_spacing_ratio(model_file, data))
+
+
+def status(table, frame) -> str:
+    return table.loc[frame, "status"]
+
+
+# ----------------------------------------------------------------------------- local minima
+
+
+def rss_gradient(obs, q):
+    from bayesik.ls.chain import _chain_residuals
+
+    residual_and_jacobian, _ = _chain_residuals(obs)
+    residual, jacobian, _ = residual_and_jacobian(q, np.arange(len(q)))
+    return np.einsum("nmp,nm->np", jacobian, residual)
+
+
+def local_minimum_case(model):
+    # Constructed: the shank shows one marker only, so the plate fit cannot
+    # orient it and starts it at 0 deg, about opposite its true orientation
+    # (phi1 + phi2 = -200 deg). From there the solver settles in a genuine local
+    # minimum (zero gradient) with an RSS of ~0.1 m^2, the thigh swung round.
+    q_true = np.array([[0.0, 0.0, np.radians(-30.0), np.radians(-170.0)]])
+    markers = chain_markers(q_true, model)
+    markers[:, 5:] = np.nan
+    return q_true, markers
+
+
+def test_plate_fit_local_minimum_is_detected_and_the_global_one_kept(chain2):
+    q_true, markers = local_minimum_case(chain2.chain)
+    obs = ChainObservation(chain2.chain, markers)
+    plate = ls.fit_chain_ls(obs)
+    # the premise: plain `ls` really is stuck in a local minimum here
+    assert plate.rss[0] > 1e-2
+    assert np.abs(rss_gradient(obs, plate.q)).max() < 1e-10
+    fit = fitting.multistart_chain_ls(obs)
+    assert fit.local_minimum.tolist() == [True] and fit.stalled.tolist() == [False]
+    assert fit.result.rss[0] < 1e-20
+    np.testing.assert_allclose(fit.result.q, q_true, atol=1e-9)
+    assert fit.rss_plate_fit[0] == pytest.approx(plate.rss[0])
+
+
+def test_local_minimum_reaches_the_status_and_bayes_never_silently_sits_there(chain2):
+    _, markers = local_minimum_case(chain2.chain)
+    noisy = markers + 5e-4 * np.random.default_rng(0).standard_normal(markers.shape)
+    table = fitting.fit_recording(recording(chain2, noisy), IMH).table
+    assert "ls-local-minimum(" in status(table, 0)
+    assert table.loc[0, "phi1_ls"] == pytest.approx(np.radians(-30), abs=np.radians(1))
+    mean, sd = table.loc[0, "phi1_mean"], table.loc[0, "phi1_sd"]
+    # Either the posterior agrees with the global LS minimum, or the status says it failed.
+    if np.isfinite(mean):
+        assert abs(mean - table.loc[0, "phi1_ls"]) < sd
+    else:
+        assert "bayes-" in status(table, 0)
+
+
+def test_multistart_changes_nothing_on_clean_data():
+    truth, obs = simulate(fitting_model(), "paper-2019", 300, seed=4)
+    fit = fitting.multistart_chain_ls(obs)
+    plate = ls.fit_chain_ls(obs)
+    # with every marker present at paper noise, the plate-fit start is always best
+    assert not fit.local_minimum.any() and not fit.stalled.any()
+    np.testing.assert_array_equal(fit.result.q, plate.q)
+    np.testing.assert_array_equal(fit.start, "plate-fit")
+
+
+def fitting_model():
+    from bayesik.models import paper_chain
+
+    return paper_chain(2)
+
+
+# ----------------------------------------------------------------------------- identifiability
+
+
+def test_unidentifiable_frames_get_nan_and_a_status_saying_why(chain2):
+    q = np.array([[0.01, 0.9, -1.4, -0.6]] * 6)
+    markers = chain_markers(q, chain2.chain)
+    markers += 5e-4 * np.random.default_rng(1).standard_normal(markers.shape)
+    markers[1, 4:] = np.nan  # no shank marker: phi2 free
+    markers[2] = np.nan  # nothing at all
+    markers[3, [1, 2, 3, 5, 6, 7]] = np.nan  # one marker per segment: 4 coordinates, 4 parameters
+    markers[4, [1, 2, 3]] = np.nan  # one thigh marker, full shank: still identifiable
+    table = fitting.fit_recording(recording(chain2, markers), IMH).table
+
+    assert "unidentifiable(phi2 not determined: markers present: thigh 4/4 shank 0/4)" in status(
+        table, 1
+    )
+    assert "unidentifiable(rx ry phi1 phi2 not determined" in status(table, 2)
+    for frame in (1, 2):
+        row = table.loc[frame]
+        assert row.filter(regex="_(ls|mean|sd|ci_low|ci_high)$").isna().all()
+        assert np.isnan(row["sigma_ls"]) and np.isnan(row["sigma_mean"])
+    # exactly determined: an LS pose, but no noise estimate and no B-IK
+    assert "noise-undetermined(4 coordinates for 4 parameters)" in status(table, 3)
+    assert np.isfinite(table.loc[3, "phi2_ls"]) and np.isnan(table.loc[3, "sigma_ls"])
+    assert np.isnan(table.loc[3, "phi2_mean"])
+    for frame in (0, 4, 5):
+        assert table.loc[frame, "phi2_ls"] == pytest.approx(-0.6, abs=0.05)
+        assert np.isfinite(table.loc[frame, "phi2_mean"])
+        assert "unidentifiable" not in status(table, frame)
+    assert status(table, 0) == "ok" and status(table, 4).startswith("missing(thigh2 thigh3 thigh4)")
+    assert table["markers_present"].tolist() == [8, 4, 0, 2, 5, 8]
+
+
+# ----------------------------------------------------------------------------- missing markers
+
+
+@pytest.fixture(scope="module")
+def full_and_missing(chain2):
+    truth, obs = simulate(fitting_model(), "code-2021", 200, seed=7)
+    markers = np.array(obs.markers_m)
+    gapped = markers.copy()
+    gapped[:, chain2.marker_names.index("shank4")] = np.nan
+    full = fitting.fit_recording(recording(chain2, markers), IMH).table
+    missing = fitting.fit_recording(recording(chain2, gapped), IMH).table
+    return truth, full, missing
+
+
+def test_a_missing_marker_leaves_estimates_unbiased(full_and_missing):
+    truth, _, missing = full_and_missing
+    for j, name in enumerate(truth.param_names):
+        for kind in ("ls", "mean"):
+            error = missing[f"{name}_{kind}"].to_numpy() - truth.q[:, j]
+            if name.startswith("phi"):
+                error = (error + np.pi) % (2 * np.pi) - np.pi
+            # |mean error| below 3 standard errors: a false alarm has
+            # probability 0.3% per parameter, and the run is seeded.
+            assert abs(error.mean()) < 3 * error.std(ddof=1) / np.sqrt(len(error)), (name, kind)
+
+
+def test_a_missing_marker_widens_the_intervals_and_they_still_cover(full_and_missing):
+    truth, full, missing = full_and_missing
+    for j, name in enumerate(truth.param_names):
+        width_full = full[f"{name}_ci_high"] - full[f"{name}_ci_low"]
+        width_missing = missing[f"{name}_ci_high"] - missing[f"{name}_ci_low"]
+        assert np.median(width_missing / width_full) > 1.0, name
+        covered = (missing[f"{name}_ci_low"] <= truth.q[:, j]) & (
+            truth.q[:, j] <= missing[f"{name}_ci_high"]
+        )
+        # 95% nominal; with 200 frames the binomial sd is 1.5%, so 3 sd is 4.6%.
+        assert abs(covered.mean() - 0.95) < 0.046, name
+    assert (missing["status"] == "missing(shank4)").all()
+
+
+def test_posterior_mean_sits_on_the_ls_estimate_under_the_vague_prior(full_and_missing):
+    _, full, _ = full_and_missing
+    # what FAR_FROM_LS_SD relies on: here the largest gap is ~0.1 sd
+    worst = max(
+        ((full[f"{n}_mean"] - full[f"{n}_ls"]).abs() / full[f"{n}_sd"]).max()
+        for n in ("rx", "ry", "phi1", "phi2")
+    )
+    assert worst < 0.3 < fitting.FAR_FROM_LS_SD
+
+
+# ----------------------------------------------------------------------------- chains
+
+
+def two_mode_posterior(n_poses=3):
+    rng = np.random.default_rng(0)
+    draws = 0.001 * rng.standard_normal((n_poses, 4, 500, 4))
+    sigma = 0.001 + 1e-5 * rng.standard_normal((n_poses, 4, 500))
+    draws[1, 2:, :, 3] += 0.5  # pose 1: two chains sit in another mode of phi2
+    return Posterior(
+        "imh",
+        "vague",
+        ("rx", "ry", "phi1", "phi2"),
+        np.array([0, 0, 1, 1], bool),
+        draws,
+        sigma,
+        1.0,
+    )
+
+
+def test_chains_that_disagree_are_flagged_and_not_averaged():
+    posterior = two_mode_posterior()
+    table = fitting._Table(3, posterior.param_names)
+    fitting._record_bayes(table, np.arange(3), posterior, np.zeros((3, 4)), "vague")
+    frame = table.frame(None)
+    assert status(frame, 1).startswith("bayes-chains-disagree(R-hat")
+    assert "on phi2" in status(frame, 1)
+    assert frame.loc[1].filter(regex="_(mean|sd|ci_low|ci_high)$").isna().all()
+    assert frame.loc[1, "phi2_rhat"] > fitting.RHAT_DISAGREE  # the diagnostic stays
+    for pose in (0, 2):
+        assert status(frame, pose) == "ok"
+        assert np.isfinite(frame.loc[pose, "phi2_mean"])
+
+
+# ----------------------------------------------------------------------------- outputs
+
+
+def test_results_do_not_depend_on_chunking(tmp_path, chain2):
+    truth, obs = simulate(fitting_model(), "code-2021", 20, seed=2)
+    rec = recording(chain2, obs.markers_m)
+    one = fitting.write_fit(rec, tmp_path / "one", fitting.FitOptions(sampler="imh"))
+    chunked = fitting.write_fit(
+        rec, tmp_path / "chunked", fitting.FitOptions(sampler="imh", chunk_frames=7)
+    )
+    pd.testing.assert_frame_equal(one.table, chunked.table)
+    import arviz as az
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        a = az.from_netcdf(tmp_path / "one" / "posterior.nc")
+        b = az.from_netcdf(tmp_path / "chunked" / "posterior.nc")
+    assert a.posterior["phi2"].shape == (4, 400, 20) or a.posterior["phi2"].shape[2] == 20
+    np.testing.assert_array_equal(b.posterior["frame"].values, np.arange(20))
+    np.testing.assert_array_equal(a.posterior["phi2"].values, b.posterior["phi2"].values)
+    np.testing.assert_array_equal(
+        b.observed_data["markers"].sel(marker="shank1", axis="y").values,
+        np.asarray(obs.markers_m)[:, 4, 1],
+    )
+
+
+def test_a_failure_leaves_nothing_half_written(tmp_path, chain2, monkeypatch):
+    truth, obs = simulate(fitting_model(), "code-2021", 5, seed=2)
+    rec = recording(chain2, obs.markers_m)
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(fitting, "plot_estimates", broken)
+    with pytest.raises(RuntimeError):
+        fitting.write_fit(rec, tmp_path / "new", LS_ONLY)
+    assert not (tmp_path / "new").exists()
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "estimates.csv").write_text("previous results\n")
+    with pytest.raises(RuntimeError):
+        fitting.write_fit(rec, old, LS_ONLY)
+    assert sorted(p.name for p in old.iterdir()) == ["estimates.csv"]
+    assert (old / "estimates.csv").read_text() == "previous results\n"
+
+
+def test_rotation_recording_pairs_every_frame_with_the_reference(tmp_path):
+    rec = io.load_recording(EXAMPLES / "rotation.toml", EXAMPLES / "rotation_markers.csv")
+    result = fitting.write_fit(rec, tmp_path / "rot", IMH)
+    table = result.table
+    assert status(table, 0) == "reference-frame" and np.isnan(table.loc[0, "dphi_ls"])
+    dphi = np.radians(np.linspace(0, 50, 41))
+    rest = table.iloc[1:]
+    # The model takes the reference frame as exact, but it is as noisy as the
+    # others, so the true error sd is about sqrt(2) times the posterior sd:
+    # 6 posterior sd is ~4 true sd (a miss has probability ~1e-4 per value).
+    for name, true in (("rx", 0.10), ("ry", -0.05), ("dphi", dphi[1:])):
+        z = (rest[f"{name}_mean"] - true) / rest[f"{name}_sd"]
+        assert np.abs(z).max() < 6, name
+        assert np.all(np.abs(rest[f"{name}_ls"] - rest[f"{name}_mean"]) < rest[f"{name}_sd"])
+    assert (pathlib.Path(tmp_path / "rot") / "posterior.nc").exists()
+
+
+def test_a_frame_without_rotation_has_no_centre(tmp_path):
+    rec = io.load_recording(EXAMPLES / "rotation.toml", EXAMPLES / "rotation_markers.csv")
+    markers = np.array(rec.data.markers_m[:4])
+    markers[1] = markers[0]  # not turned at all: no centre of rotation
+    # turned by 0.02 deg, measured with 0.1 mm noise: the turn is within 3 sd of none
+    turned = rotate_about(markers[0], np.array([0.10, -0.05]), np.radians(0.02))
+    markers[2] = turned + 1e-4 * np.random.default_rng(0).standard_normal(turned.shape)
+    data = io.MarkerData(markers, None, "test")
+    rec = io.Recording(rec.model, data, "m", 0, rec.spacing_ratio)
+    table = fitting.fit_recording(rec, LS_ONLY).table
+    assert status(table, 1) == (
+        "unidentifiable(rx ry not determined: no rotation to locate a centre by)"
+    )
+    assert table.loc[1].filter(regex="_ls$").isna().all()
+    assert status(table, 2).startswith("small-rotation(")
+    assert status(table, 3) == "ok"
+
+
+# ----------------------------------------------------------------------------- command line
+
+
+def tiny_csv(tmp_path, chain2) -> pathlib.Path:
+    markers = pd.read_csv(EXAMPLES / "chain2_markers.csv").iloc[140:152]
+    path = tmp_path / "tiny.csv"
+    markers.to_csv(path, index=False)
+    return path
+
+
+def test_cli_fit_end_to_end(tmp_path, chain2, capsys):
+    out = tmp_path / "fit"
+    code = main(
+        [
+            "fit",
+            "--model",
+            str(CHAIN_TOML),
+            "--markers",
+            str(tiny_csv(tmp_path, chain2)),
+            "--units",
+            "mm",
+            "--out",
+            str(out),
+            "--quiet",
+        ]
+    )
+    assert code == 0, capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == [
+        "config.json",
+        "estimates.csv",
+        "estimates.png",
+        "posterior.nc",
+    ]
+    table = pd.read_csv(out / "estimates.csv")
+    assert len(table) == 12 and table["time"].iloc[0] == pytest.approx(1.40)
+    for column in (
+        "phi2_ls",
+        "phi2_mean",
+        "phi2_sd",
+        "phi2_ci_low",
+        "phi2_ci_high",
+        "phi2_rhat",
+        "phi2_ess_bulk",
+        "sigma_ls",
+        "sigma_mean",
+        "status",
+    ):
+        assert column in table
+    # frames 150-152 of the example have no shank markers
+    assert table["status"].iloc[10:].str.contains("unidentifiable").all()
+    assert table["status"].iloc[:10].str.contains("unidentifiable").sum() == 0
+    assert (table["phi1_ls"].iloc[:10] < 0).all()  # SI radians, thigh pointing down
+    config = json.loads((out / "config.json").read_text())
+    assert config["units_in"] == "mm" and config["sampler"] == "default"
+
+
+@pytest.mark.parametrize(
+    "edit, words",
+    [
+        (lambda text: text.replace("shank3_x", "knee_x", 1), "names marker 'knee'"),
+        (lambda text: text.replace(",", ";"), "reads comma-separated values"),
+        (lambda text: "", "the file is empty"),
+    ],
+)
+def test_cli_bad_input_exits_2_with_one_line_and_writes_nothing(
+    tmp_path, chain2, capsys, edit, words
+):
+    path = tiny_csv(tmp_path, chain2)
+    path.write_text(edit(path.read_text()))
+    out = tmp_path / "fit"
+    code = main(
+        [
+            "fit",
+            "--model",
+            str(CHAIN_TOML),
+            "--markers",
+            str(path),
+            "--units",
+            "mm",
+            "--out",
+            str(out),
+        ]
+    )
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.count("\n") == 1 and err.startswith("bayesik fit: ") and words in err
+    assert "Traceback" not in err and not out.exists()
+
+
+def test_cli_units_mix_up_suggests_the_flag(tmp_path, chain2, capsys):
+    code = main(
+        [
+            "fit",
+            "--model",
+            str(CHAIN_TOML),
+            "--markers",
+            str(tiny_csv(tmp_path, chain2)),
+            "--out",
+            str(tmp_path / "o"),
+        ]
+    )
+    assert code == 2 and "pass --units mm" in capsys.readouterr().err
+
+
+def test_cli_custom_prior_needs_a_priors_table(tmp_path, chain2, capsys):
+    model = tmp_path / "m.toml"
+    model.write_text(CHAIN_TOML.read_text().split("# Used only with --prior custom")[0])
+    code = main(
+        [
+            "fit",
+            "--model",
+            str(model),
+            "--markers",
+            str(tiny_csv(tmp_path, chain2)),
+            "--units",
+            "mm",
+            "--prior",
+            "custom",
+            "--out",
+            str(tmp_path / "o"),
+        ]
+    )
+    assert code == 2 and "has no [priors] table" in capsys.readouterr().err
