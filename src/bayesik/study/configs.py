@@ -21,6 +21,10 @@ class StudyConfig:
         Name of the B-IK prior (see :mod:`bayesik.bayes.priors`).
     noise_prior_from_truth : bool
         Whether the noise prior is built around the true sigma.
+    centre_chain, centre_rotation : str
+        The LS method whose result B-IK is centred on and started from, for
+        chains and for the rotation (the 2021 code: BFGS from the truth for
+        chains, Soderkvist for the rotation). The figures show it as "LS".
     truth_uses : tuple of str
         In words, every use of the truth; empty for a truth-blind study.
     valid_for_real_data : bool
@@ -31,11 +35,17 @@ class StudyConfig:
     ls_start: str
     prior: str
     noise_prior_from_truth: bool
+    centre_chain: str
+    centre_rotation: str
     truth_uses: tuple[str, ...]
     valid_for_real_data: bool
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    def centre_method(self, kind: str) -> str:
+        """The LS method B-IK centres on for a model of ``kind`` ("chain" or "rotation")."""
+        return {"chain": self.centre_chain, "rotation": self.centre_rotation}[kind]
 
 
 CONFIGS = {
@@ -45,6 +55,8 @@ CONFIGS = {
         ls_start="data",
         prior="vague",
         noise_prior_from_truth=False,
+        centre_chain="ls",
+        centre_rotation="ls",
         truth_uses=(),
         valid_for_real_data=True,
     ),
@@ -54,6 +66,8 @@ CONFIGS = {
         ls_start="truth",
         prior="ls-normal",
         noise_prior_from_truth=True,
+        centre_chain="ls-bfgs",
+        centre_rotation="soderkvist",
         truth_uses=(
             "LS-IK (ls, ls-bfgs) is started at the true pose, as in the authors' code",
             "the noise precision prior is uniform on [0.1, 10] times the true precision",
@@ -66,6 +80,8 @@ CONFIGS = {
         ls_start="truth",
         prior="oracle",
         noise_prior_from_truth=True,
+        centre_chain="ls-bfgs",
+        centre_rotation="soderkvist",
         truth_uses=(
             "LS-IK (ls, ls-bfgs) is started at the true pose, as in the authors' code",
             "the B-IK pose prior is centred on the true pose (the 2019 leak: the "

@@ -6,9 +6,11 @@ only as the named oracles a configuration asks for.
 
 from __future__ import annotations
 
+import numpy as np
+
 from bayesik import ls
 from bayesik.observation import ChainObservation, RotationObservation
-from bayesik.oracle import OracleStart, from_truth
+from bayesik.oracle import OracleNoise, OraclePose, OracleStart, from_truth
 from bayesik.study.configs import StudyConfig
 from bayesik.truth import Truth
 
@@ -35,3 +37,54 @@ def run_ls(
         options = {"init": start} if start is not None and method in ("ls", "ls-bfgs") else {}
         results[method] = ls.estimate(method, obs, **options)
     return results
+
+
+def bayes_oracles(config: StudyConfig, truth: Truth) -> dict:
+    """The oracles ``config`` hands to the B-IK prior, as ``fit_posterior`` keywords.
+
+    Empty for a truth-blind configuration: then nothing built from ``truth``
+    reaches the sampler.
+    """
+    oracles = {}
+    if config.noise_prior_from_truth:
+        oracles["oracle_noise"] = from_truth(truth, OracleNoise)
+    if config.prior == "oracle":
+        oracles["oracle_pose"] = from_truth(truth, OraclePose)
+    return oracles
+
+
+def run_bayes(
+    obs: ChainObservation | RotationObservation,
+    truth: Truth,
+    config: StudyConfig,
+    ls_results: dict[str, ls.LSResult],
+    seed: int,
+    progress: bool = False,
+):
+    """B-IK on ``obs`` under ``config``: its prior, its LS centre and its oracles.
+
+    Parameters
+    ----------
+    ls_results : dict of str to LSResult
+        From :func:`run_ls` on the same ``obs``; must hold the configuration's
+        centre method (:meth:`StudyConfig.centre_method`).
+    seed : int
+        Sampler seed; each pose's key is fixed by its simulation index
+        (``truth.sim``), so a pose's draws do not depend on its batch.
+
+    Returns
+    -------
+    Posterior
+    """
+    from bayesik.bayes import fit_posterior
+
+    centre = ls_results[config.centre_method(obs.model.kind)]
+    return fit_posterior(
+        obs,
+        prior=config.prior,
+        seed=seed,
+        pose_ids=np.asarray(truth.sim),
+        centre=centre,
+        progress=progress,
+        **bayes_oracles(config, truth),
+    )

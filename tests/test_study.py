@@ -1,0 +1,205 @@
+"""The study runner: contract columns, chunking and resumption invariance, truth-blindness.
+
+These run the real estimators (LS and the B-IK engine) on a handful of
+simulations. Every test uses N_SIMS simulations and chunks of N_SIMS or
+N_SIMS // 2, so that the sampler compiles for few batch shapes.
+"""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from bayesik.bayes import Posterior
+from bayesik.ls import LSResult
+from bayesik.models import model_by_name
+from bayesik.simulate import simulate
+from bayesik.study import runner
+from bayesik.study.configs import CONFIG_NAMES, config_by_name
+from bayesik.study.files import StudyInputError, read_csv
+from bayesik.study.runner import estimate_all, model_stream, run_study
+from bayesik.study.tidy import ESTIMATE_COLUMNS
+from bayesik.truth import Truth
+
+pytestmark = pytest.mark.slow
+
+N_SIMS = 6
+CONTRACT_HEADER = (
+    "config,model,sim,sigma,param,truth,method,estimate,ci_low,ci_high,duration_s,rhat,ess_bulk"
+)
+TIMING = ["duration_s"]
+
+
+def header(path) -> str:
+    with open(path, encoding="utf-8") as stream:
+        return stream.readline().rstrip("\n")
+
+
+def without_timing(frame: pd.DataFrame) -> pd.DataFrame:
+    timing = ("duration_s", "compile_s", "wall_s")
+    return frame.drop(columns=[c for c in timing if c in frame.columns])
+
+
+@pytest.fixture(scope="module")
+def chain1_study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("chain1")
+    written = run_study("chain1", "truth-blind", N_SIMS, 3, out, progress=False)
+    return out, written
+
+
+def test_estimates_keep_the_contract_columns_and_units(chain1_study):
+    out, written = chain1_study
+    assert header(out / "estimates.csv") == CONTRACT_HEADER
+    assert ",".join(ESTIMATE_COLUMNS) == CONTRACT_HEADER
+    assert header(out / "table1.csv").startswith("config,model,reference,param,pct_bayes_better,n")
+    assert header(out / "table2.csv").startswith("config,model,method,mean_duration_s,n")
+    for name in ("table1.md", "table2.md", "config.json", "poses.csv"):
+        assert (out / name).exists()
+    estimates = read_csv(out / "estimates.csv")
+    methods = ["ls", "ls-bfgs", "bayes"]
+    assert len(estimates) == N_SIMS * len(methods) * 3
+    assert list(estimates["method"].unique()) == methods
+    assert list(estimates["param"].unique()) == ["rx", "ry", "phi1"]
+    assert (estimates["config"] == "truth-blind").all() and (estimates["model"] == "chain1").all()
+    # SI units: sigma in metres from the design's 0.2-2 mm, angles in radians
+    assert estimates["sigma"].between(0.2e-3, 2e-3).all()
+    phi = estimates[estimates["param"] == "phi1"]
+    assert (np.abs(phi["truth"]) < np.pi / 2).all()
+    bayes = estimates[estimates["method"] == "bayes"]
+    assert bayes[["ci_low", "ci_high", "rhat", "ess_bulk"]].notna().all().all()
+    assert (bayes["ci_low"] <= bayes["estimate"]).all() and (
+        bayes["estimate"] <= bayes["ci_high"]
+    ).all()
+    ls_rows = estimates[estimates["method"] == "ls"]
+    assert ls_rows[["ci_low", "ci_high"]].notna().all().all()
+    assert ls_rows[["rhat", "ess_bulk"]].isna().all().all()
+    bfgs = estimates[estimates["method"] == "ls-bfgs"]
+    assert bfgs[["ci_low", "ci_high", "rhat", "ess_bulk"]].isna().all().all()
+    assert (estimates["duration_s"] > 0).all()
+
+
+def test_config_json_states_the_configuration_and_what_it_takes_from_the_truth(chain1_study):
+    out, _ = chain1_study
+    record = json.loads((out / "config.json").read_text())
+    assert record["study_config"] == json.loads(json.dumps(config_by_name("truth-blind").to_dict()))
+    assert record["seed"] == 3 and record["n"] == N_SIMS and record["design"] == "code-2021"
+    assert record["oracles_built"] == [] and record["study_config"]["truth_uses"] == []
+    assert "package_version" in record and "subset" in record
+
+
+def test_table1_counts_every_simulation(chain1_study):
+    out, _ = chain1_study
+    table1 = read_csv(out / "table1.csv")
+    assert set(table1["reference"]) == {"ls", "ls-bfgs"}
+    assert (table1["n"] == N_SIMS).all()
+    assert table1["pct_bayes_better"].between(0, 100).all()
+    poses = read_csv(out / "poses.csv")
+    flagged = int((~poses.loc[poses["method"] == "bayes", "converged"]).sum())
+    assert (table1["n_flagged"] == flagged).all()
+
+
+def test_chunking_does_not_change_the_estimates(chain1_study, tmp_path):
+    out, _ = chain1_study
+    run_study("chain1", "truth-blind", N_SIMS, 3, tmp_path, progress=False, chunk_size=N_SIMS // 2)
+    assert len(list((tmp_path / "chunks").glob("*.estimates.csv"))) == 2
+    for name in ("estimates.csv", "poses.csv"):
+        whole, chunked = read_csv(out / name), read_csv(tmp_path / name)
+        pd.testing.assert_frame_equal(without_timing(whole), without_timing(chunked))
+    assert (out / "table1.csv").read_bytes() == (tmp_path / "table1.csv").read_bytes()
+
+
+def test_resume_after_a_kill_gives_the_uninterrupted_results(tmp_path, monkeypatch):
+    args = ("chain1", "truth-blind", N_SIMS, 3)
+    half = N_SIMS // 2
+    uninterrupted = tmp_path / "uninterrupted"
+    run_study(*args, uninterrupted, progress=False, chunk_size=half)
+
+    killed = tmp_path / "killed"
+    real_run_chunk = runner.run_chunk
+    calls = []
+
+    def dies_on_the_second_chunk(*chunk_args):
+        calls.append(chunk_args)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real_run_chunk(*chunk_args)
+
+    monkeypatch.setattr(runner, "run_chunk", dies_on_the_second_chunk)
+    with pytest.raises(KeyboardInterrupt):
+        run_study(*args, killed, progress=False, chunk_size=half)
+    assert not (killed / "estimates.csv").exists()
+    assert len(list((killed / "chunks").glob("*.estimates.csv"))) == 1
+    # a half-written temporary file, as a kill during a write would leave
+    (killed / "chunks" / ".sims-000003-000005.estimates.csv.abc.tmp").write_text("config,mo")
+
+    resumed_chunks = []
+    monkeypatch.setattr(
+        runner, "run_chunk", lambda *a: resumed_chunks.append(a[2]) or real_run_chunk(*a)
+    )
+    run_study(*args, killed, resume=True, progress=False, chunk_size=half)
+    assert [list(sims) for sims in resumed_chunks] == [list(range(half, N_SIMS))]
+    assert not list((killed / "chunks").glob(".*.tmp"))
+    for name in ("estimates.csv", "poses.csv"):
+        pd.testing.assert_frame_equal(
+            without_timing(read_csv(uninterrupted / name)), without_timing(read_csv(killed / name))
+        )
+    assert (uninterrupted / "table1.csv").read_bytes() == (killed / "table1.csv").read_bytes()
+
+
+def test_resume_refuses_a_folder_of_another_study(chain1_study):
+    out, _ = chain1_study
+    with pytest.raises(StudyInputError, match="seed"):
+        run_study("chain1", "truth-blind", N_SIMS, 4, out, resume=True, progress=False)
+
+
+def swapped_truth(truth: Truth) -> Truth:
+    return Truth(
+        q=truth.q[::-1] + 0.05,
+        sigma_m=truth.sigma_m[::-1] * 1.7,
+        param_names=truth.param_names,
+        sim=truth.sim,
+    )
+
+
+def estimates_of(results: dict) -> dict[str, np.ndarray]:
+    """Every number an estimator produced (not its timing)."""
+    numbers = {}
+    for method, result in results.items():
+        if isinstance(result, LSResult):
+            numbers[f"{method}.q"] = result.q
+            numbers[f"{method}.sigma_hat"] = result.sigma_hat_m
+        else:
+            assert isinstance(result, Posterior)
+            numbers[f"{method}.draws"] = result.draws
+            numbers[f"{method}.sigma_draws"] = result.sigma_draws
+    return numbers
+
+
+@pytest.mark.parametrize("model_name", ["chain1", "rotation"])
+def test_truth_blind_study_estimates_are_bit_identical_under_another_truth(model_name):
+    config = config_by_name("truth-blind")
+    stream = model_stream(model_name)
+    truth, obs = simulate(model_by_name(model_name), config.design, N_SIMS, seed=5, stream=stream)
+    first = estimates_of(estimate_all(obs, truth, config, 5, stream)[0])
+    second = estimates_of(estimate_all(obs, swapped_truth(truth), config, 5, stream)[0])
+    assert first.keys() == second.keys() and "bayes.draws" in first
+    for name in first:
+        np.testing.assert_array_equal(first[name], second[name], err_msg=name)
+
+
+@pytest.mark.parametrize("config_name", ["published-2019", "corrigendum-2021"])
+def test_the_invariant_can_fail_configurations_that_use_the_truth(config_name):
+    config = config_by_name(config_name)
+    stream = model_stream("chain1")
+    truth, obs = simulate(model_by_name("chain1"), config.design, N_SIMS, seed=5, stream=stream)
+    first = estimates_of(estimate_all(obs, truth, config, 5, stream)[0])
+    second = estimates_of(estimate_all(obs, swapped_truth(truth), config, 5, stream)[0])
+    assert not np.array_equal(first["bayes.draws"], second["bayes.draws"])
+
+
+def test_every_configuration_is_runnable_by_name():
+    for name in CONFIG_NAMES:
+        assert config_by_name(name).name == name
+    with pytest.raises(ValueError, match="unknown configuration"):
+        config_by_name("published-2020")
