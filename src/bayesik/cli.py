@@ -58,6 +58,54 @@ def _demo(args) -> int:
     return 0
 
 
+def _study(args) -> int:
+    from bayesik.study.runner import run_study
+
+    written = run_study(
+        args.model,
+        args.config,
+        args.n,
+        args.seed,
+        args.out,
+        resume=args.resume,
+        progress=not args.quiet,
+    )
+    print(written["table1"].with_suffix(".md").read_text(), end="")
+    print(f"wrote {', '.join(path.name for path in written.values())} in {args.out}")
+    return 0
+
+
+def _reproduce(args) -> int:
+    from bayesik.report import write_report
+    from bayesik.study.configs import CONFIG_NAMES
+    from bayesik.study.reproduce import run_reproduction
+
+    run_reproduction(
+        args.out,
+        n=args.n,
+        seed=args.seed,
+        configs=(args.config,) if args.config else CONFIG_NAMES,
+        resume=args.resume,
+        progress=not args.quiet,
+    )
+    written = write_report(args.out)
+    print(f"wrote {written['report']} and its tables and figures")
+    return 0
+
+
+def _add_study_options(parser, config_help: str, config_default) -> None:
+    from bayesik.study.configs import CONFIG_NAMES
+
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--n", type=_positive_int, default=1000, help="simulations per model")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--config", choices=CONFIG_NAMES, default=config_default, help=config_help)
+    parser.add_argument(
+        "--resume", action="store_true", help="continue a killed run in the same folder"
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="bayesik", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -66,6 +114,15 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--n", type=_positive_int, default=1000)
     demo.add_argument("--seed", type=int, default=0)
     demo.set_defaults(run=_demo)
+    study = sub.add_parser("study", help="Monte Carlo study of one model: LS-IK vs B-IK")
+    study.add_argument("--model", choices=MODEL_NAMES, required=True)
+    _add_study_options(study, "what the estimators may take from the truth", "truth-blind")
+    study.set_defaults(run=_study)
+    reproduce = sub.add_parser(
+        "reproduce", help="every model under every configuration: the paper's tables and figures"
+    )
+    _add_study_options(reproduce, "run only this configuration (default: all three)", None)
+    reproduce.set_defaults(run=_reproduce)
     from bayesik.cli_fit import add_fit_command
 
     add_fit_command(sub)
@@ -73,12 +130,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from bayesik.study.files import StudyInputError
+
     try:
         args = build_parser().parse_args(argv)
         return args.run(args)
     except UsageError as problem:
         print(str(problem).splitlines()[0], file=sys.stderr)
         return 2
+    except StudyInputError as problem:
+        print(f"bayesik: {str(problem).splitlines()[0]}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted; rerun with --resume to continue where it stopped", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -1,0 +1,138 @@
+"""The ``bayesik`` command: bad arguments, and ``study``/``reproduce`` end to end with tiny n."""
+
+import pathlib
+import re
+
+import pytest
+
+from bayesik.cli import main
+from bayesik.study.files import read_csv
+
+N_SIMS = 6  # as in test_study.py, so the sampler's compiled programs are shared
+README = pathlib.Path(__file__).parents[1] / "README.md"
+CONTRACT_HEADER = (
+    "config,model,sim,sigma,param,truth,method,estimate,ci_low,ci_high,duration_s,rhat,ess_bulk"
+)
+
+
+def run(argv, capsys):
+    code = main(argv)
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def everything_under(folder: pathlib.Path) -> list[str]:
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["study", "--model", "chain4", "--out", "{out}"],
+        ["study", "--model", "chain1", "--out", "{out}", "--config", "published-2020"],
+        ["study", "--model", "chain1", "--out", "{out}", "--n", "0"],
+        ["study", "--model", "chain1", "--out", "{out}", "--n", "-5"],
+        ["study", "--model", "chain1", "--out", "{out}", "--n", "many"],
+        ["study", "--out", "{out}"],
+        ["study", "--model", "chain1"],
+        ["reproduce", "--out", "{out}", "--n", "0"],
+        ["reproduce", "--out", "{out}", "--config", "truthblind"],
+        ["reproduce", "--out", "{out}", "--seed", "x"],
+        ["reproduce"],
+        ["study", "--model", "chain1", "--out", "{file}/results"],
+        ["reproduce", "--out", "{file}/results/deeper"],
+        ["reproduce", "--out", "{file}"],
+        ["study", "--model", "rotation", "--out", "/proc/bayesik-not-here/results"],
+    ],
+)
+def test_bad_arguments_exit_2_with_one_line_and_leave_nothing(argv, tmp_path, capsys):
+    plain_file = tmp_path / "a-file"
+    plain_file.write_text("not a folder")
+    before = everything_under(tmp_path)
+    argv = [a.format(out=tmp_path / "results", file=plain_file) for a in argv]
+    code, out, err = run(argv, capsys)
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert everything_under(tmp_path) == before
+    assert plain_file.read_text() == "not a folder"
+
+
+def test_help_lists_the_subcommands(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--help"])
+    assert exit_info.value.code == 0
+    text = capsys.readouterr().out
+    assert "study" in text and "reproduce" in text
+
+
+@pytest.mark.slow
+def test_study_end_to_end_writes_the_contract_files_quietly(tmp_path, capsys):
+    out = tmp_path / "study"
+    code, stdout, err = run(
+        ["study", "--model", "rotation", "--out", str(out), "--n", str(N_SIMS), "--seed", "2",
+         "--config", "corrigendum-2021", "--quiet"],
+        capsys,
+    )  # fmt: skip
+    assert code == 0
+    for name in ("estimates.csv", "table1.csv", "table1.md", "table2.csv", "table2.md",
+                 "config.json", "poses.csv"):  # fmt: skip
+        assert (out / name).exists(), name
+    assert (out / "estimates.csv").read_text().splitlines()[0] == CONTRACT_HEADER
+    estimates = read_csv(out / "estimates.csv")
+    assert set(estimates["method"]) == {"halvorsen", "soderkvist", "ls", "ls-bfgs", "bayes"}
+    assert set(estimates["param"]) == {"rx", "ry", "dphi"}
+    assert (estimates["config"] == "corrigendum-2021").all()
+    table1 = read_csv(out / "table1.csv")
+    assert {"halvorsen", "soderkvist"} <= set(table1["reference"])
+    assert "%|" not in err  # --quiet: no progress bar
+    assert "pct_bayes_better" in stdout
+
+
+@pytest.mark.slow
+def test_study_shows_a_progress_bar_unless_quiet(tmp_path, capsys):
+    code, _, err = run(
+        ["study", "--model", "chain1", "--out", str(tmp_path), "--n", str(N_SIMS)], capsys
+    )
+    assert code == 0
+    assert re.search(r"truth-blind chain1: 100%\|", err)
+
+
+@pytest.mark.slow
+def test_reproduce_end_to_end_writes_every_file(tmp_path, capsys):
+    out = tmp_path / "results"
+    code, stdout, err = run(["reproduce", "--out", str(out), "--n", str(N_SIMS), "--quiet"], capsys)
+    assert code == 0, err
+    contract = "estimates.csv table1.csv table1.md table2.csv table2.md fig5.png fig6.png"
+    for name in (contract + " figE1.png figE2.png report.md config.json").split():
+        assert (out / name).stat().st_size > 0, name
+    assert (out / "estimates.csv").read_text().splitlines()[0] == CONTRACT_HEADER
+    estimates = read_csv(out / "estimates.csv")
+    assert set(estimates["config"]) == {"truth-blind", "corrigendum-2021", "published-2019"}
+    assert set(estimates["model"]) == {"chain1", "chain2", "chain3", "rotation"}
+    per_study = estimates.groupby(["config", "model"])["sim"].nunique()
+    assert (per_study == N_SIMS).all() and len(per_study) == 12
+    table1 = read_csv(out / "table1.csv")
+    assert list(table1.columns[:6]) == [
+        "config", "model", "reference", "param", "pct_bayes_better", "n"
+    ]  # fmt: skip
+    table2 = read_csv(out / "table2.csv")
+    assert list(table2.columns[:5]) == ["config", "model", "method", "mean_duration_s", "n"]
+    report = (out / "report.md").read_text()
+    for image in re.findall(r"!\[[^]]*\]\(([^)]+)\)", report):
+        assert (out / image).exists(), image
+    assert "%|" not in err
+
+    # resuming a finished reproduction recomputes nothing and rewrites the same estimates
+    before = (out / "table1.csv").read_bytes()
+    code, _, _ = run(
+        ["reproduce", "--out", str(out), "--n", str(N_SIMS), "--quiet", "--resume"], capsys
+    )
+    assert code == 0 and (out / "table1.csv").read_bytes() == before
+
+
+def test_readme_first_command_is_the_default_reproduction():
+    commands = [
+        line for line in README.read_text().splitlines() if line.startswith("python3 -m venv")
+    ]
+    assert commands[0].endswith("bayesik reproduce --out results")
+    assert "pytest" in commands[1]
