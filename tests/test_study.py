@@ -6,6 +6,7 @@ N_SIMS // 2, so that the sampler compiles for few batch shapes.
 """
 
 import json
+import os
 
 import numpy as np
 import pandas as pd
@@ -15,14 +16,12 @@ from bayesik.bayes import Posterior
 from bayesik.ls import LSResult
 from bayesik.models import model_by_name
 from bayesik.simulate import simulate
-from bayesik.study import runner
+from bayesik.study import files, runner
 from bayesik.study.configs import CONFIG_NAMES, config_by_name
 from bayesik.study.files import StudyInputError, read_csv
 from bayesik.study.runner import estimate_all, model_stream, run_study
 from bayesik.study.tidy import ESTIMATE_COLUMNS
 from bayesik.truth import Truth
-
-pytestmark = pytest.mark.slow
 
 N_SIMS = 6
 CONTRACT_HEADER = (
@@ -48,6 +47,7 @@ def chain1_study(tmp_path_factory):
     return out, written
 
 
+@pytest.mark.slow
 def test_estimates_keep_the_contract_columns_and_units(chain1_study):
     out, written = chain1_study
     assert header(out / "estimates.csv") == CONTRACT_HEADER
@@ -79,6 +79,7 @@ def test_estimates_keep_the_contract_columns_and_units(chain1_study):
     assert (estimates["duration_s"] > 0).all()
 
 
+@pytest.mark.slow
 def test_config_json_states_the_configuration_and_what_it_takes_from_the_truth(chain1_study):
     out, _ = chain1_study
     record = json.loads((out / "config.json").read_text())
@@ -88,6 +89,7 @@ def test_config_json_states_the_configuration_and_what_it_takes_from_the_truth(c
     assert "package_version" in record and "subset" in record
 
 
+@pytest.mark.slow
 def test_table1_counts_every_simulation(chain1_study):
     out, _ = chain1_study
     table1 = read_csv(out / "table1.csv")
@@ -99,6 +101,7 @@ def test_table1_counts_every_simulation(chain1_study):
     assert (table1["n_flagged"] == flagged).all()
 
 
+@pytest.mark.slow
 def test_chunking_does_not_change_the_estimates(chain1_study, tmp_path):
     out, _ = chain1_study
     run_study("chain1", "truth-blind", N_SIMS, 3, tmp_path, progress=False, chunk_size=N_SIMS // 2)
@@ -109,6 +112,7 @@ def test_chunking_does_not_change_the_estimates(chain1_study, tmp_path):
     assert (out / "table1.csv").read_bytes() == (tmp_path / "table1.csv").read_bytes()
 
 
+@pytest.mark.slow
 def test_resume_after_a_kill_gives_the_uninterrupted_results(tmp_path, monkeypatch):
     args = ("chain1", "truth-blind", N_SIMS, 3)
     half = N_SIMS // 2
@@ -147,6 +151,7 @@ def test_resume_after_a_kill_gives_the_uninterrupted_results(tmp_path, monkeypat
     assert (uninterrupted / "table1.csv").read_bytes() == (killed / "table1.csv").read_bytes()
 
 
+@pytest.mark.slow
 def test_resume_refuses_a_folder_of_another_study(chain1_study):
     out, _ = chain1_study
     with pytest.raises(StudyInputError, match="seed"):
@@ -176,6 +181,7 @@ def estimates_of(results: dict) -> dict[str, np.ndarray]:
     return numbers
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model_name", ["chain1", "rotation"])
 def test_truth_blind_study_estimates_are_bit_identical_under_another_truth(model_name):
     config = config_by_name("truth-blind")
@@ -188,6 +194,7 @@ def test_truth_blind_study_estimates_are_bit_identical_under_another_truth(model
         np.testing.assert_array_equal(first[name], second[name], err_msg=name)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("config_name", ["published-2019", "corrigendum-2021"])
 def test_the_invariant_can_fail_configurations_that_use_the_truth(config_name):
     config = config_by_name(config_name)
@@ -203,3 +210,30 @@ def test_every_configuration_is_runnable_by_name():
         assert config_by_name(name).name == name
     with pytest.raises(ValueError, match="unknown configuration"):
         config_by_name("published-2020")
+
+
+def test_a_write_that_dies_leaves_the_old_file_and_no_temporary(tmp_path, monkeypatch):
+    path = tmp_path / "table1.csv"
+    path.write_text("old")
+
+    def killed(*args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(os, "replace", killed)
+    with pytest.raises(KeyboardInterrupt):
+        files.write_text_atomic(path, "new")
+    assert path.read_text() == "old"
+    assert sorted(tmp_path.iterdir()) == [path]
+
+
+def test_joined_csv_files_keep_their_rows_byte_for_byte(tmp_path):
+    parts = []
+    for k, values in enumerate(([0.1, 1 / 3], [2e-17])):
+        parts.append(tmp_path / f"part{k}.csv")
+        files.write_csv_atomic(pd.DataFrame({"x": values, "y": "a"}), parts[-1])
+    joined = files.concatenate_csv(parts, tmp_path / "all.csv")
+    assert joined.read_text() == "x,y\n0.1,a\n0.3333333333333333,a\n2e-17,a\n"
+    np.testing.assert_array_equal(read_csv(joined)["x"], [0.1, 1 / 3, 2e-17])
+    files.write_csv_atomic(pd.DataFrame({"z": [1]}), tmp_path / "other.csv")
+    with pytest.raises(ValueError, match="different header"):
+        files.concatenate_csv([parts[0], tmp_path / "other.csv"], tmp_path / "bad.csv")
