@@ -9,7 +9,7 @@ from bayesik.ls.rigid_fit import rigid_fit
 from bayesik.ls.rotation import soderkvist_transform
 from bayesik.models import RotationModel, paper_chain, paper_plate
 from bayesik.observation import ChainObservation, RotationObservation
-from bayesik.oracle import OracleStart
+from bayesik.oracle import OracleStart, from_truth
 from bayesik.simulate import simulate
 from bayesik.study.scoring import errors
 
@@ -35,7 +35,7 @@ def test_ls_and_paper_bfgs_agree_on_noisy_data(n_links):
     # sit within ~0.1 mm / 0.01 deg of the optimum, never below its RSS.
     truth, obs = simulate(paper_chain(n_links), "paper-2019", 60, seed=11)
     fast = ls.fit_chain_ls(obs)
-    paper = ls.fit_chain_bfgs(obs, init=OracleStart(truth.q))
+    paper = ls.fit_chain_bfgs(obs, init=from_truth(truth, OracleStart))
     assert np.all(fast.rss <= paper.rss * (1 + 1e-9))
     difference = np.abs(errors(fast.q, paper.q, obs.model.angle_mask))
     assert difference[:, :2].max() < 2e-4 and difference[:, 2:].max() < 2e-4
@@ -118,5 +118,8 @@ def test_unknown_method_and_start_are_refused():
         ls.estimate("soderkvist", obs)
     with pytest.raises(ValueError, match="unknown start"):
         ls.estimate("ls", obs, init="truth")
+    other_truth, _ = simulate(paper_chain(1), "code-2021", 3, seed=0)
     with pytest.raises(ValueError, match="OracleStart has shape"):
-        ls.estimate("ls", obs, init=OracleStart(np.zeros((3, 3))))
+        ls.estimate("ls", obs, init=from_truth(other_truth, OracleStart))
+    with pytest.raises(TypeError, match="only by bayesik.oracle.from_truth"):
+        OracleStart(np.zeros((2, 3)))

@@ -15,6 +15,13 @@ import numpy as np
 
 from bayesik.truth import Truth
 
+_FROM_TRUTH = object()
+
+
+def _require_token(oracle, token):
+    if token is not _FROM_TRUTH:
+        raise TypeError(f"{type(oracle).__name__} is built only by bayesik.oracle.from_truth")
+
 
 @dataclass(frozen=True, eq=False)
 class OracleStart:
@@ -26,9 +33,13 @@ class OracleStart:
     """
 
     q_true: np.ndarray
+    _token: object = None
+
+    def __post_init__(self):
+        _require_token(self, self._token)
 
     def subset(self, index) -> OracleStart:
-        return OracleStart(self.q_true[index])
+        return OracleStart(self.q_true[index], _FROM_TRUTH)
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,9 +52,13 @@ class OracleNoise:
     """
 
     sigma_true_m: np.ndarray
+    _token: object = None
+
+    def __post_init__(self):
+        _require_token(self, self._token)
 
     def subset(self, index) -> OracleNoise:
-        return OracleNoise(self.sigma_true_m[index])
+        return OracleNoise(self.sigma_true_m[index], _FROM_TRUTH)
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,9 +71,13 @@ class OraclePose:
     """
 
     q_true: np.ndarray
+    _token: object = None
+
+    def __post_init__(self):
+        _require_token(self, self._token)
 
     def subset(self, index) -> OraclePose:
-        return OraclePose(self.q_true[index])
+        return OraclePose(self.q_true[index], _FROM_TRUTH)
 
 
 def from_truth(truth: Truth, kind: type):
@@ -66,7 +85,7 @@ def from_truth(truth: Truth, kind: type):
     if not isinstance(truth, Truth):
         raise TypeError(f"an oracle is built from a Truth, got {type(truth).__name__}")
     if kind is OracleNoise:
-        return OracleNoise(np.array(truth.sigma_m))
+        return OracleNoise(np.array(truth.sigma_m), _FROM_TRUTH)
     if kind in (OracleStart, OraclePose):
-        return kind(np.array(truth.q))
+        return kind(np.array(truth.q), _FROM_TRUTH)
     raise TypeError(f"unknown oracle {kind!r}")

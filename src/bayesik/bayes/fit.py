@@ -1,0 +1,413 @@
+"""Fit posteriors for a batch of poses: one compiled program over (pose, chain).
+
+:func:`fit_posterior` is the entry point. For every pose it
+
+1. takes the ``ls`` fit (estimate, sigma-hat, Laplace covariance), combines it
+   with the Gaussian parts of the prior, and standardises the parameters
+   ``theta = (q, log sigma) = mu + L z`` so that the posterior of ``z`` is close
+   to N(0, I);
+2. runs ``n_chains`` chains of the chosen sampler on the exact posterior of
+   ``z`` (likelihood from per-plate sufficient statistics, see
+   :mod:`bayesik.bayes.likelihood`), vmapped over chains and poses and
+   compiled once per model and batch shape;
+3. maps the draws back and, for the default sampler, resamples with NUTS any
+   pose whose R-hat or ESS fails, recording that it did.
+
+Every pose's random key is ``fold_in(PRNGKey(seed), pose_id)``, so its draws
+do not depend on the batch it was fitted in.
+
+Importing this module enables 64-bit floats in JAX, and a persistent
+compilation cache in ``~/.cache/bayesik/jax`` (``BAYESIK_JAX_CACHE`` names
+another folder, or ``off``).
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import time
+from functools import lru_cache
+from typing import NamedTuple
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+_CACHE = os.environ.get("BAYESIK_JAX_CACHE", str(pathlib.Path.home() / ".cache/bayesik/jax"))
+if _CACHE.lower() not in ("", "0", "off", "none"):
+    # compiled samplers persist across runs (set BAYESIK_JAX_CACHE=off to disable)
+    jax.config.update("jax_compilation_cache_dir", _CACHE)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from bayesik import ls  # noqa: E402
+from bayesik.bayes import likelihood  # noqa: E402
+from bayesik.bayes.posterior import ESS_MIN, RHAT_MAX, Posterior  # noqa: E402
+from bayesik.bayes.priors import NORMAL, STUDENT_T, PriorArrays, log_prior, prior_by_name  # noqa: E402
+from bayesik.bayes.samplers import imh, metropolis, nuts  # noqa: E402
+from bayesik.ls.result import LSResult  # noqa: E402
+from bayesik.observation import ChainObservation, RotationObservation  # noqa: E402
+
+SAMPLER_NAMES = ("default", "imh", "nuts", "metropolis-paper")
+DEFAULT_SAMPLER = "imh"
+"""The sampler ``default`` runs (chosen by ESS per second, see benchmarks/)."""
+
+FALLBACK_ESS = ESS_MIN
+"""The default sampler falls back to NUTS for a pose whose bulk or tail ESS is below this."""
+
+
+class Standardisation(NamedTuple):
+    """``theta = mu + L z`` per pose: ``mu`` (n, d), ``chol`` (n, d, d); ``ok`` (n,)."""
+
+    mu: np.ndarray
+    chol: np.ndarray
+    ok: np.ndarray
+
+
+def standardise(laplace: LSResult, prior: PriorArrays, n_coords: np.ndarray) -> Standardisation:
+    """Laplace approximation of the posterior of (q, log sigma) under ``prior``.
+
+    The likelihood's Laplace fit ``N(q_LS, sigma_hat^2 (J^T J)^-1)`` is combined
+    with the precision of the prior's normal and t families; ``log sigma`` gets
+    the marginal mode and curvature of ``sigma^-(dof - slope) exp(-RSS / 2
+    sigma^2)``. It only has to be close: the samplers are exact.
+    """
+    n, p = laplace.q.shape
+    cov = laplace.cov
+    ok = np.all(np.isfinite(cov), axis=(-2, -1)) & np.isfinite(laplace.q).all(axis=-1)
+    cov = np.where(ok[:, None, None], cov, np.eye(p))
+    q_ls = np.where(ok[:, None], laplace.q, 0.0)
+    is_t = prior.family == STUDENT_T
+    nu = np.where(is_t, prior.c, 1.0)
+    weight = np.where(
+        prior.family == NORMAL, 1 / prior.b**2, np.where(is_t, (nu + 1) / (nu * prior.b**2), 0.0)
+    )
+    dof = np.maximum(n_coords - p - prior.log_sigma_slope, 1.0)
+    rss = np.where(np.isfinite(laplace.rss) & (laplace.rss > 0), laplace.rss, 1e-12)
+    mu_s = 0.5 * np.log(rss / dof)
+    sd_s = 1 / np.sqrt(2 * dof)
+    # the likelihood's precision at sigma = exp(mu_s), plus the prior's
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rescale = np.where(ok, laplace.sigma_hat_m**2 * np.exp(-2 * mu_s), 1.0)
+    precision_ls = np.linalg.inv(cov) * rescale[:, None, None]
+    precision = precision_ls + weight[..., None] * np.eye(p)
+    rhs = np.einsum("nij,nj->ni", precision_ls, q_ls) + weight * np.where(weight > 0, prior.a, 0)
+    mu_q = np.linalg.solve(precision, rhs[..., None])[..., 0]
+    chol_q = np.linalg.cholesky(np.linalg.inv(precision))
+    mu = np.concatenate([mu_q, mu_s[:, None]], axis=-1)
+    chol = np.zeros((n, p + 1, p + 1))
+    chol[:, :p, :p] = chol_q
+    chol[:, p, p] = sd_s
+    return Standardisation(mu, chol, ok & (n_coords > p))
+
+
+def _settings(sampler: str, kind: str):
+    if sampler == "imh":
+        return imh, imh.IMHSettings()
+    if sampler == "nuts":
+        return nuts, nuts.NUTSSettings()
+    if sampler == "metropolis-paper":
+        budget = metropolis.ROTATION_BUDGET if kind == "rotation" else metropolis.POSTURE_BUDGET
+        return metropolis, budget
+    raise ValueError(f"unknown sampler {sampler!r}; choose one of {', '.join(SAMPLER_NAMES)}")
+
+
+def prior_standardisation(prior: PriorArrays) -> Standardisation:
+    """Standardise by the prior's own location and spread (for sampling the prior alone)."""
+    uniform = (prior.family != NORMAL) & (prior.family != STUDENT_T)
+    centre = np.where(uniform, 0.5 * (prior.a + prior.b), prior.a)
+    spread = np.where(uniform, (prior.b - prior.a) / np.sqrt(12), prior.b)
+    s_centre = 0.5 * (prior.log_sigma_low + prior.log_sigma_high)
+    s_spread = (prior.log_sigma_high - prior.log_sigma_low) / np.sqrt(12)
+    mu = np.concatenate([centre, s_centre[:, None]], axis=-1)
+    chol = np.zeros(mu.shape + mu.shape[-1:])
+    diagonal = np.concatenate([spread, s_spread[:, None]], axis=-1)
+    chol[:, np.arange(mu.shape[1]), np.arange(mu.shape[1])] = diagonal
+    return Standardisation(mu, chol, np.ones(len(mu), dtype=bool))
+
+
+@lru_cache(maxsize=32)
+def _program(kind: str, lengths_m: tuple, sampler: str, n_chains: int, use_likelihood: bool):
+    """The jitted program for one model shape and sampler: (keys, data) -> (z draws, stats)."""
+    module, settings = _settings(sampler, kind)
+    lengths = jnp.asarray(lengths_m)
+
+    def rss(q, stats_row):
+        if kind == "rotation":
+            return likelihood.rotation_rss(q, stats_row)
+        return likelihood.chain_rss(q, stats_row, lengths)
+
+    def one_pose(key, stats_row, prior_row, mu, chol, n_coords):
+        p = mu.shape[-1] - 1
+
+        def logdensity(z):
+            theta = mu + chol @ z
+            q, log_sigma = theta[:p], theta[p]
+            lp = log_prior(q, log_sigma, prior_row)
+            if not use_likelihood:
+                return lp
+            return lp + likelihood.gaussian_loglik(rss(q, stats_row), log_sigma, n_coords)
+
+        keys = jax.random.split(key, n_chains)
+        z0 = jnp.zeros(p + 1)
+        extra = {"sd_s": chol[p, p]} if module is imh else {}
+        return jax.vmap(lambda k: module.sample_chain(k, logdensity, z0, settings, **extra))(keys)
+
+    return jax.jit(jax.vmap(one_pose))
+
+
+_COMPILED: dict = {}
+
+
+def _compiled(program, args):
+    """The compiled executable of ``program`` for these argument shapes, and its compile time."""
+    signature = (id(program),) + tuple((leaf.shape, leaf.dtype) for leaf in jax.tree.leaves(args))
+    if signature in _COMPILED:
+        return _COMPILED[signature], 0.0
+    start = time.perf_counter()
+    executable = program.lower(*args).compile()
+    _COMPILED[signature] = executable
+    return executable, time.perf_counter() - start
+
+
+def pose_keys(seed: int, pose_ids: np.ndarray) -> jax.Array:
+    """One key per pose, ``fold_in(PRNGKey(seed), pose_id)``."""
+    base = jax.random.PRNGKey(seed)
+    return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.asarray(pose_ids, dtype=jnp.uint32))
+
+
+def _pad(tree, size: int):
+    def pad(x):
+        x = np.asarray(x)
+        if len(x) == size:
+            return x
+        return np.concatenate([x, np.repeat(x[-1:], size - len(x), axis=0)])
+
+    return jax.tree.map(pad, tree)
+
+
+def _run_sampler(
+    obs,
+    stats,
+    prior_rows,
+    standard,
+    n_coords,
+    keys,
+    sampler,
+    n_chains,
+    chunk_size,
+    progress,
+    use_likelihood=True,
+):
+    kind = obs.model.kind
+    lengths = tuple(obs.model.lengths_m) if kind == "chain" else ()
+    program = _program(kind, lengths, sampler, n_chains, use_likelihood)
+    n = obs.n_poses
+    # batch sizes are powers of two (padded), so few programs are compiled;
+    # a pose's draws do not depend on the batch it runs in (tested)
+    size = min(chunk_size, max(8, 1 << (n - 1).bit_length()))
+    z_parts, stat_parts = [], []
+    compile_s = 0.0
+    chunks = range(0, n, size)
+    if progress:
+        from tqdm.auto import tqdm
+
+        chunks = tqdm(chunks, desc=f"B-IK {sampler}", unit="chunk", leave=False)
+    start = time.perf_counter()
+    for lo in chunks:
+        index = slice(lo, min(lo + size, n))
+        count = index.stop - index.start
+        args = _pad(
+            (
+                np.asarray(keys)[index],
+                jax.tree.map(lambda x, i=index: x[i], stats),
+                jax.tree.map(lambda x, i=index: x[i], prior_rows),
+                standard.mu[index],
+                standard.chol[index],
+                n_coords[index],
+            ),
+            size,
+        )
+        executable, seconds = _compiled(program, args)
+        compile_s += seconds
+        z, chain_stats = executable(*args)
+        z_parts.append(np.asarray(z)[:count])
+        stat_parts.append({k: np.asarray(v)[:count] for k, v in chain_stats.items()})
+    duration = time.perf_counter() - start - compile_s
+    stats_all = {k: np.concatenate([part[k] for part in stat_parts]) for k in stat_parts[0]}
+    return np.concatenate(z_parts), stats_all, duration, compile_s
+
+
+def fit_posterior(
+    obs: ChainObservation | RotationObservation,
+    prior="vague",
+    sampler: str = "default",
+    seed: int = 0,
+    pose_ids=None,
+    centre: LSResult | None = None,
+    oracle_noise=None,
+    oracle_pose=None,
+    n_chains: int = 4,
+    chunk_size: int = 1024,
+    fallback: bool = True,
+    progress: bool = False,
+    use_likelihood: bool = True,
+) -> Posterior:
+    """B-IK: posterior draws of every pose in ``obs``.
+
+    Parameters
+    ----------
+    obs : ChainObservation or RotationObservation
+    prior : str or prior object
+        A name from :data:`bayesik.bayes.priors.PRIOR_NAMES` or an instance
+        (e.g. :class:`~bayesik.bayes.priors.Custom`).
+    sampler : {"default", "imh", "nuts", "metropolis-paper"}
+    seed : int
+    pose_ids : array of int, optional
+        Identifies each pose's random stream (default ``arange(n)``): pass the
+        simulation or frame indices so results do not depend on batching.
+    centre : LSResult, optional
+        The LS result the prior centres on (default: ``ls`` on ``obs``).
+    oracle_noise, oracle_pose : optional
+        Named oracles for the priors that use the truth (see :mod:`bayesik.oracle`).
+    n_chains : int
+    chunk_size : int
+        Poses per compiled call (memory is proportional to it).
+    fallback : bool
+        For the default sampler: resample with NUTS every pose whose R-hat
+        exceeds 1.01 or whose bulk or tail ESS is below 400 (recorded in
+        ``sample_stats["fallback"]``).
+    progress : bool
+        Show a progress bar on stderr.
+    use_likelihood : bool
+        False samples the prior alone (a prior check): the markers are then
+        used only through what the prior itself uses (e.g. the LS centre).
+
+    Returns
+    -------
+    Posterior
+    """
+    prior = prior_by_name(prior) if isinstance(prior, str) else prior
+    name = DEFAULT_SAMPLER if sampler == "default" else sampler
+    _settings(name, obs.model.kind)  # validate early
+    if n_chains < 2:
+        raise ValueError("at least 2 chains are needed for R-hat")
+    laplace = ls.estimate("ls", obs)
+    centre = laplace if centre is None else centre
+    angle_mask = obs.model.angle_mask
+    prior_rows = prior.arrays(angle_mask, centre, laplace, oracle_noise, oracle_pose)
+    stats = (
+        likelihood.chain_plate_stats(obs)
+        if obs.model.kind == "chain"
+        else likelihood.rotation_plate_stats(obs)
+    )
+    n_coords = stats.n_coords.astype(float)
+    standard = (
+        standardise(laplace, prior_rows, n_coords)
+        if use_likelihood
+        else prior_standardisation(prior_rows)
+    )
+    pose_ids = np.arange(obs.n_poses) if pose_ids is None else np.asarray(pose_ids)
+    if pose_ids.shape != (obs.n_poses,):
+        raise ValueError(f"pose_ids must have shape ({obs.n_poses},), got {pose_ids.shape}")
+    keys = pose_keys(seed, pose_ids)
+    z, chain_stats, duration, compile_s = _run_sampler(
+        obs,
+        stats,
+        prior_rows,
+        standard,
+        n_coords,
+        keys,
+        name,
+        n_chains,
+        chunk_size,
+        progress,
+        use_likelihood,
+    )
+    draws = standard.mu[:, None, None, :] + np.einsum("nij,ncdj->ncdi", standard.chol, z)
+    draws[~standard.ok] = np.nan
+    p = obs.model.n_params
+    chain_stats["fallback"] = np.zeros(obs.n_poses, dtype=bool)
+    chain_stats["identifiable"] = standard.ok
+    posterior = Posterior(
+        name,
+        prior.name,
+        obs.model.param_names,
+        angle_mask,
+        draws[..., :p],
+        np.exp(draws[..., p]),
+        duration,
+        compile_s,
+        chain_stats,
+    )
+    if fallback and use_likelihood and sampler == "default" and name != "nuts":
+        posterior = _fall_back(
+            obs,
+            posterior,
+            stats,
+            prior_rows,
+            standard,
+            n_coords,
+            keys,
+            n_chains,
+            chunk_size,
+            progress,
+        )
+    return posterior
+
+
+def _fall_back(
+    obs, posterior, stats, prior_rows, standard, n_coords, keys, n_chains, chunk_size, progress
+) -> Posterior:
+    failed = ~posterior.converged(RHAT_MAX, FALLBACK_ESS) & standard.ok
+    if not failed.any():
+        return posterior
+    index = np.flatnonzero(failed)
+    sub = jax.tree.map(lambda x: np.asarray(x)[index], (stats, prior_rows))
+    sub_standard = Standardisation(standard.mu[index], standard.chol[index], standard.ok[index])
+    z, nuts_stats, duration, compile_s = _run_sampler(
+        obs.subset(index),
+        sub[0],
+        sub[1],
+        sub_standard,
+        n_coords[index],
+        np.asarray(keys)[index],
+        "nuts",
+        n_chains,
+        chunk_size,
+        progress,
+    )
+    mu, chol = sub_standard.mu, sub_standard.chol
+    theta = mu[:, None, None, :] + np.einsum("nij,ncdj->ncdi", chol, z)
+    p = obs.model.n_params
+    n_draws = posterior.draws.shape[2]
+    if theta.shape[2] < n_draws:
+        raise RuntimeError("NUTS fallback drew fewer draws than the default sampler")
+    draws = np.array(posterior.draws)
+    sigma = np.array(posterior.sigma_draws)
+    draws[index] = theta[:, :, -n_draws:, :p]
+    sigma[index] = np.exp(theta[:, :, -n_draws:, p])
+    stats_out = dict(posterior.sample_stats)
+    stats_out["fallback"] = failed
+    for key, value in nuts_stats.items():
+        merged = np.zeros_like(
+            np.asarray(posterior.sample_stats.get(key, value[:1])),
+            shape=(obs.n_poses,) + value.shape[1:],
+            dtype=float,
+        )
+        if key in posterior.sample_stats:
+            merged = np.array(posterior.sample_stats[key], dtype=float)
+        merged[index] = value
+        stats_out[key] = merged
+    return Posterior(
+        posterior.sampler,
+        posterior.prior,
+        posterior.param_names,
+        posterior.angle_mask,
+        draws,
+        sigma,
+        posterior.duration_s + duration,
+        posterior.compile_s + compile_s,
+        stats_out,
+    )

@@ -1,0 +1,350 @@
+"""Priors for B-IK, as named, composable objects.
+
+Every prior is a frozen dataclass that states exactly what it uses. Its
+``arrays(angle_mask, centre, laplace, oracle_noise, oracle_pose)`` turns it
+into :class:`PriorArrays`, one row per pose, given the LS result it centres on
+(``centre``) and the ``ls`` fit with sigma-hat and Laplace sd (``laplace``):
+an independent family for every pose parameter (uniform, normal or Student-t) and a noise prior on
+``s = log sigma`` of the form ``p(s) ∝ exp(slope * s)`` on ``[low, high]``
+(slope 0: sigma log-uniform; slope -2: the precision ``1 / sigma^2`` uniform).
+One log-density, :func:`log_prior`, serves them all.
+
+========================  ====================================================
+name                      uses
+========================  ====================================================
+``vague`` (default)       the observation's LS estimate and sigma-hat only
+``paper-uniform``         the true sigma (OracleNoise), as the paper's text
+``ls-normal``             the LS estimate; the true sigma if given, as the
+                          corrected 2021 code did
+``oracle``                the true pose and sigma (OraclePose, OracleNoise):
+                          the 2019 leak, explicit
+``custom``                what the user writes
+========================  ====================================================
+
+Angles: the likelihood is 2 pi-periodic, so a prior "uniform on the circle" is
+written as uniform on ``(centre - pi, centre + pi]`` about the LS angle, which
+covers the circle once; normal and uniform families for angles are moved to
+the 2 pi branch nearest the LS angle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+from jax.scipy import special as jspecial
+
+from bayesik.ls.result import LSResult
+from bayesik.oracle import OracleNoise
+
+UNIFORM, NORMAL, STUDENT_T = 0, 1, 2
+
+
+class PriorArrays(NamedTuple):
+    """Per-pose prior parameters.
+
+    ``family``, ``a``, ``b``, ``c``: shape (n, p): uniform on [a, b]; normal
+    (mean a, sd b); Student-t (location a, scale b, dof c). ``log_sigma_low``,
+    ``log_sigma_high``, ``log_sigma_slope``: shape (n,).
+    """
+
+    family: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    log_sigma_low: np.ndarray
+    log_sigma_high: np.ndarray
+    log_sigma_slope: np.ndarray
+
+
+def log_prior(q, log_sigma, row: PriorArrays):
+    """Log prior density of one pose (row fields without the pose axis).
+
+    Exact for the pose families; the noise part is up to a constant. ``-inf``
+    outside a uniform's support. Every branch is computed with parameters
+    that are safe for it, so gradients stay finite (no NaN leaks through
+    ``where``).
+    """
+    is_normal = row.family == NORMAL
+    is_t = row.family == STUDENT_T
+    is_uniform = ~(is_normal | is_t)
+    scale = jnp.where(is_uniform, 1.0, row.b)
+    z = (q - jnp.where(is_uniform, 0.0, row.a)) / scale
+    normal = -0.5 * z**2 - jnp.log(scale) - 0.5 * jnp.log(2 * jnp.pi)
+    nu = jnp.where(is_t, row.c, 1.0)
+    student = (
+        jspecial.gammaln((nu + 1) / 2)
+        - jspecial.gammaln(nu / 2)
+        - 0.5 * jnp.log(nu * jnp.pi)
+        - jnp.log(scale)
+        - (nu + 1) / 2 * jnp.log1p(z**2 / nu)
+    )
+    low = jnp.where(is_uniform, row.a, 0.0)
+    high = jnp.where(is_uniform, row.b, 1.0)
+    uniform = jnp.where((q >= low) & (q <= high), -jnp.log(high - low), -jnp.inf)
+    per_param = jnp.where(is_normal, normal, jnp.where(is_t, student, uniform))
+    in_range = (log_sigma >= row.log_sigma_low) & (log_sigma <= row.log_sigma_high)
+    noise = jnp.where(in_range, row.log_sigma_slope * log_sigma, -jnp.inf)
+    return jnp.sum(per_param) + noise
+
+
+def nearest_branch(angle: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """``angle + 2 pi k`` nearest ``centre``."""
+    return angle + 2 * np.pi * np.round((centre - angle) / (2 * np.pi))
+
+
+@dataclass(frozen=True)
+class Normal:
+    """Normal prior on one parameter: mean ``mu``, sd ``sd`` (SI units)."""
+
+    mu: float
+    sd: float
+
+
+@dataclass(frozen=True)
+class StudentT:
+    """Student-t prior on one parameter: location, scale (SI units), degrees of freedom."""
+
+    mu: float
+    scale: float
+    dof: float
+
+
+@dataclass(frozen=True)
+class Uniform:
+    """Uniform prior on one parameter over [low, high] (SI units)."""
+
+    low: float
+    high: float
+
+
+def _noise_from_sigma_hat(laplace: LSResult, factor: tuple[float, float]):
+    low = np.log(factor[0] * laplace.sigma_hat_m)
+    high = np.log(factor[1] * laplace.sigma_hat_m)
+    return low, high, np.zeros_like(low)
+
+
+def _noise_from_true_precision(oracle: OracleNoise, factor: tuple[float, float]):
+    # precision tau ~ U[f0 tau_true, f1 tau_true]  <=>  sigma in
+    # [sigma_true / sqrt(f1), sigma_true / sqrt(f0)], p(log sigma) ∝ sigma^-2
+    sigma = np.asarray(oracle.sigma_true_m, dtype=float)
+    low = np.log(sigma / np.sqrt(factor[1]))
+    high = np.log(sigma / np.sqrt(factor[0]))
+    return low, high, np.full_like(low, -2.0)
+
+
+def _arrays(family, a, b, c, noise) -> PriorArrays:
+    n, p = a.shape
+    return PriorArrays(
+        np.broadcast_to(np.asarray(family, dtype=np.int32), (n, p)).copy(),
+        a,
+        b,
+        np.broadcast_to(c, (n, p)).astype(float),
+        *noise,
+    )
+
+
+def _box_about(centre_q, angle_mask, half_width_m, position_centre):
+    """Uniform boxes: positions ``position_centre +- half_width``, angles the circle about LS."""
+    a = np.where(angle_mask, centre_q - np.pi, position_centre - half_width_m)
+    b = np.where(angle_mask, centre_q + np.pi, position_centre + half_width_m)
+    return a, b
+
+
+def _need(value, what: str, prior: str):
+    if value is None:
+        raise ValueError(f"the {prior!r} prior needs {what}")
+    return value
+
+
+@dataclass(frozen=True)
+class Vague:
+    """The truth-blind default.
+
+    Uses the observation's LS estimate and sigma-hat only (no truth): ``r`` uniform
+    +-``half_width_m`` (100 mm) about the LS estimate; angles uniform on the
+    circle; sigma log-uniform over ``sigma_factor`` (0.1, 10) times sigma-hat.
+    """
+
+    half_width_m: float = 0.1
+    sigma_factor: tuple[float, float] = (0.1, 10.0)
+    name: str = field(default="vague", init=False)
+    uses_truth: bool = field(default=False, init=False)
+
+    def arrays(
+        self, angle_mask, centre: LSResult, laplace: LSResult, oracle_noise=None, oracle_pose=None
+    ):
+        a, b = _box_about(centre.q, angle_mask, self.half_width_m, centre.q)
+        return _arrays(UNIFORM, a, b, 0.0, _noise_from_sigma_hat(laplace, self.sigma_factor))
+
+
+@dataclass(frozen=True)
+class PaperUniform:
+    """The priors as the 2019 paper's text states them.
+
+    ``r`` uniform +-100 mm about the origin, angles uniform +-180 deg (the
+    circle), noise precision uniform over [0.1, 10] times the *true* precision
+    (needs an :class:`~bayesik.oracle.OracleNoise`).
+    """
+
+    half_width_m: float = 0.1
+    precision_factor: tuple[float, float] = (0.1, 10.0)
+    name: str = field(default="paper-uniform", init=False)
+    uses_truth: bool = field(default=True, init=False)
+
+    def arrays(
+        self, angle_mask, centre: LSResult, laplace: LSResult, oracle_noise=None, oracle_pose=None
+    ):
+        oracle_noise = _need(oracle_noise, "an OracleNoise (the true sigma)", self.name)
+        a, b = _box_about(centre.q, angle_mask, self.half_width_m, 0.0)
+        return _arrays(
+            UNIFORM, a, b, 0.0, _noise_from_true_precision(oracle_noise, self.precision_factor)
+        )
+
+
+@dataclass(frozen=True)
+class LSNormal:
+    """The corrected 2021 code's priors: normal about the LS estimate.
+
+    Chains: ``r ~ N(r_LS, 0.1 m)``, each angle ``~ N(phi_LS, pi/4)``. Rotation:
+    ``r ~ N(r_Soderkvist, 1 mm)``, ``dphi ~ N(dphi_Soderkvist, pi/40)`` (pass the
+    Soderkvist result as the centre). Noise: precision uniform over [0.1, 10]
+    times the true precision when an OracleNoise is given (as the 2021 code);
+    otherwise sigma log-uniform over [0.1, 10] sigma-hat, truth-blind.
+    """
+
+    position_sd_m: float | None = None
+    angle_sd_rad: float | None = None
+    factor: tuple[float, float] = (0.1, 10.0)
+    name: str = field(default="ls-normal", init=False)
+    uses_truth: bool = field(default=False, init=False)
+
+    def arrays(
+        self, angle_mask, centre: LSResult, laplace: LSResult, oracle_noise=None, oracle_pose=None
+    ):
+        rotation = centre.param_names == ("rx", "ry", "dphi")
+        position_sd = self.position_sd_m or (1e-3 if rotation else 0.1)
+        angle_sd = self.angle_sd_rad or (np.pi / 40 if rotation else np.pi / 4)
+        sd = np.where(angle_mask, angle_sd, position_sd) * np.ones_like(centre.q)
+        noise = (
+            _noise_from_true_precision(oracle_noise, self.factor)
+            if oracle_noise is not None
+            else _noise_from_sigma_hat(laplace, self.factor)
+        )
+        return _arrays(NORMAL, np.array(centre.q), sd, 0.0, noise)
+
+
+@dataclass(frozen=True)
+class Oracle:
+    """The 2019 leak, made explicit: a prior centred on the *true* pose.
+
+    Each parameter ``~ N(q_true, sd_LS)``, where ``sd_LS`` is the LS Laplace
+    standard error of that parameter: a prior as informative as the data
+    themselves, centred on the answer. (With the 2021 code's wide widths,
+    0.1 m and pi/4, a correctly mixing sampler forgets the centre; the 2019
+    run also started its poorly mixing Metropolis chains there.) Noise:
+    precision uniform over [0.1, 10] times the true precision. Needs an
+    :class:`~bayesik.oracle.OraclePose` and an OracleNoise, which only code
+    holding a :class:`~bayesik.truth.Truth` can build. Invalid for real data.
+    """
+
+    factor: tuple[float, float] = (0.1, 10.0)
+    name: str = field(default="oracle", init=False)
+    uses_truth: bool = field(default=True, init=False)
+
+    def arrays(
+        self, angle_mask, centre: LSResult, laplace: LSResult, oracle_noise=None, oracle_pose=None
+    ):
+        oracle_pose = _need(oracle_pose, "an OraclePose (the true pose)", self.name)
+        oracle_noise = _need(oracle_noise, "an OracleNoise (the true sigma)", self.name)
+        mean = np.where(
+            angle_mask, nearest_branch(oracle_pose.q_true, centre.q), oracle_pose.q_true
+        )
+        return _arrays(
+            NORMAL,
+            mean,
+            np.array(laplace.sd),
+            0.0,
+            _noise_from_true_precision(oracle_noise, self.factor),
+        )
+
+
+@dataclass(frozen=True)
+class Custom:
+    """Per-parameter priors given by the user, e.g. joint ranges from anatomy.
+
+    Parameters
+    ----------
+    params : dict of str to Normal, StudentT or Uniform
+        Priors by parameter name (SI units: m, rad); parameters not named get
+        the ``vague`` prior. Angles are moved to the 2 pi branch nearest the
+        LS estimate.
+    sigma_range_m : (float, float), optional
+        sigma log-uniform over this range (m); default [0.1, 10] sigma-hat.
+
+    Examples
+    --------
+    >>> knee = Custom({"phi2": Uniform(np.radians(-150), np.radians(5))})
+    """
+
+    params: dict = field(default_factory=dict)
+    sigma_range_m: tuple[float, float] | None = None
+    name: str = field(default="custom", init=False)
+    uses_truth: bool = field(default=False, init=False)
+
+    def arrays(
+        self, angle_mask, centre: LSResult, laplace: LSResult, oracle_noise=None, oracle_pose=None
+    ):
+        base = Vague().arrays(angle_mask, centre, laplace)
+        family, a, b, c = (np.array(x, dtype=float) for x in base[:4])
+        unknown = set(self.params) - set(centre.param_names)
+        if unknown:
+            raise ValueError(
+                f"custom prior names unknown parameters {sorted(unknown)}; "
+                f"parameters are {', '.join(centre.param_names)}"
+            )
+        for j, name in enumerate(centre.param_names):
+            spec = self.params.get(name)
+            if spec is None:
+                continue
+            if isinstance(spec, Normal):
+                values = (NORMAL, spec.mu, spec.sd, 0.0)
+            elif isinstance(spec, StudentT):
+                values = (STUDENT_T, spec.mu, spec.scale, spec.dof)
+            elif isinstance(spec, Uniform):
+                if not spec.low < spec.high:
+                    raise ValueError(f"uniform prior on {name} needs low < high")
+                values = (UNIFORM, spec.low, spec.high, 0.0)
+            else:
+                raise TypeError(f"prior for {name} must be Normal, StudentT or Uniform")
+            family[:, j], a[:, j], b[:, j], c[:, j] = values
+            if angle_mask[j]:
+                anchor = 0.5 * (a[:, j] + b[:, j]) if values[0] == UNIFORM else a[:, j]
+                shift = nearest_branch(anchor, centre.q[:, j]) - anchor
+                a[:, j] += shift
+                if values[0] == UNIFORM:
+                    b[:, j] += shift
+        if self.sigma_range_m is None:
+            noise = base[4:]
+        else:
+            low, high = np.log(self.sigma_range_m)
+            noise = (np.full(len(a), low), np.full(len(a), high), np.zeros(len(a)))
+        return PriorArrays(family.astype(np.int32), a, b, c, *noise)
+
+
+PRIORS = {
+    "vague": Vague,
+    "paper-uniform": PaperUniform,
+    "ls-normal": LSNormal,
+    "oracle": Oracle,
+    "custom": Custom,
+}
+PRIOR_NAMES = tuple(PRIORS)
+
+
+def prior_by_name(name: str):
+    if name not in PRIORS:
+        raise ValueError(f"unknown prior {name!r}; choose one of {', '.join(PRIORS)}")
+    return PRIORS[name]()

@@ -1,0 +1,94 @@
+"""Independence Metropolis-Hastings with a Laplace proposal shaped like the posterior.
+
+In coordinates standardised by the Laplace fit (:func:`bayesik.bayes.fit.standardise`)
+the posterior of ``z = (z_q, z_s)`` is close to this: ``z_s`` (log sigma)
+roughly standard, and, given sigma, ``z_q ~ N(0, (sigma / sigma_0)^2 I)``
+with ``sigma / sigma_0 = exp(sd_s z_s)``. The proposal copies that structure:
+
+    z_s ~ Logistic(0, s_scale)                   (exponential tails, heavier
+                                                  than the posterior's)
+    z_q | z_s ~ N(0, (q_scale exp(sd_s z_s))^2 I)
+
+so its marginal in ``z_q`` has the Student-t-like tails of the posterior,
+acceptance is high, and each step costs one log-density evaluation, a few
+normal draws and no gradient. The chain is exact (``blackjax.irmh``); where
+the Laplace fit is poor, acceptance and ESS drop, the diagnostics say so, and
+:func:`bayesik.bayes.fit_posterior` resamples the pose with NUTS.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import blackjax
+import jax
+import jax.numpy as jnp
+
+
+class IMHSettings(NamedTuple):
+    """``n_warmup`` steps discarded, ``n_draws`` kept per chain; proposal widths.
+
+    With probability ``wide_weight`` a draw comes from a component ``wide``
+    times wider, so the proposal's tails stay heavier than the posterior's
+    where the Laplace fit is poor (keeping the chain from sticking there).
+    """
+
+    n_warmup: int = 50
+    n_draws: int = 600
+    q_scale: float = 1.0
+    s_scale: float = 0.7
+    wide_weight: float = 0.1
+    wide: float = 2.0
+
+
+def proposal_draw(rng_key, dim: int, sd_s, settings: IMHSettings):
+    key_u, key_n = jax.random.split(rng_key)
+    u = jax.random.uniform(key_u, (2,), minval=1e-12, maxval=1 - 1e-12)
+    widen = jnp.where(u[1] < settings.wide_weight, settings.wide, 1.0)
+    z_s = widen * settings.s_scale * jnp.log(u[0] / (1 - u[0]))
+    width = widen * settings.q_scale * jnp.exp(sd_s * z_s)
+    return jnp.concatenate([width * jax.random.normal(key_n, (dim - 1,)), z_s[None]])
+
+
+def _component_logdensity(z_q, z_s, sd_s, q_scale, s_scale):
+    x = z_s / s_scale
+    logistic = -x - 2 * jnp.log1p(jnp.exp(-x)) - jnp.log(s_scale)
+    log_width = jnp.log(q_scale) + sd_s * z_s
+    normal = -z_q.shape[-1] * log_width - 0.5 * jnp.sum(z_q**2) * jnp.exp(-2 * log_width)
+    return logistic + normal
+
+
+def proposal_logdensity(z, sd_s, settings: IMHSettings):
+    """Log density of the proposal mixture, up to a constant."""
+    z_q, z_s = z[:-1], z[-1]
+    main = _component_logdensity(z_q, z_s, sd_s, settings.q_scale, settings.s_scale)
+    wide = _component_logdensity(
+        z_q, z_s, sd_s, settings.wide * settings.q_scale, settings.wide * settings.s_scale
+    )
+    return jnp.logaddexp(
+        jnp.log1p(-settings.wide_weight) + main, jnp.log(settings.wide_weight) + wide
+    )
+
+
+DEFAULT = IMHSettings()
+
+
+def sample_chain(rng_key, logdensity_fn, z0, settings: IMHSettings = DEFAULT, sd_s=0.0):
+    """One chain; ``sd_s`` is the standardisation's sd of log sigma (see module doc)."""
+    dim = z0.shape[-1]
+    algorithm = blackjax.irmh(
+        logdensity_fn,
+        lambda key: proposal_draw(key, dim, sd_s, settings),
+        # blackjax passes (from_state, to_state); an independent proposal's
+        # density depends on the destination only
+        lambda from_state, to_state: proposal_logdensity(to_state.position, sd_s, settings),
+    )
+
+    def step(state, key):
+        state, info = algorithm.step(key, state)
+        return state, (state.position, info.is_accepted)
+
+    keys = jax.random.split(rng_key, settings.n_warmup + settings.n_draws)
+    _, (positions, accepted) = jax.lax.scan(step, algorithm.init(z0), keys)
+    kept = slice(settings.n_warmup, None)
+    return positions[kept], {"acceptance_rate": jnp.mean(accepted[kept])}

@@ -1,0 +1,156 @@
+"""B-IK: seeded recovery, sampler agreement, the circle, truth-blindness, determinism."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from bayesik import ls
+from bayesik.bayes import fit_posterior
+from bayesik.kinematics import chain_markers
+from bayesik.models import ChainModel, RotationModel, paper_chain
+from bayesik.observation import ChainObservation
+from bayesik.oracle import OracleNoise, OraclePose, from_truth
+from bayesik.simulate import simulate
+from bayesik.study.scoring import errors
+from bayesik.truth import Truth
+
+
+def dense_one_link(n_poses, seed, sigma=0.3e-3):
+    """A 1-link segment carrying 60 markers: the likelihood is nearly Gaussian and
+    sigma has 117 degrees of freedom, so the Laplace approximation is close to exact."""
+    rng = np.random.default_rng(seed)
+    plate = np.column_stack([rng.uniform(0.1, 0.45, 60), rng.uniform(-0.03, 0.03, 60)])
+    model = ChainModel(lengths_m=(0.45,), plates_m=(plate,))
+    q = np.column_stack([rng.uniform(-0.01, 0.01, (n_poses, 2)), rng.uniform(-3, 3, n_poses)])
+    markers = chain_markers(q, model) + sigma * rng.standard_normal((n_poses, 60, 2))
+    return ChainObservation(model, markers)
+
+
+def test_posterior_matches_laplace_where_it_is_nearly_exact():
+    obs = dense_one_link(10, seed=0)
+    laplace = ls.fit_chain_ls(obs)
+    post = fit_posterior(obs, seed=1)
+    assert post.converged().all()
+    # mean within 4 Monte Carlo standard errors of the LS estimate
+    se = post.sd / np.sqrt(post.ess_bulk[:, :3])
+    assert np.all(np.abs(errors(post.mean, laplace.q, obs.model.angle_mask)) < 4 * se)
+    # sd within 5% of the Laplace sd, after the exact small-sample factor of a
+    # t posterior, sqrt(dof / (dof - 2)) = 1.009 with dof = 117; the Monte Carlo
+    # error of an sd from ESS ~ 1500 draws is ~2%, so pool the 10 poses
+    dof = 2 * 60 - 3
+    ratio = post.sd / (laplace.sd * np.sqrt(dof / (dof - 2)))
+    assert abs(ratio.mean() - 1) < 0.05
+    assert np.all(np.abs(ratio - 1) < 0.1)
+
+
+@pytest.mark.parametrize("model", [paper_chain(2), RotationModel()], ids=["chain2", "rotation"])
+def test_every_sampler_agrees_with_nuts(model):
+    truth, obs = simulate(model, "code-2021", 4, seed=7)
+    reference = fit_posterior(obs, sampler="nuts", seed=2)
+    # ESS >= 100 is enough for the Monte Carlo errors below to be meaningful
+    assert reference.converged(ess_min=100).all()
+    for sampler in ("default", "metropolis-paper"):
+        other = fit_posterior(obs, sampler=sampler, seed=3)
+        # the paper's fixed Metropolis budget need not converge on every pose
+        # (its diagnostics then say so); compare where it did
+        ok = other.converged(ess_min=100)
+        assert ok.sum() >= 3 if sampler == "metropolis-paper" else ok.all(), sampler
+        other, ref = other.subset(ok), reference.subset(ok)
+        se = np.sqrt(ref.sd**2 / ref.ess_bulk[:, :-1] + other.sd**2 / other.ess_bulk[:, :-1])
+        gap = np.abs(errors(other.mean, ref.mean, model.angle_mask))
+        assert np.all(gap < 5 * se), sampler
+        # spread: compare quantiles, whose Monte Carlo error stays bounded with
+        # the heavy (t, 5 dof) tails of these posteriors (an sd's does not). A
+        # p-quantile's se is sqrt(p (1 - p) / ESS) / f(q_p): 1.36 sd / sqrt(ESS)
+        # for quartiles of a normal (1.2 for a t5), 4.0 sd / sqrt(tail ESS) for
+        # the 2.5% and 97.5% quantiles of a t5 (2.7 for a normal).
+        for level, factor, ess in ((0.5, 1.36, "ess_bulk"), (0.95, 4.0, "ess_tail")):
+            ours, theirs = np.array(other.interval(level)), np.array(ref.interval(level))
+            q_se = factor * np.sqrt(
+                ref.sd**2 / getattr(ref, ess)[:, :-1] + other.sd**2 / getattr(other, ess)[:, :-1]
+            )
+            assert np.all(np.abs(ours - theirs) < 5 * q_se), (sampler, level)
+        sigma_se = np.sqrt(
+            ref.sigma_draws.var(axis=(1, 2)) / ref.ess_bulk[:, -1]
+            + other.sigma_draws.var(axis=(1, 2)) / other.ess_bulk[:, -1]
+        )
+        assert np.all(np.abs(other.sigma_mean - ref.sigma_mean) < 5 * sigma_se)
+
+
+def test_an_angle_at_180_degrees_gives_one_unimodal_posterior():
+    model = paper_chain(1)
+    q_true = np.array([[0.0, 0.0, np.pi - 2e-3]])
+    rng = np.random.default_rng(5)
+    markers = chain_markers(q_true, model) + 1e-3 * rng.standard_normal((1, 4, 2))
+    post = fit_posterior(ChainObservation(model, markers), seed=0)
+    angle = post.draws[0, ..., 2].ravel()
+    # contiguous: the draws span a few hundredths of a radian, not the circle
+    assert np.ptp(angle) < 0.5
+    assert abs(errors(post.mean, q_true, model.angle_mask)[0, 2]) < 0.05
+    assert post.sd[0, 2] < 0.05
+    low, high = post.interval(0.95)
+    assert low[0, 2] <= post.draws[0, ..., 2].mean() + 2 * np.pi * 0 <= high[0, 2] + 1e-12
+    hist, _ = np.histogram(angle, bins=20)
+    assert np.argmax(hist) not in (0, 19)
+
+
+def swapped(truth: Truth, same_sigma=False) -> Truth:
+    sigma = truth.sigma_m if same_sigma else truth.sigma_m[::-1] * 3
+    return Truth(truth.q[::-1] + 0.2, sigma, truth.param_names, truth.sim)
+
+
+@pytest.mark.parametrize("prior", ["vague", "ls-normal", "paper-uniform", "oracle"])
+def test_truth_blindness_of_every_prior_but_the_oracle(prior):
+    truth, obs = simulate(paper_chain(2), "code-2021", 6, seed=8)
+    other = swapped(truth, same_sigma=True)
+
+    def run(t):
+        oracles = {}
+        if prior in ("paper-uniform", "oracle"):
+            oracles["oracle_noise"] = from_truth(t, OracleNoise)
+        if prior == "oracle":
+            oracles["oracle_pose"] = from_truth(t, OraclePose)
+        return fit_posterior(obs, prior=prior, seed=4, **oracles).draws
+
+    same = np.array_equal(run(truth), run(other))
+    # the oracle is centred on the true pose, so a different truth must show
+    assert same == (prior != "oracle")
+
+
+def test_draws_do_not_depend_on_the_batch():
+    truth, obs = simulate(paper_chain(3), "code-2021", 20, seed=9)
+    whole = fit_posterior(obs, seed=5)
+    part = fit_posterior(obs.subset(slice(3, 9)), seed=5, pose_ids=np.arange(3, 9))
+    small_chunks = fit_posterior(obs, seed=5, chunk_size=8)
+    np.testing.assert_array_equal(whole.draws[3:9], part.draws)
+    np.testing.assert_array_equal(whole.draws, small_chunks.draws)
+    assert not np.array_equal(whole.draws, fit_posterior(obs, seed=6).draws)
+
+
+def test_results_and_export():
+    truth, obs = simulate(paper_chain(1), "code-2021", 3, seed=10)
+    post = fit_posterior(obs, seed=0)
+    assert post.draws.shape[:2] == (3, 4) and post.sigma_draws.shape == post.draws.shape[:3]
+    low, high = post.interval(0.95)
+    assert np.all((low < post.mean) & (post.mean < high))
+    assert np.all(post.sample_stats["acceptance_rate"] > 0.3)
+    assert post.sample_stats["fallback"].dtype == bool
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        idata = post.to_inference_data({"markers": obs.markers_m})
+    assert set(idata.groups()) == {"posterior", "sample_stats", "observed_data"}
+    assert idata.posterior["phi1"].shape == (4, post.draws.shape[2], 3)
+    with pytest.raises(ValueError, match="unknown sampler"):
+        fit_posterior(obs, sampler="gibbs")
+    with pytest.raises(ValueError, match="level"):
+        post.interval(1.5)
+
+
+def test_an_unidentifiable_pose_gets_nan_not_a_crash():
+    truth, obs = simulate(paper_chain(2), "code-2021", 3, seed=11)
+    markers = np.array(obs.markers_m)
+    markers[1, 4:] = np.nan  # the distal plate is gone: phi2 is not identified
+    post = fit_posterior(ChainObservation(obs.model, markers), seed=0)
+    assert np.isnan(post.mean[1]).all() and not post.sample_stats["identifiable"][1]
+    assert np.isfinite(post.mean[[0, 2]]).all()

@@ -1,0 +1,60 @@
+"""Per-plate sufficient statistics give the same RSS as the plain sum, periodically."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bayesik.bayes import likelihood
+from bayesik.models import RotationModel, paper_chain
+from bayesik.observation import ChainObservation, RotationObservation
+from bayesik.simulate import simulate
+
+
+def chain_rss_batch(q, obs):
+    stats = likelihood.chain_plate_stats(obs)
+    lengths = jnp.asarray(obs.model.lengths_m)
+    return np.asarray(jax.vmap(lambda x, s: likelihood.chain_rss(x, s, lengths))(q, stats))
+
+
+@pytest.mark.parametrize("n_links", [1, 2, 3])
+def test_chain_rss_matches_the_direct_sum(n_links):
+    truth, obs = simulate(paper_chain(n_links), "paper-2019", 30, seed=n_links)
+    q = truth.q + np.random.default_rng(0).normal(0, 0.02, truth.q.shape)
+    direct = likelihood.direct_rss_chain(q, obs)
+    np.testing.assert_allclose(chain_rss_batch(q, obs), direct, rtol=1e-12)
+
+
+def test_missing_markers_drop_out_of_the_statistics():
+    truth, obs = simulate(paper_chain(2), "code-2021", 10, seed=0)
+    markers = np.array(obs.markers_m)
+    markers[:, [1, 6]] = np.nan
+    holed = ChainObservation(obs.model, markers)
+    q = truth.q + 0.01
+    np.testing.assert_allclose(
+        chain_rss_batch(q, holed), likelihood.direct_rss_chain(q, holed), rtol=1e-12
+    )
+    assert np.all(likelihood.chain_plate_stats(holed).n_coords == 12)
+
+
+def test_chain_rss_is_periodic_in_every_angle():
+    truth, obs = simulate(paper_chain(3), "code-2021", 5, seed=1)
+    base = chain_rss_batch(truth.q, obs)
+    for j in range(2, 5):
+        shifted = truth.q.copy()
+        shifted[:, j] += 2 * np.pi
+        np.testing.assert_allclose(chain_rss_batch(shifted, obs), base, rtol=1e-9)
+
+
+def test_rotation_rss_matches_the_direct_sum():
+    truth, obs = simulate(RotationModel(), "code-2021", 30, seed=2)
+    q = truth.q + np.random.default_rng(1).normal(0, 0.02, truth.q.shape)
+    stats = likelihood.rotation_plate_stats(obs)
+    fast = np.asarray(jax.vmap(likelihood.rotation_rss)(q, stats))
+    np.testing.assert_allclose(fast, likelihood.direct_rss_rotation(q, obs), rtol=1e-12)
+    before = np.array(obs.markers_before_m)
+    before[:, 0] = np.nan  # missing in one frame: the pair drops out
+    holed = RotationObservation(obs.model, before, obs.markers_after_m)
+    stats = likelihood.rotation_plate_stats(holed)
+    fast = np.asarray(jax.vmap(likelihood.rotation_rss)(q, stats))
+    np.testing.assert_allclose(fast, likelihood.direct_rss_rotation(q, holed), rtol=1e-12)

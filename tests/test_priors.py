@@ -1,0 +1,129 @@
+"""Priors: densities integrate to one, state what they use, and sample to their moments."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy import integrate
+
+from bayesik import ls
+from bayesik.bayes import Custom, Normal, StudentT, Uniform, fit_posterior, prior_by_name
+from bayesik.bayes.priors import PriorArrays, log_prior
+from bayesik.models import paper_chain
+from bayesik.oracle import OracleNoise, OraclePose, from_truth
+from bayesik.simulate import simulate
+
+
+def one_param_row(family, a, b, c=0.0):
+    return PriorArrays(
+        jnp.array([family]),
+        jnp.array([a]),
+        jnp.array([b]),
+        jnp.array([c]),
+        jnp.array(-1.0),
+        jnp.array(1.0),
+        jnp.array(0.0),
+    )
+
+
+@pytest.mark.parametrize("family, a, b, c", [(0, -0.3, 0.5, 0), (1, 0.2, 0.1, 0), (2, 0.0, 0.2, 3)])
+def test_each_family_integrates_to_one(family, a, b, c):
+    row = one_param_row(family, a, b, c)
+    density = jax.jit(lambda x: jnp.exp(log_prior(jnp.array([x]), 0.0, row)))
+    total, _ = integrate.quad(lambda x: float(density(x)), -30, 30, points=[a, b], limit=200)
+    assert total == pytest.approx(1.0, abs=1e-5)
+
+
+def test_uniform_precision_noise_prior_is_flat_in_precision():
+    truth, obs = simulate(paper_chain(1), "code-2021", 1, seed=0)
+    centre = ls.estimate("ls", obs)
+    row = prior_by_name("paper-uniform").arrays(
+        obs.model.angle_mask, centre, centre, from_truth(truth, OracleNoise)
+    )
+    sigma = truth.sigma_m[0]
+    assert np.exp(row.log_sigma_low[0]) == pytest.approx(sigma / np.sqrt(10))
+    assert np.exp(row.log_sigma_high[0]) == pytest.approx(sigma * np.sqrt(10))
+    # p(tau) = p(s) |ds/dtau| with s = log sigma, tau = exp(-2 s): constant in tau
+    s = np.linspace(row.log_sigma_low[0] + 0.01, row.log_sigma_high[0] - 0.01, 7)
+    p_tau = np.exp(row.log_sigma_slope[0] * s) / (2 * np.exp(-2 * s))
+    np.testing.assert_allclose(p_tau, p_tau[0], rtol=1e-12)
+
+
+def test_priors_that_need_the_truth_say_so():
+    truth, obs = simulate(paper_chain(1), "code-2021", 2, seed=0)
+    centre = ls.estimate("ls", obs)
+    mask = obs.model.angle_mask
+    with pytest.raises(ValueError, match="OracleNoise"):
+        prior_by_name("paper-uniform").arrays(mask, centre, centre)
+    with pytest.raises(ValueError, match="OraclePose"):
+        prior_by_name("oracle").arrays(mask, centre, centre, from_truth(truth, OracleNoise))
+    assert not prior_by_name("vague").uses_truth and prior_by_name("oracle").uses_truth
+    with pytest.raises(ValueError, match="unknown prior"):
+        prior_by_name("flat")
+
+
+def test_oracle_prior_is_centred_on_the_truth():
+    truth, obs = simulate(paper_chain(2), "code-2021", 3, seed=0)
+    centre = ls.estimate("ls", obs)
+    row = prior_by_name("oracle").arrays(
+        obs.model.angle_mask,
+        centre,
+        centre,
+        from_truth(truth, OracleNoise),
+        from_truth(truth, OraclePose),
+    )
+    np.testing.assert_allclose(row.a, truth.q, atol=1e-12)
+    np.testing.assert_allclose(row.b, centre.sd)
+
+
+def test_custom_prior_moves_angle_ranges_to_the_ls_branch():
+    truth, obs = simulate(paper_chain(2), "code-2021", 1, seed=0)
+    centre = ls.estimate("ls", obs)
+    phi2 = centre.q[0, 3]
+    prior = Custom(
+        {
+            "phi2": Uniform(phi2 - 0.5 + 2 * np.pi, phi2 + 0.5 + 2 * np.pi),
+            "rx": Normal(0.0, 0.01),
+            "ry": StudentT(0.0, 0.01, 4),
+        }
+    )
+    row = prior.arrays(obs.model.angle_mask, centre, centre)
+    assert row.a[0, 3] == pytest.approx(phi2 - 0.5) and row.b[0, 3] == pytest.approx(phi2 + 0.5)
+    assert list(row.family[0]) == [1, 2, 0, 0]
+    with pytest.raises(ValueError, match="unknown parameters"):
+        Custom({"phi9": Normal(0, 1)}).arrays(obs.model.angle_mask, centre, centre)
+
+
+def test_sampling_each_prior_alone_reproduces_its_moments():
+    # NUTS on the prior alone; tolerances are 5 Monte Carlo standard errors
+    # (sd / sqrt(ESS)) of each moment, pooled over a few poses.
+    truth, obs = simulate(paper_chain(1), "code-2021", 3, seed=4)
+    centre = ls.estimate("ls", obs)
+    noise = from_truth(truth, OracleNoise)
+    cases = {
+        "vague": dict(),
+        "ls-normal": dict(oracle_noise=noise),
+        "paper-uniform": dict(oracle_noise=noise),
+        "custom": dict(),
+    }
+    custom = Custom({"rx": Normal(0.01, 0.02), "phi1": StudentT(0.3, 0.1, 5)})
+    for name, oracles in cases.items():
+        prior = custom if name == "custom" else prior_by_name(name)
+        row = prior.arrays(obs.model.angle_mask, centre, centre, **oracles)
+        post = fit_posterior(
+            obs, prior=prior, sampler="nuts", seed=1, use_likelihood=False, **oracles
+        )
+        uniform = row.family == 0
+        t = row.family == 2
+        mean = np.where(uniform, 0.5 * (row.a + row.b), row.a)
+        sd = np.where(
+            uniform,
+            (row.b - row.a) / np.sqrt(12),
+            np.where(
+                t, row.b * np.sqrt(np.where(t, row.c, 3) / (np.where(t, row.c, 3) - 2)), row.b
+            ),
+        )
+        draws = post.draws.reshape(3, -1, 3)
+        se = sd / np.sqrt(post.ess_bulk[:, :3])
+        assert np.all(np.abs(draws.mean(axis=1) - mean) < 5 * se), name
+        assert np.all(np.abs(draws.std(axis=1) / sd - 1) < 0.1), name
