@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from bayesik.report.summaries import table1_wide, table2_wide
+from bayesik.report.summaries import coverage_wide, table1_wide, table2_wide
 from bayesik.study.configs import config_by_name
 from bayesik.study.files import markdown_table
 
@@ -194,6 +194,60 @@ def _reading(table1: pd.DataFrame, configs, n: int) -> list[str]:
     return lines
 
 
+def _coverage_reading(coverage: pd.DataFrame, configs) -> list[str]:
+    """Per configuration: the range of B-IK and LS coverage, and the cells well below 95%."""
+    lines = []
+    for config in configs:
+        rows = coverage[coverage["config"] == config]
+        bayes = rows[(rows["method"] == "bayes") & (rows["param"] != "sigma")]
+        sigma = rows[(rows["method"] == "bayes") & (rows["param"] == "sigma")]
+        laplace = rows[rows["method"] == "ls"]
+        # the binomial standard error of a 95% coverage estimated from n simulations
+        nominal_se = 100 * np.sqrt(0.95 * 0.05 / rows["n"])
+        low = rows[rows["coverage_pct"] < 95 - 3 * nominal_se]
+        parts = []
+        if len(bayes):
+            parts.append(f"B-IK pose intervals cover {_span(bayes['coverage_pct'])}")
+        if len(sigma):
+            parts.append(f"its σ intervals {_span(sigma['coverage_pct'])}")
+        if len(laplace):
+            parts.append(f"`ls` Laplace intervals {_span(laplace['coverage_pct'])}")
+        below = ", ".join(
+            f"{r.method} {r.model} {r.param} {r.coverage_pct:.1f}%" for r in low.itertuples()
+        )
+        lines.append(
+            f"- **{config}**: "
+            + "; ".join(parts)
+            + (
+                f". More than 3 standard errors below 95%: {below}."
+                if below
+                else ". No cell is more than 3 standard errors below 95%."
+            )
+        )
+    return lines
+
+
+def _noise_reading(noise: pd.DataFrame, configs) -> list[str]:
+    """The median ratio of estimated to true sigma per model, for the truth-blind study."""
+    config = "truth-blind" if "truth-blind" in configs else configs[0]
+    rows = noise[noise["config"] == config]
+    parts = []
+    for method, label in (("bayes", "B-IK posterior mean"), ("ls", "`ls` σ̂")):
+        chosen = rows[rows["method"] == method]
+        if len(chosen):
+            ratios = ", ".join(f"{r.model} {r.median_ratio:.2f}" for r in chosen.itertuples())
+            parts.append(f"{label}: {ratios}")
+    if not parts:
+        return []
+    return [
+        f"Median ratio of the estimated to the true σ in {config}: " + "; ".join(parts) + ". "
+        "The rotation's B-IK model treats the first frame as exact (as the paper did), so its "
+        "residuals carry the noise of both frames, whose combined SD per coordinate is "
+        "√2 σ ≈ 1.41 σ; read the rotation rows against that.",
+        "",
+    ]
+
+
 def report_markdown(
     record: dict,
     configs,
@@ -279,11 +333,15 @@ def report_markdown(
         "",
         "The share of simulations whose 95% interval holds the true value: B-IK's equal-tailed "
         "credible intervals and `ls`'s Laplace intervals (estimate ± 1.96 SE), per parameter, "
-        "and B-IK's interval for the noise SD σ. A well-calibrated interval covers about 95%.",
+        "and B-IK's interval for the noise SD σ. A well-calibrated interval covers about 95%; "
+        "with n simulations a coverage has a binomial standard error of about "
+        "√(0.95 · 0.05 / n).",
         "",
         "![coverage](coverage.png)",
         "",
-        markdown_table(tables["coverage"], "{:.3g}"),
+        markdown_table(coverage_wide(tables["coverage"]), "{:.1f}"),
+        "",
+        *_coverage_reading(tables["coverage"], configs),
         "",
         "## Posterior noise estimate vs the true σ (neither paper reports this)",
         "",
@@ -296,6 +354,7 @@ def report_markdown(
         "",
         markdown_table(tables["noise"], "{:.3g}"),
         "",
+        *_noise_reading(tables["noise"], configs),
         "## Files",
         "",
         "- `estimates.csv`: one row per (config, model, sim, param, method), SI units (the "

@@ -184,3 +184,16 @@ def noise_points(poses: pd.DataFrame, config: str) -> pd.DataFrame:
         sigma_mm=rows["sigma"] * 1e3,
         sigma_estimate_mm=rows["sigma_estimate"] * 1e3,
     )[["config", "model", "sim", "method", "sigma_mm", "sigma_estimate_mm"]]
+
+
+def coverage_wide(coverage: pd.DataFrame) -> pd.DataFrame:
+    """Coverage (%) as the report shows it: one row per (config, model, method), one column
+    per parameter, and the number of simulations."""
+    keys = ["config", "model", "method"]
+    wide = coverage.pivot_table(index=keys, columns="param", values="coverage_pct", sort=False)
+    order = [p for p in ("rx", "ry", "phi1", "phi2", "phi3", "dphi", "sigma") if p in wide.columns]
+    wide = wide.reindex(columns=order).reset_index()
+    n = coverage.groupby(keys, sort=False, as_index=False)["n"].max()
+    wide = wide.merge(n, on=keys, how="left")
+    wide.columns.name = None
+    return ordered(wide)
