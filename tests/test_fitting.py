@@ -139,6 +139,15 @@ def test_unidentifiable_frames_get_nan_and_a_status_saying_why(chain2):
     assert table["markers_present"].tolist() == [8, 4, 0, 2, 5, 8]
 
 
+def test_a_swapped_marker_is_flagged_as_a_poor_fit(chain2):
+    truth, obs = simulate(fitting_model(), "code-2021", 40, seed=5)
+    markers = np.array(obs.markers_m)
+    markers[17, [0, 4]] = markers[17, [4, 0]]  # thigh1 and shank1 labels swapped
+    table = fitting.fit_recording(recording(chain2, markers), LS_ONLY).table
+    flagged = table.index[table["status"].str.contains("poor-fit")].tolist()
+    assert flagged == [17]
+
+
 # ----------------------------------------------------------------------------- missing markers
 
 

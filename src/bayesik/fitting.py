@@ -217,11 +217,6 @@ def _stationary(residual: np.ndarray, jacobian: np.ndarray) -> np.ndarray:
     return np.all(gradient <= STATIONARY_COSINE * scale + 1e-300, axis=-1)
 
 
-def _ls_from(residual_and_jacobian, q0: np.ndarray):
-    q, rss, jtj, converged, n_iter = levenberg_marquardt(residual_and_jacobian, q0)
-    return q, rss, jtj, converged, n_iter
-
-
 def multistart_chain_ls(obs: ChainObservation) -> LSFit:
     """``ls`` from the plate fit and from :func:`chain_starts`; the lowest RSS per frame wins.
 
@@ -250,7 +245,7 @@ def multistart_chain_ls(obs: ChainObservation) -> LSFit:
     plate_stationary = _stationary(residual, jacobian)
     solutions = {"plate-fit": (plate.q, plate.rss, jtj_plate, plate.converged, plate.n_iter)}
     for name, q0 in chain_starts(ls.plate_fit_start(obs), model).items():
-        q, rss, jtj, converged, n_iter = _ls_from(residual_and_jacobian, q0)
+        q, rss, jtj, converged, n_iter = levenberg_marquardt(residual_and_jacobian, q0)
         solutions[name] = (wrap_angle_columns(q, angle_mask), rss, jtj, converged, n_iter)
 
     names = list(solutions)
@@ -374,12 +369,11 @@ class _Table:
     def put(self, column: str, frames, values):
         self.values[column][frames] = values
 
-    def flag(self, frames, token_for):
-        """Append ``token_for(i)`` to the status of ``frames[i]``."""
-        for i, frame in enumerate(np.atleast_1d(frames)):
-            token = token_for(i)
-            if token:
-                self.status[frame].append(token)
+    def flag(self, frames, where, message):
+        """Append ``message(i)`` to the status of ``frames[i]`` wherever ``where[i]``."""
+        frames = np.atleast_1d(frames)
+        for i in np.flatnonzero(np.broadcast_to(where, frames.shape)):
+            self.status[frames[i]].append(message(i))
 
     def frame(self, time_values) -> pd.DataFrame:
         data = {"frame": np.arange(len(self.status))}
@@ -475,76 +469,59 @@ def _record_ls(table: _Table, frames, obs, fit: LSFit, model_file):
     table.start[frames] = np.where(singular, "", fit.start)
 
     marker_names = np.array(model_file.marker_names)
-    table.flag(
-        frames,
-        lambda i: f"missing({' '.join(marker_names[~present[i]])})" if not present[i].all() else "",
-    )
+    missing = ~present.all(axis=-1)
+    table.flag(frames, missing, lambda i: f"missing({' '.join(marker_names[~present[i]])})")
     groups = _marker_groups(model_file)
 
     def unidentifiable(i):
-        if not singular[i]:
-            return ""
-        lacking = undetermined_parameters(fit.jtj[i], names)
-        counts = " ".join(f"{g} {present[i, idx].sum()}/{len(idx)}" for g, idx in groups)
+        lacking = " ".join(undetermined_parameters(fit.jtj[i], names))
         if model_file.kind == "rotation" and present[i].sum() >= 2:
             why = "no rotation to locate a centre by"
         else:
+            counts = " ".join(f"{g} {present[i, idx].sum()}/{len(idx)}" for g, idx in groups)
             why = f"markers present: {counts}"
-        return f"unidentifiable({' '.join(lacking)} not determined: {why})"
+        return f"unidentifiable({lacking} not determined: {why})"
 
-    table.flag(frames, unidentifiable)
+    table.flag(frames, singular, unidentifiable)
+    ok = ~singular
     table.flag(
         frames,
+        ok & (dof <= 0),
         lambda i: (
-            f"noise-undetermined({fit.n_coords[i]} coordinates for {len(names)} parameters)"
-            if dof[i] <= 0 and not singular[i]
-            else ""
+            f"noise-undetermined({int(fit.n_coords[i])} coordinates for {len(names)} parameters)"
+        ),
+    )
+    table.flag(frames, ok & ~result.converged, lambda i: "ls-not-converged")
+    table.flag(
+        frames,
+        ok & fit.local_minimum,
+        lambda i: (
+            f"ls-local-minimum(plate-fit start reached RSS {fit.rss_plate_fit[i]:.3g} "
+            f"m^2; start {fit.start[i]} reached {result.rss[i]:.3g} m^2 and was kept)"
         ),
     )
     table.flag(
         frames,
-        lambda i: "ls-not-converged" if not result.converged[i] and not singular[i] else "",
-    )
-    table.flag(
-        frames,
+        ok & fit.stalled,
         lambda i: (
-            (
-                f"ls-local-minimum(plate-fit start reached RSS {fit.rss_plate_fit[i]:.3g} m^2; "
-                f"start {fit.start[i]} reached {result.rss[i]:.3g} m^2 and was kept)"
-            )
-            if fit.local_minimum[i] and not singular[i]
-            else ""
+            f"ls-stalled(plate-fit start stopped short at RSS {fit.rss_plate_fit[i]:.3g} "
+            f"m^2, not a minimum; start {fit.start[i]} reached {result.rss[i]:.3g} m^2, kept)"
         ),
     )
     table.flag(
         frames,
-        lambda i: (
-            (
-                f"ls-stalled(plate-fit start stopped short at RSS {fit.rss_plate_fit[i]:.3g} m^2, "
-                f"not a minimum; start {fit.start[i]} reached {result.rss[i]:.3g} m^2 and was kept)"
-            )
-            if fit.stalled[i] and not singular[i]
-            else ""
-        ),
-    )
-    table.flag(
-        frames,
+        ok & (fit.second_chi2 < SECOND_MINIMUM_CHI2),
         lambda i: (
             f"ls-second-minimum(Delta chi2 {fit.second_chi2[i]:.2g} from start "
             f"{fit.second_start[i]})"
-            if fit.second_chi2[i] < SECOND_MINIMUM_CHI2 and not singular[i]
-            else ""
         ),
     )
     if model_file.kind == "rotation":
-        dphi, dphi_sd = result.q[:, 2], sd[:, 2]
+        dphi, dphi_sd = np.abs(result.q[:, 2]), sd[:, 2]
         table.flag(
             frames,
-            lambda i: (
-                f"small-rotation(|dphi| {abs(dphi[i]):.2g} rad < 3 sd: centre poorly determined)"
-                if not singular[i] and np.abs(dphi[i]) < 3 * dphi_sd[i]
-                else ""
-            ),
+            ok & (dphi < 3 * dphi_sd),
+            lambda i: f"small-rotation(|dphi| {dphi[i]:.2g} rad < 3 sd: centre poorly determined)",
         )
     return ~singular & (dof > 0)
 
@@ -566,6 +543,8 @@ def _record_bayes(table: _Table, frames, posterior, ls_q, prior_name):
 
 
 def _record_bayes_quietly(table: _Table, frames, posterior, ls_q, prior_name):
+    from bayesik.bayes.posterior import ESS_MIN, RHAT_MAX
+
     names = posterior.param_names
     rhat, ess = posterior.rhat, posterior.ess_bulk
     # R-hat is undefined (NaN) when chains do not move at all: a failed run.
@@ -596,62 +575,31 @@ def _record_bayes_quietly(table: _Table, frames, posterior, ls_q, prior_name):
     worst = np.argmax(np.where(np.isfinite(rhat), rhat, -np.inf), axis=-1)
     table.flag(
         frames,
-        lambda i: (
-            "bayes-failed(R-hat undefined: the chains did not move; summaries withheld)"
-            if failed[i]
-            else ""
-        ),
+        failed,
+        lambda i: "bayes-failed(R-hat undefined: the chains did not move; summaries withheld)",
     )
     table.flag(
         frames,
+        disagree,
         lambda i: (
             f"bayes-chains-disagree(R-hat {max_rhat[i]:.3g} on {all_names[worst[i]]}: "
             "summaries withheld)"
-            if disagree[i]
-            else ""
         ),
     )
     min_ess = np.minimum(np.nanmin(ess, axis=-1), ess_tail)
+    kept = ~withhold
     table.flag(
         frames,
-        lambda i: (
-            f"bayes-not-converged(R-hat {max_rhat[i]:.3g})"
-            if not withhold[i] and max_rhat[i] > posterior_rhat_max()
-            else ""
-        ),
+        kept & (max_rhat > RHAT_MAX),
+        lambda i: f"bayes-not-converged(R-hat {max_rhat[i]:.3g})",
     )
-    table.flag(
-        frames,
-        lambda i: (
-            f"bayes-low-ess({min_ess[i]:.0f})"
-            if not withhold[i] and min_ess[i] < posterior_ess_min()
-            else ""
-        ),
-    )
+    table.flag(frames, kept & (min_ess < ESS_MIN), lambda i: f"bayes-low-ess({min_ess[i]:.0f})")
     if prior_name == "vague":
-        with np.errstate(invalid="ignore", divide="ignore"):
-            distance = np.abs(angle_aware_difference(mean, ls_q, posterior.angle_mask)) / sd
+        distance = np.abs(angle_aware_difference(mean, ls_q, posterior.angle_mask)) / sd
         far = np.nanmax(distance, axis=-1)
         table.flag(
-            frames,
-            lambda i: (
-                f"bayes-far-from-ls({far[i]:.2g} sd)"
-                if not withhold[i] and far[i] > FAR_FROM_LS_SD
-                else ""
-            ),
+            frames, kept & (far > FAR_FROM_LS_SD), lambda i: f"bayes-far-from-ls({far[i]:.2g} sd)"
         )
-
-
-def posterior_rhat_max() -> float:
-    from bayesik.bayes.posterior import RHAT_MAX
-
-    return RHAT_MAX
-
-
-def posterior_ess_min() -> float:
-    from bayesik.bayes.posterior import ESS_MIN
-
-    return ESS_MIN
 
 
 def _prior_name(prior) -> str:
@@ -680,7 +628,7 @@ def fit_recording(
     table = _Table(recording.n_frames, names)
     if recording.model.kind == "rotation":
         reference = recording.reference_frame
-        table.flag([reference], lambda i: "reference-frame")
+        table.flag([reference], True, lambda i: "reference-frame")
         table.put("markers_present", reference, recording.data.present[reference].sum())
     frames_all = _fit_frames(recording)
     writer = None
@@ -711,8 +659,6 @@ def fit_recording(
             bar.update(len(frames))
     finally:
         bar.close()
-        if writer is not None:
-            writer.close()
     _flag_poor_fit(table)
     time_values = recording.data.time
     return FitResult(table.frame(time_values), writer.path if writer else None, timings)
@@ -754,7 +700,9 @@ def _flag_poor_fit(table: _Table):
         return
     median = np.nanmedian(sigma)
     poor = np.flatnonzero(sigma > POOR_FIT_FACTOR * median)
-    table.flag(poor, lambda i: f"poor-fit(sigma_hat {sigma[poor[i]] / median:.3g}x the median)")
+    table.flag(
+        poor, True, lambda i: f"poor-fit(sigma_hat {sigma[poor[i]] / median:.3g}x the median)"
+    )
 
 
 class _NoBar:
@@ -859,9 +807,6 @@ class PosteriorWriter:
                     where[axis] = slice(start, stop)
                     target.variables[name][tuple(where)] = np.asarray(variable.values)
         self._frames = stop
-
-    def close(self) -> None:
-        pass
 
 
 # ---------------------------------------------------------------------------
