@@ -817,8 +817,22 @@ def _display(column: np.ndarray, is_angle: bool) -> np.ndarray:
     return np.degrees(column) if is_angle else column * 1e3
 
 
+FLAGGED_IN_FIGURE = (
+    "unidentifiable",
+    "ls-local-minimum",
+    "ls-stalled",
+    "ls-second-minimum",
+    "poor-fit",
+    "bayes-chains-disagree",
+    "bayes-failed",
+)
+"""Status flags marked under the curves of ``estimates.png``."""
+
+
 def plot_estimates(table: pd.DataFrame, param_names, angle_mask, axes=None):
     """Parameters vs frame: LS, posterior mean and its 95% credible band (mm, deg).
+
+    Without B-IK results (LS only) the band is the LS estimate +- 1.96 Laplace sd.
 
     Parameters
     ----------
@@ -839,59 +853,63 @@ def plot_estimates(table: pd.DataFrame, param_names, angle_mask, axes=None):
     if axes is None:
         _, axes = plt.subplots(n_panels, 1, figsize=(9, 1.9 * n_panels + 0.6), sharex=True)
     x = table["time"].to_numpy() if "time" in table else table["frame"].to_numpy()
-    flagged = (
-        table["status"]
-        .str.contains(
-            "unidentifiable|ls-local-minimum|ls-stalled|ls-second-minimum|bayes-chains-disagree|bayes-failed|poor-fit"
-        )
-        .to_numpy()
-    )
+    flagged = table["status"].str.contains("|".join(FLAGGED_IN_FIGURE)).to_numpy()
+    bayes = any(np.isfinite(table[f"{name}_mean"]).any() for name in param_names)
+    band_label = "95% credible" if bayes else "LS +- 1.96 sd (Laplace)"
     for ax, name, is_angle in zip(axes, param_names, angle_mask, strict=False):
         ls_values = table[f"{name}_ls"].to_numpy()
-        columns = [table[f"{name}_{s}"].to_numpy() for s in ("mean", "ci_low", "ci_high")]
+        if bayes:
+            columns = [table[f"{name}_{s}"].to_numpy() for s in ("mean", "ci_low", "ci_high")]
+        else:
+            half = 1.96 * table[f"{name}_ls_sd"].to_numpy()
+            columns = [ls_values, ls_values - half, ls_values + half]
         if is_angle:
             # Draw angles on one continuous branch, following the LS estimates.
             reference = ls_values.copy()
             finite = np.isfinite(reference)
             reference[finite] = np.unwrap(reference[finite])
-            ls_values = reference
             shift = 2 * np.pi * np.round((reference - columns[0]) / (2 * np.pi))
             shift = np.where(np.isfinite(shift), shift, 0.0)
-            columns = [c + shift for c in columns]
-        mean, low, high = (_display(c, is_angle) for c in columns)
-        ax.fill_between(x, low, high, color="tab:blue", alpha=0.3, lw=0, label="95% credible")
-        ax.plot(x, mean, color="tab:blue", lw=1.0, label="posterior mean")
+            ls_values, columns = reference, [c + shift for c in columns]
+        centre, low, high = (_display(c, is_angle) for c in columns)
+        ax.fill_between(x, low, high, color="tab:blue", alpha=0.3, lw=0, label=band_label)
+        if bayes:
+            ax.plot(x, centre, color="tab:blue", lw=1.0, label="posterior mean")
         ax.plot(x, _display(ls_values, is_angle), color="k", lw=0.6, ls="--", label="LS")
         if flagged.any():
+            # a red tick under every flagged frame, visible even where estimates are NaN
             ax.plot(
                 x[flagged],
-                _display(ls_values, is_angle)[flagged],
-                "x",
+                np.zeros(flagged.sum()),
+                "|",
                 color="tab:red",
-                ms=4,
+                ms=8,
+                transform=ax.get_xaxis_transform(),
                 label="flagged (see status)",
             )
         unit = "deg" if is_angle else "mm"
         ax.set_ylabel(f"{name} ({unit})")
-        width = np.nanmedian(high - low) if np.isfinite(high - low).any() else np.nan
-        ax.text(
-            0.01,
-            0.04,
-            f"median 95% band width {width:.3g} {unit}",
-            transform=ax.transAxes,
-            fontsize=7,
-            color="tab:blue",
-        )
+        widths = high - low
+        if np.isfinite(widths).any():
+            ax.text(
+                0.01,
+                0.04,
+                f"median band width {np.nanmedian(widths):.3g} {unit}",
+                transform=ax.transAxes,
+                fontsize=7,
+                color="tab:blue",
+            )
     ax = axes[len(param_names)]
-    ax.fill_between(
-        x,
-        table["sigma_ci_low"] * 1e3,
-        table["sigma_ci_high"] * 1e3,
-        color="tab:green",
-        alpha=0.3,
-        lw=0,
-    )
-    ax.plot(x, table["sigma_mean"] * 1e3, color="tab:green", lw=1.0, label="posterior mean")
+    if bayes:
+        ax.fill_between(
+            x,
+            table["sigma_ci_low"] * 1e3,
+            table["sigma_ci_high"] * 1e3,
+            color="tab:green",
+            alpha=0.3,
+            lw=0,
+        )
+        ax.plot(x, table["sigma_mean"] * 1e3, color="tab:green", lw=1.0, label="posterior mean")
     ax.plot(x, table["sigma_ls"] * 1e3, color="k", lw=0.6, ls="--", label="LS sigma-hat")
     ax.set_ylabel("sigma (mm)")
     ax.set_xlabel("time" if "time" in table else "frame")
@@ -957,7 +975,11 @@ def write_fit(recording: Recording, out_dir, options: FitOptions = FitOptions(),
         figure = axes[0].figure
         figure.suptitle(
             f"{pathlib.Path(recording.data.source).name}: {len(result.table)} frames, "
-            f"prior {_prior_name(options.prior)}, sampler {options.sampler}",
+            + (
+                f"prior {_prior_name(options.prior)}, sampler {options.sampler}"
+                if options.bayes_every
+                else "LS only"
+            ),
             fontsize=9,
         )
         figure.tight_layout()
