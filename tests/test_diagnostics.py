@@ -52,3 +52,21 @@ def test_stuck_chains_are_flagged():
     chains[0] += 5.0  # one chain in another mode
     assert diagnostics.rhat(chains) > 1.5
     assert diagnostics.ess_bulk(chains) < 100
+
+
+def test_summary_equals_the_separate_diagnostics_and_scipy_ranks():
+    from scipy import stats
+
+    rng = np.random.default_rng(3)
+    batch = np.stack([ar1_chains(rng, 4, n, 0.5) for n in (400, 400)])
+    batch[0, :, ::3] = np.round(batch[0, :, ::3], 1)  # ties, as IMH rejections make
+    rhat, bulk, tail = diagnostics.summary(batch)
+    np.testing.assert_allclose(rhat, diagnostics.rhat(batch), rtol=1e-12)
+    np.testing.assert_allclose(bulk, diagnostics.ess_bulk(batch), rtol=1e-12)
+    np.testing.assert_allclose(tail, diagnostics.ess_tail(batch), rtol=1e-12)
+    pooled = batch.reshape(2, -1)
+    _, ranks = diagnostics._sorted_with_ranks(pooled)
+    np.testing.assert_array_equal(ranks, stats.rankdata(pooled, method="average", axis=-1))
+    np.testing.assert_allclose(
+        diagnostics.rhat(batch[0]), az.rhat(batch[0], method="rank"), rtol=1e-10
+    )

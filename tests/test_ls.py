@@ -5,6 +5,7 @@ import pytest
 
 from bayesik import ls
 from bayesik.kinematics import chain_markers, rotate_about, rotation_matrix
+from bayesik.ls.chain import _chain_residuals
 from bayesik.ls.rigid_fit import rigid_fit
 from bayesik.ls.rotation import soderkvist_transform
 from bayesik.models import RotationModel, paper_chain, paper_plate
@@ -123,3 +124,30 @@ def test_unknown_method_and_start_are_refused():
         ls.estimate("ls", obs, init=from_truth(other_truth, OracleStart))
     with pytest.raises(TypeError, match="only by bayesik.oracle.from_truth"):
         OracleStart(np.zeros((2, 3)))
+
+
+def test_converged_means_stationary_even_where_the_hessian_is_indefinite():
+    # A plate with a single marker leaves the plate-fit start far off and the
+    # Newton Hessian indefinite on the way: uphill steps must be refused, and
+    # every pose reported converged must have a vanishing gradient.
+    model = paper_chain(2)
+    rng = np.random.default_rng(12)
+    q_true = np.column_stack([np.zeros((200, 2)), rng.uniform(-np.pi, np.pi, (200, 2))])
+    markers = chain_markers(q_true, model) + 2e-3 * rng.standard_normal((200, 8, 2))
+    markers[:, 5:8] = np.nan
+    obs = ChainObservation(model, markers)
+    result = ls.fit_chain_ls(obs)
+    residual_and_jacobian, _ = _chain_residuals(obs)
+    residual, jacobian, _ = residual_and_jacobian(result.q, np.arange(200))
+    gradient = np.einsum("bmi,bm->bi", jacobian, residual)
+    scale = np.sqrt(result.rss)[:, None] * np.linalg.norm(jacobian, axis=1)
+    assert result.converged.mean() > 0.9
+    assert np.all(np.abs(gradient[result.converged]) <= 1e-6 * scale[result.converged] + 1e-14)
+
+
+def test_plate_fit_of_a_one_marker_plate_is_undetermined():
+    model = paper_chain(2)
+    markers = chain_markers(np.array([[0.0, 0.0, 0.3, 0.2]]), model).copy()
+    markers[0, 5:8] = np.nan
+    start = ls.plate_fit_start(ChainObservation(model, markers))
+    assert np.isnan(start[0, 3]) and np.isfinite(start[0, :3]).all()

@@ -126,6 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
     from bayesik.cli_fit import add_fit_command
 
     add_fit_command(sub)
+    from bayesik.cli_bench import add_bench_command
+
+    add_bench_command(sub)
     return parser
 
 

@@ -12,7 +12,7 @@ Every function takes draws of shape ``(..., n_chains, n_draws)``.
 from __future__ import annotations
 
 import numpy as np
-from scipy import fft, special, stats
+from scipy import fft, special
 
 
 def split_chains(draws: np.ndarray) -> np.ndarray:
@@ -21,12 +21,37 @@ def split_chains(draws: np.ndarray) -> np.ndarray:
     return np.concatenate([draws[..., :half], draws[..., -half:]], axis=-2)
 
 
+def _sorted_with_ranks(pooled: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sorted values and average ranks (ties share their mean rank, 1-based) along the last axis.
+
+    One argsort and a few linear passes: the same ranks as
+    ``scipy.stats.rankdata(method="average")``, several times faster on
+    many rows (and IMH chains repeat values, so ties are common).
+    """
+    order = np.argsort(pooled, axis=-1, kind="stable")
+    ordered = np.take_along_axis(pooled, order, axis=-1)
+    n = pooled.shape[-1]
+    position = np.broadcast_to(np.arange(n), pooled.shape)
+    starts = np.ones(pooled.shape, dtype=bool)
+    starts[..., 1:] = ordered[..., 1:] != ordered[..., :-1]
+    ends = np.ones(pooled.shape, dtype=bool)
+    ends[..., :-1] = starts[..., 1:]
+    first = np.maximum.accumulate(np.where(starts, position, 0), axis=-1)
+    last = np.flip(np.minimum.accumulate(np.flip(np.where(ends, position, n - 1), -1), -1), -1)
+    ranks = np.empty(pooled.shape)
+    np.put_along_axis(ranks, order, 0.5 * (first + last) + 1.0, axis=-1)
+    return ordered, ranks
+
+
+def _z_from_ranks(ranks: np.ndarray, shape) -> np.ndarray:
+    return special.ndtri((ranks - 0.375) / (ranks.shape[-1] + 0.25)).reshape(shape)
+
+
 def z_scale(draws: np.ndarray) -> np.ndarray:
     """Rank-normalise over the pooled chains: ``Phi^-1((rank - 3/8) / (S + 1/4))``."""
     shape = draws.shape
-    pooled = draws.reshape(shape[:-2] + (-1,))
-    rank = stats.rankdata(pooled, method="average", axis=-1)
-    return special.ndtri((rank - 0.375) / (pooled.shape[-1] + 0.25)).reshape(shape)
+    _, ranks = _sorted_with_ranks(draws.reshape(shape[:-2] + (-1,)))
+    return _z_from_ranks(ranks, shape)
 
 
 def _rhat(draws: np.ndarray) -> np.ndarray:
@@ -94,6 +119,47 @@ def _ess(draws: np.ndarray) -> np.ndarray:
 def ess_bulk(draws: np.ndarray) -> np.ndarray:
     """Bulk effective sample size: ESS of the rank-normalised split chains."""
     return _ess(z_scale(split_chains(np.asarray(draws, dtype=float))))
+
+
+def _quantile_sorted(ordered: np.ndarray, prob: float) -> np.ndarray:
+    """``np.quantile(..., method="linear")`` from values sorted along the last axis."""
+    position = (ordered.shape[-1] - 1) * prob
+    below = int(np.floor(position))
+    above = min(below + 1, ordered.shape[-1] - 1)
+    fraction = position - below
+    return ordered[..., below] + fraction * (ordered[..., above] - ordered[..., below])
+
+
+def summary(draws: np.ndarray, prob: tuple[float, float] = (0.05, 0.95)):
+    """R-hat, bulk ESS and tail ESS at once, sharing the sorts they need.
+
+    Equal to :func:`rhat`, :func:`ess_bulk` and :func:`ess_tail` (tested), in
+    two sorts of the pooled draws instead of five.
+
+    Returns
+    -------
+    rhat, ess_bulk, ess_tail : ndarray, each of shape ``draws.shape[:-2]``
+    """
+    draws = np.asarray(draws, dtype=float)
+    split = split_chains(draws)
+    pooled = split.reshape(split.shape[:-2] + (-1,))
+    ordered, ranks = _sorted_with_ranks(pooled)
+    z_bulk = _z_from_ranks(ranks, split.shape)
+    median = _quantile_sorted(ordered, 0.5)
+    _, folded_ranks = _sorted_with_ranks(np.abs(pooled - median[..., None]))
+    rhat_value = np.maximum(_rhat(z_bulk), _rhat(_z_from_ranks(folded_ranks, split.shape)))
+    bulk = _ess(z_bulk)
+    # tail ESS uses the quantiles of the unsplit draws; the pooled values are
+    # the same whether or not the chains are split when the draw count is even
+    full = draws.reshape(draws.shape[:-2] + (-1,))
+    ordered_full = ordered if full.shape[-1] == pooled.shape[-1] else np.sort(full, axis=-1)
+    tail = None
+    for p in prob:
+        quantile = _quantile_sorted(ordered_full, p)
+        indicator = (draws <= quantile[..., None, None]).astype(float)
+        ess = _ess(split_chains(indicator))
+        tail = ess if tail is None else np.minimum(tail, ess)
+    return rhat_value, bulk, tail
 
 
 def ess_tail(draws: np.ndarray, prob: tuple[float, float] = (0.05, 0.95)) -> np.ndarray:

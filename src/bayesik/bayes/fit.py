@@ -268,7 +268,8 @@ def fit_posterior(
         Identifies each pose's random stream (default ``arange(n)``): pass the
         simulation or frame indices so results do not depend on batching.
     centre : LSResult, optional
-        The LS result the prior centres on (default: ``ls`` on ``obs``).
+        The LS result the prior centres on (default: ``ls`` on ``obs``). If it
+        has a Laplace covariance, the sampler is standardised on it too.
     oracle_noise, oracle_pose : optional
         Named oracles for the priors that use the truth (see :mod:`bayesik.oracle`).
     n_chains : int
@@ -293,7 +294,14 @@ def fit_posterior(
     _settings(name, obs.model.kind)  # validate early
     if n_chains < 2:
         raise ValueError("at least 2 chains are needed for R-hat")
-    laplace = ls.estimate("ls", obs)
+    # standardise on the given centre when it carries a Laplace fit (e.g. the
+    # best of several LS starts), else on a fresh ``ls`` fit
+    has_laplace = (
+        centre is not None
+        and centre.cov is not None
+        and centre.q.shape == (obs.n_poses, obs.model.n_params)
+    )
+    laplace = centre if has_laplace else ls.estimate("ls", obs)
     centre = laplace if centre is None else centre
     angle_mask = obs.model.angle_mask
     prior_rows = prior.arrays(angle_mask, centre, laplace, oracle_noise, oracle_pose)

@@ -123,19 +123,23 @@ class Posterior:
         return low, high
 
     @cached_property
+    def _diagnostics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return diagnostics.summary(np.moveaxis(self._all_draws, -1, 1))
+
+    @property
     def rhat(self) -> np.ndarray:
         """Rank-normalised split R-hat, shape (n, p + 1) (pose parameters, then sigma)."""
-        return diagnostics.rhat(np.moveaxis(self._all_draws, -1, 1))
+        return self._diagnostics[0]
 
-    @cached_property
+    @property
     def ess_bulk(self) -> np.ndarray:
         """Bulk ESS, shape (n, p + 1)."""
-        return diagnostics.ess_bulk(np.moveaxis(self._all_draws, -1, 1))
+        return self._diagnostics[1]
 
-    @cached_property
+    @property
     def ess_tail(self) -> np.ndarray:
         """Tail ESS, shape (n, p + 1)."""
-        return diagnostics.ess_tail(np.moveaxis(self._all_draws, -1, 1))
+        return self._diagnostics[2]
 
     def converged(self, rhat_max: float = RHAT_MAX, ess_min: float = ESS_MIN) -> np.ndarray:
         """True for poses whose every parameter passes R-hat and both ESS checks, shape (n,)."""

@@ -84,10 +84,15 @@ def levenberg_marquardt(
         step = np.linalg.solve(damped, jtr[active][..., None])[..., 0]
         trial = q[active] + step
         rss_t, jtj_t, jtr_t, hessian_t = _normal_equations(*residual_and_jacobian(trial, active))
-        accept = rss_t <= rss[active]
+        # the step's predicted decrease of the RSS; negative means the (Newton)
+        # Hessian is not positive definite there and the step points uphill:
+        # refuse it, so more damping turns it towards steepest descent
+        predicted = 2 * np.einsum("bi,bi->b", step, jtr[active])
+        accept = (rss_t <= rss[active]) & (predicted >= 0)
         small = np.all(np.abs(step) <= step_tol * (1 + np.abs(q[active])), axis=-1)
-        # or when the step's predicted decrease is lost in rounding of the RSS
-        small |= 2 * np.einsum("bi,bi->b", step, jtr[active]) <= 1e-14 * rss[active]
+        # or when the decrease it promises is lost in rounding of the RSS
+        small |= predicted <= 1e-14 * rss[active]
+        small &= predicted >= 0
         took = active[accept]
         q[took] = trial[accept]
         rss[took], jtj[took], jtr[took] = rss_t[accept], jtj_t[accept], jtr_t[accept]

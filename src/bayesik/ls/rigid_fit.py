@@ -36,7 +36,7 @@ def rigid_fit(
     Returns
     -------
     angle : ndarray, shape (...)
-        Rotation (rad), in (-pi, pi].
+        Rotation (rad), in (-pi, pi]; NaN where fewer than two points are present.
     translation : ndarray, shape (..., 2)
         Image of the body frame's origin (m).
 
@@ -58,6 +58,7 @@ def rigid_fit(
     mc = measured - measured_mean[..., None, :]
     cross = np.einsum("...k,...k->...", weight, lc[..., 0] * mc[..., 1] - lc[..., 1] * mc[..., 0])
     dot = np.einsum("...k,...k->...", weight, lc[..., 0] * mc[..., 0] + lc[..., 1] * mc[..., 1])
-    angle = np.arctan2(cross, dot)
+    # fewer than two points present leave the angle undetermined
+    angle = np.where(np.count_nonzero(weight, axis=-1) >= 2, np.arctan2(cross, dot), np.nan)
     rotated_mean = np.einsum("...ij,...j->...i", rotation_matrix(angle), local_mean)
     return angle, measured_mean - rotated_mean

@@ -33,11 +33,11 @@ class IMHSettings(NamedTuple):
     where the Laplace fit is poor (keeping the chain from sticking there).
     """
 
-    n_warmup: int = 50
+    n_warmup: int = 20
     n_draws: int = 600
     q_scale: float = 1.0
     s_scale: float = 0.7
-    wide_weight: float = 0.1
+    wide_weight: float = 0.05
     wide: float = 2.0
 
 
@@ -73,8 +73,52 @@ def proposal_logdensity(z, sd_s, settings: IMHSettings):
 DEFAULT = IMHSettings()
 
 
+def _step_randomness(rng_key, dim: int, sd_s, settings: IMHSettings):
+    """The proposal and acceptance uniform of one step, drawn as ``blackjax.irmh`` draws them."""
+    key_proposal, key_accept = jax.random.split(rng_key)
+    return proposal_draw(key_proposal, dim, sd_s, settings), jax.random.uniform(key_accept)
+
+
 def sample_chain(rng_key, logdensity_fn, z0, settings: IMHSettings = DEFAULT, sd_s=0.0):
-    """One chain; ``sd_s`` is the standardisation's sd of log sigma (see module doc)."""
+    """One chain; ``sd_s`` is the standardisation's sd of log sigma (see module doc).
+
+    Because an independence proposal does not depend on the state, every
+    step's proposal and its importance weight ``log pi(z) - log q(z)`` are
+    computed at once, vectorised, and only the accept/reject recursion on
+    those scalars runs sequentially. With the same keys this is the chain
+    ``blackjax.irmh`` produces step by step (``tests/test_samplers.py``),
+    several times faster.
+    """
+    dim = z0.shape[-1]
+    n_steps = settings.n_warmup + settings.n_draws
+    keys = jax.random.split(rng_key, n_steps)
+    proposals, uniforms = jax.vmap(lambda k: _step_randomness(k, dim, sd_s, settings))(keys)
+    log_weight = jax.vmap(logdensity_fn)(proposals) - jax.vmap(
+        lambda z: proposal_logdensity(z, sd_s, settings)
+    )(proposals)
+    start_weight = logdensity_fn(z0) - proposal_logdensity(z0, sd_s, settings)
+
+    def step(carry, inputs):
+        index, weight = carry
+        new_weight, uniform, t = inputs
+        # blackjax's rule: accept with probability min(1, exp(log ratio))
+        ratio = jnp.where(jnp.isnan(new_weight - weight), -jnp.inf, new_weight - weight)
+        accept = uniform < jnp.minimum(jnp.exp(ratio), 1.0)
+        index = jnp.where(accept, t, index)
+        weight = jnp.where(accept, new_weight, weight)
+        return (index, weight), (index, accept)
+
+    steps = jnp.arange(n_steps)
+    _, (index, accepted) = jax.lax.scan(
+        step, (jnp.array(-1), start_weight), (log_weight, uniforms, steps)
+    )
+    positions = jnp.where((index >= 0)[:, None], proposals[jnp.maximum(index, 0)], z0)
+    kept = slice(settings.n_warmup, None)
+    return positions[kept], {"acceptance_rate": jnp.mean(accepted[kept])}
+
+
+def sample_chain_blackjax(rng_key, logdensity_fn, z0, settings: IMHSettings = DEFAULT, sd_s=0.0):
+    """The same chain with ``blackjax.irmh``, step by step (the reference for tests)."""
     dim = z0.shape[-1]
     algorithm = blackjax.irmh(
         logdensity_fn,

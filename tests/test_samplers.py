@@ -1,0 +1,38 @@
+"""The vectorised independence sampler is blackjax.irmh, and samplers hit known targets."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from bayesik.bayes.samplers import imh
+
+
+def banana(z):
+    # a skewed, heavier-tailed target near N(0, I), as posteriors are
+    return -0.5 * jnp.sum(z**2) - 0.3 * z[0] * z[1] ** 2 / (1 + z[1] ** 2) - 0.02 * z[2] ** 4
+
+
+def test_vectorised_imh_is_the_blackjax_chain():
+    settings = imh.IMHSettings(n_warmup=20, n_draws=2000)
+    key = jax.random.PRNGKey(3)
+    z0 = jnp.zeros(4)
+    ours, our_stats = jax.jit(lambda k: imh.sample_chain(k, banana, z0, settings, 0.2))(key)
+    theirs, their_stats = jax.jit(
+        lambda k: imh.sample_chain_blackjax(k, banana, z0, settings, 0.2)
+    )(key)
+    # same keys, same proposals, same accept rule: the same chain (a rounding
+    # difference in the acceptance ratio could flip a borderline step; none may)
+    np.testing.assert_allclose(np.asarray(ours), np.asarray(theirs), rtol=0, atol=1e-12)
+    assert float(our_stats["acceptance_rate"]) == float(their_stats["acceptance_rate"])
+
+
+def test_imh_samples_a_standard_normal():
+    settings = imh.IMHSettings(n_warmup=20, n_draws=20000)
+    draws, stats = jax.jit(
+        lambda k: imh.sample_chain(k, lambda z: -0.5 * jnp.sum(z**2), jnp.zeros(3), settings, 0.0)
+    )(jax.random.PRNGKey(0))
+    draws = np.asarray(draws)
+    # 20000 draws at ESS/N ~ 0.8: moments within ~4 standard errors
+    assert np.all(np.abs(draws.mean(axis=0)) < 4 / np.sqrt(16000))
+    assert np.all(np.abs(draws.var(axis=0) - 1) < 4 * np.sqrt(2 / 16000))
+    assert float(stats["acceptance_rate"]) > 0.8
