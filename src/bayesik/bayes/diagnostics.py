@@ -28,18 +28,20 @@ def _sorted_with_ranks(pooled: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ``scipy.stats.rankdata(method="average")``, several times faster on
     many rows (and IMH chains repeat values, so ties are common).
     """
-    order = np.argsort(pooled, axis=-1, kind="stable")
+    order = np.argsort(pooled, axis=-1)  # ties get their mean rank: order among them is moot
     ordered = np.take_along_axis(pooled, order, axis=-1)
     n = pooled.shape[-1]
-    position = np.broadcast_to(np.arange(n), pooled.shape)
+    # runs of equal values, every row starting a run; flattened so one pass
+    # serves all rows
     starts = np.ones(pooled.shape, dtype=bool)
     starts[..., 1:] = ordered[..., 1:] != ordered[..., :-1]
-    ends = np.ones(pooled.shape, dtype=bool)
-    ends[..., :-1] = starts[..., 1:]
-    first = np.maximum.accumulate(np.where(starts, position, 0), axis=-1)
-    last = np.flip(np.minimum.accumulate(np.flip(np.where(ends, position, n - 1), -1), -1), -1)
+    flat_starts = starts.reshape(-1)
+    run = np.cumsum(flat_starts) - 1
+    first = np.flatnonzero(flat_starts)
+    last = np.append(first[1:], flat_starts.size) - 1
+    mean_rank = 0.5 * (first + last) % n + 1.0  # both ends lie in one row
     ranks = np.empty(pooled.shape)
-    np.put_along_axis(ranks, order, 0.5 * (first + last) + 1.0, axis=-1)
+    np.put_along_axis(ranks, order, mean_rank[run].reshape(pooled.shape), axis=-1)
     return ordered, ranks
 
 
@@ -74,8 +76,9 @@ def _autocovariance(draws: np.ndarray) -> np.ndarray:
     n = draws.shape[-1]
     centred = draws - draws.mean(axis=-1, keepdims=True)
     size = fft.next_fast_len(2 * n)
-    spectrum = np.fft.rfft(centred, n=size, axis=-1)
-    return np.fft.irfft(spectrum * np.conjugate(spectrum), n=size, axis=-1)[..., :n] / n
+    spectrum = fft.rfft(centred, n=size, axis=-1, workers=-1)
+    power = spectrum.real**2 + spectrum.imag**2
+    return fft.irfft(power, n=size, axis=-1, workers=-1)[..., :n] / n
 
 
 def _ess(draws: np.ndarray) -> np.ndarray:
