@@ -54,9 +54,9 @@ def rss_gradient(obs, q):
 def local_minimum_case(model):
     # Constructed: the shank shows one marker only, so the plate fit cannot
     # orient it and starts it at 0 deg, about opposite its true orientation
-    # (phi1 + phi2 = -200 deg). From there the solver settles in a genuine local
-    # minimum (zero gradient) with an RSS of ~0.1 m^2, the thigh swung round.
-    q_true = np.array([[0.0, 0.0, np.radians(-30.0), np.radians(-170.0)]])
+    # (phi1 + phi2 = -190 deg). From there the solver settles in a genuine local
+    # minimum (zero gradient) with an RSS of ~0.09 m^2, the thigh swung round.
+    q_true = np.array([[0.0, 0.0, np.radians(-30.0), np.radians(-160.0)]])
     markers = chain_markers(q_true, model)
     markers[:, 5:] = np.nan
     return q_true, markers

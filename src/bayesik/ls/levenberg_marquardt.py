@@ -8,9 +8,9 @@ Plain Gauss-Newton converges only linearly when residuals are not small (noisy
 markers on long lever arms: a factor of ~10 per step in the paper's 3-link
 chain), so the model may supply the second-order term ``sum_k r_k d2 m_k`` of
 the Hessian; the step then is a damped full Newton step, which converges
-quadratically. The damping is scaled by the diagonal of ``J^T J`` (always
-positive), so a Hessian that is not positive definite far from the optimum
-only costs refused steps and more damping, never an ascent.
+quadratically. Where the full Hessian is not positive definite (far from the
+optimum) and the Newton step would point uphill, that pose takes the
+Gauss-Newton step instead; the damping is scaled by the diagonal of ``J^T J``.
 """
 
 from __future__ import annotations
@@ -80,14 +80,19 @@ def levenberg_marquardt(
         n_iter[active] += 1
         scale = np.diagonal(jtj[active], axis1=-2, axis2=-1)
         scale = np.where(scale > 0, scale, 1.0)
-        damped = hessian[active] + damping[active, None, None] * scale[:, None, :] * eye
-        step = np.linalg.solve(damped, jtr[active][..., None])[..., 0]
+        damping_term = damping[active, None, None] * scale[:, None, :] * eye
+        step = np.linalg.solve(hessian[active] + damping_term, jtr[active][..., None])[..., 0]
+        # the step's predicted decrease of the RSS; negative means the Newton
+        # Hessian is not positive definite there and the step points uphill:
+        # take the Gauss-Newton step (J^T J is never indefinite) instead
+        predicted = 2 * np.einsum("bi,bi->b", step, jtr[active])
+        uphill = predicted < 0
+        if uphill.any():
+            gauss_newton = jtj[active[uphill]] + damping_term[uphill]
+            step[uphill] = np.linalg.solve(gauss_newton, jtr[active[uphill]][..., None])[..., 0]
+            predicted[uphill] = 2 * np.einsum("bi,bi->b", step[uphill], jtr[active[uphill]])
         trial = q[active] + step
         rss_t, jtj_t, jtr_t, hessian_t = _normal_equations(*residual_and_jacobian(trial, active))
-        # the step's predicted decrease of the RSS; negative means the (Newton)
-        # Hessian is not positive definite there and the step points uphill:
-        # refuse it, so more damping turns it towards steepest descent
-        predicted = 2 * np.einsum("bi,bi->b", step, jtr[active])
         accept = (rss_t <= rss[active]) & (predicted >= 0)
         small = np.all(np.abs(step) <= step_tol * (1 + np.abs(q[active])), axis=-1)
         # or when the decrease it promises is lost in rounding of the RSS
