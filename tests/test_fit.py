@@ -111,7 +111,9 @@ def test_truth_blindness_of_every_prior_but_the_oracle(prior):
             oracles["oracle_noise"] = from_truth(t, OracleNoise)
         if prior == "oracle":
             oracles["oracle_pose"] = from_truth(t, OraclePose)
-        return fit_posterior(obs, prior=prior, seed=4, **oracles).draws
+        # the invariant is about what reaches the prior: the IMH sampler alone
+        # (no NUTS fallback) is enough to show it
+        return fit_posterior(obs, prior=prior, sampler="imh", seed=4, **oracles).draws
 
     same = np.array_equal(run(truth), run(other))
     # the oracle is centred on the true pose, so a different truth must show
