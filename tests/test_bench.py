@@ -1,0 +1,53 @@
+"""bayesik bench: every method on the same poses, the contract columns (no timing asserted)."""
+
+import pandas as pd
+import pytest
+
+from bayesik.bench import BENCH_COLUMNS, run_bench
+from bayesik.cli import main
+
+
+@pytest.mark.slow
+def test_bench_writes_every_method_with_the_contract_columns(tmp_path, capsys):
+    assert (
+        main(
+            [
+                "bench",
+                "--model",
+                "rotation",
+                "--n",
+                "8",
+                "--subset",
+                "4",
+                "--repeats",
+                "1",
+                "--out",
+                str(tmp_path),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    table = pd.read_csv(tmp_path / "bench.csv")
+    assert list(table.columns[: len(BENCH_COLUMNS)]) == BENCH_COLUMNS
+    assert list(table.method) == [
+        "ls",
+        "ls-bfgs",
+        "soderkvist",
+        "halvorsen",
+        "bayes",
+        "bayes-nuts",
+        "bayes-metropolis-paper",
+    ]
+    assert table.set_index("method").loc["ls-bfgs", "n"] == 4
+    assert table.set_index("method").loc["ls-bfgs", "ratio_to_ls_bfgs"] == 1.0
+    assert table.loc[table.method.str.startswith("bayes"), "rhat_max"].notna().all()
+    assert "ls-bfgs" in capsys.readouterr().out
+
+
+def test_bench_refuses_bad_arguments(tmp_path, capsys):
+    assert main(["bench", "--model", "chain9", "--out", str(tmp_path)]) == 2
+    assert main(["bench", "--model", "chain1", "--n", "0", "--out", str(tmp_path)]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 2
+    with pytest.raises(ValueError):
+        run_bench("chain1", 5, repeats=0)
