@@ -156,3 +156,20 @@ def test_an_unidentifiable_pose_gets_nan_not_a_crash():
     post = fit_posterior(ChainObservation(obs.model, markers), seed=0)
     assert np.isnan(post.mean[1]).all() and not post.sample_stats["identifiable"][1]
     assert np.isfinite(post.mean[[0, 2]]).all()
+
+
+def test_fallback_keeps_diagnostics_equal_to_a_fresh_computation():
+    from bayesik.bayes import diagnostics
+    from bayesik.bayes import fit as fit_module
+
+    truth, obs = simulate(RotationModel(), "code-2021", 16, seed=13)
+    saved = fit_module.FALLBACK_ESS
+    fit_module.FALLBACK_ESS = 1100  # send some poses (not all) through the NUTS fallback
+    try:
+        post = fit_posterior(obs, seed=1)
+    finally:
+        fit_module.FALLBACK_ESS = saved
+    assert 0 < post.sample_stats["fallback"].sum() < 16
+    fresh = diagnostics.summary(np.moveaxis(post._all_draws, -1, 1))
+    for ours, theirs in zip((post.rhat, post.ess_bulk, post.ess_tail), fresh, strict=True):
+        np.testing.assert_allclose(ours, theirs, rtol=1e-12)

@@ -42,7 +42,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from bayesik import ls  # noqa: E402
-from bayesik.bayes import likelihood  # noqa: E402
+from bayesik.bayes import diagnostics, likelihood  # noqa: E402
 from bayesik.bayes.posterior import ESS_MIN, RHAT_MAX, Posterior  # noqa: E402
 from bayesik.bayes.priors import NORMAL, STUDENT_T, PriorArrays, log_prior, prior_by_name  # noqa: E402
 from bayesik.bayes.samplers import imh, metropolis, nuts  # noqa: E402
@@ -399,16 +399,12 @@ def _fall_back(
     stats_out = dict(posterior.sample_stats)
     stats_out["fallback"] = failed
     for key, value in nuts_stats.items():
-        merged = np.zeros_like(
-            np.asarray(posterior.sample_stats.get(key, value[:1])),
-            shape=(obs.n_poses,) + value.shape[1:],
-            dtype=float,
-        )
+        merged = np.zeros((obs.n_poses,) + value.shape[1:])
         if key in posterior.sample_stats:
-            merged = np.array(posterior.sample_stats[key], dtype=float)
+            merged[:] = posterior.sample_stats[key]
         merged[index] = value
         stats_out[key] = merged
-    return Posterior(
+    result = Posterior(
         posterior.sampler,
         posterior.prior,
         posterior.param_names,
@@ -419,3 +415,11 @@ def _fall_back(
         posterior.compile_s + compile_s,
         stats_out,
     )
+    # the diagnostics of the poses kept are known already: recompute only the
+    # replaced ones (the cached property is filled in, as it would fill itself)
+    replaced = diagnostics.summary(np.moveaxis(result._all_draws[index], -1, 1))
+    kept = tuple(np.array(value) for value in posterior._diagnostics)
+    for whole, part in zip(kept, replaced, strict=True):
+        whole[index] = part
+    result.__dict__["_diagnostics"] = kept
+    return result
