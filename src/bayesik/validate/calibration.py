@@ -1,0 +1,120 @@
+"""Check 2a: truth-blind B-IK's credible intervals cover the truth at their nominal rate.
+
+Under the ``vague`` prior (flat in the pose, log-uniform in sigma, both far
+wider than the likelihood) a posterior interval of a nearly linear Gaussian
+model is the frequentist t interval, so it covers the truth in its nominal
+fraction of simulations. The count of covered simulations is then
+Binomial(n, level); the check gives its central 99% range.
+
+Noise: for a chain, sigma is the marker noise sd. The rotation's likelihood
+takes the first frame as exact, so its sigma is the sd of the residual
+``after - r - R (before - r) = e_after - R e_before``, that is ``sqrt(2)``
+times the marker noise sd; its interval is scored against ``sqrt(2) sigma_true``
+(and, for the record, against ``sigma_true`` itself in ``sigma_unscaled``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from bayesik.models import model_by_name
+from bayesik.study.scoring import covered
+from bayesik.validate.fits import FittedStudy
+from bayesik.validate.stats import binomial_bounds
+
+LEVELS = (0.5, 0.9, 0.95)
+BOUND_LEVEL = 0.99
+"""Level of the binomial range a coverage must fall in."""
+
+
+def sigma_target(model_name: str) -> float:
+    """What B-IK's sigma estimates, in marker noise sds: 1, or sqrt(2) for the rotation."""
+    return np.sqrt(2.0) if model_by_name(model_name).kind == "rotation" else 1.0
+
+
+def coverage_table(fitted: FittedStudy, prior: str = "vague", levels=LEVELS) -> pd.DataFrame:
+    """Coverage of the equal-tailed credible intervals, per parameter and level.
+
+    Parameters
+    ----------
+    fitted : FittedStudy
+    prior : str
+        Which of ``fitted.posteriors`` to score.
+    levels : sequence of float
+
+    Returns
+    -------
+    DataFrame
+        One row per (param, level): ``model, prior, param, level, n, n_covered,
+        coverage, low99, high99`` (the central 99% range of the coverage of a
+        calibrated interval), ``inside`` and, for ``sigma``, ``target`` (what
+        it is scored against).
+    """
+    model = model_by_name(fitted.model_name)
+    posterior = fitted.posteriors[prior]
+    truth = fitted.truth
+    scale = sigma_target(fitted.model_name)
+    rows = []
+    for level in levels:
+        low, high = posterior.interval(level)
+        inside = covered(truth.q, low, high, posterior.mean, model.angle_mask)
+        sigma_low, sigma_high = posterior.sigma_interval(level)
+        targets = {
+            "sigma": (scale * truth.sigma_m, "sqrt(2) sigma_true" if scale != 1 else "sigma_true")
+        }
+        if scale != 1:
+            targets["sigma_unscaled"] = (truth.sigma_m, "sigma_true")
+        columns = [(name, inside[:, j], "") for j, name in enumerate(model.param_names)]
+        for name, (value, label) in targets.items():
+            hit = ((sigma_low <= value) & (value <= sigma_high)).astype(float)
+            columns.append((name, hit, label))
+        for name, hit, label in columns:
+            n = int(np.isfinite(hit).sum())
+            k = int(np.nansum(hit))
+            low99, high99 = binomial_bounds(n, level, BOUND_LEVEL)
+            rows.append(
+                {
+                    "model": fitted.model_name,
+                    "prior": prior,
+                    "param": name,
+                    "level": level,
+                    "n": n,
+                    "n_covered": k,
+                    "coverage": k / n if n else np.nan,
+                    "low99": low99,
+                    "high99": high99,
+                    "inside": low99 <= k / n <= high99 if n else False,
+                    "target": label,
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def plot_coverage(table: pd.DataFrame, ax=None):
+    """Coverage minus nominal per parameter and level, with the 99% binomial range as bars.
+
+    Parameters
+    ----------
+    table : DataFrame
+        Rows of :func:`coverage_table` for one model.
+    """
+    from bayesik.validate.plotting import MODEL_LABEL, PARAM_LABEL, axes
+
+    ax = axes(ax)
+    params = list(dict.fromkeys(table["param"]))
+    levels = sorted(set(table["level"]))
+    colors = {0.5: "#1f77b4", 0.9: "#ff7f0e", 0.95: "#2ca02c"}
+    for k, level in enumerate(levels):
+        rows = table[table["level"] == level].set_index("param").loc[params]
+        x = np.arange(len(params)) + (k - (len(levels) - 1) / 2) * 0.22
+        gap = 100 * (rows["coverage"] - level)
+        bounds = 100 * np.vstack([level - rows["low99"], rows["high99"] - level])
+        ax.errorbar(x, np.zeros(len(x)), yerr=bounds, fmt="none", color="0.7", capsize=3, lw=4)
+        ax.plot(x, gap, "o", color=colors.get(level), label=f"{level:.0%}")
+    ax.axhline(0, color="0.4", lw=0.8)
+    labels = [PARAM_LABEL.get(p, p.replace("_unscaled", r" vs $\sigma_{true}$")) for p in params]
+    ax.set_xticks(range(len(params)), labels, fontsize=8)
+    ax.set_ylabel("coverage − nominal (points)")
+    ax.set_title(MODEL_LABEL.get(table["model"].iloc[0], table["model"].iloc[0]), fontsize=9)
+    return ax

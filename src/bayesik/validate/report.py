@@ -1,0 +1,574 @@
+"""Run every validation check and write ``validate.md`` with its tables and figures.
+
+:func:`run_validation` computes all tables first, then draws the figures, then
+writes every file atomically (``validate.md`` last), so a failed or killed run
+leaves no half-written report.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from bayesik.models import MODEL_NAMES
+from bayesik.study import files
+from bayesik.validate import calibration, efficiency, priors_tell, reference, rotation, sbc
+from bayesik.validate.fits import fit_study
+from bayesik.validate.stats import bonferroni_level, two_sided_z
+
+FAMILY_LEVEL = 0.99
+"""Family-wise confidence of the pass/fail judgements that combine many cells."""
+
+ROUNDING_TOLERANCE = 1e-9
+"""Largest change (m or rad) a deterministic estimator may show when the scene moves."""
+
+
+@dataclass(frozen=True)
+class Sizes:
+    """How many simulations each check runs."""
+
+    n: int = 1000
+    reference_poses: int = 20
+    efficiency_sims: int = 4000
+    invariance_sims: int = 64
+    dphi_sims: int = 2000
+    dphi_bayes: int = 128
+
+    @classmethod
+    def quick(cls, n: int | None = None) -> Sizes:
+        """Small sizes for a smoke run (the judgements are then weak)."""
+        return cls(n or 40, 3, 4000, 16, 400, 16)
+
+
+def compute(sizes: Sizes, seed: int = 0, progress: bool = False, log=print) -> dict:
+    """Every check's tables, keyed by name; ``timing`` holds seconds per check."""
+    timing, tables = {}, {}
+
+    def timed(name, function):
+        log(f"validate: {name} ...")
+        start = time.perf_counter()
+        value = function()
+        timing[name] = time.perf_counter() - start
+        return value
+
+    tables["efficiency"] = timed(
+        "LS efficiency",
+        lambda: efficiency.efficiency_table(n_sims=sizes.efficiency_sims, seed=seed),
+    )
+    coverage, tell = [], []
+    for name in MODEL_NAMES:
+        fitted = timed(
+            f"B-IK study {name}", lambda m=name: fit_study(m, sizes.n, seed, progress=progress)
+        )
+        coverage.append(calibration.coverage_table(fitted))
+        tell.append(priors_tell.priors_tell_table(fitted))
+    tables["coverage"] = pd.concat(coverage, ignore_index=True)
+    tables["priors_tell"] = pd.concat(tell, ignore_index=True)
+    ranks = [
+        timed(f"SBC {name}", lambda m=name: sbc.sbc_ranks(m, sizes.n, seed, progress=progress))
+        for name in MODEL_NAMES
+    ]
+    tables["sbc_ranks"] = pd.concat(ranks, ignore_index=True)
+    tables["sbc_histogram"] = sbc.rank_histogram(tables["sbc_ranks"])
+    tables["sbc"] = sbc.uniformity_table(tables["sbc_ranks"])
+    tables["reference"] = pd.concat(
+        [
+            timed(
+                f"reference sampler {name}",
+                lambda m=name: reference.compare_samplers(m, sizes.reference_poses, seed),
+            )
+            for name in MODEL_NAMES
+        ],
+        ignore_index=True,
+    )
+    tables["invariance"] = timed(
+        "rotation invariance", lambda: rotation.invariance_table(sizes.invariance_sims, seed)
+    )
+    tables["dphi"] = timed(
+        "CoR error vs rotation angle",
+        lambda: rotation.cor_error_vs_dphi(
+            n_sims=sizes.dphi_sims, n_bayes=sizes.dphi_bayes, seed=seed
+        ),
+    )
+    tables["timing"] = pd.DataFrame({"check": list(timing), "seconds": list(timing.values())})
+    return tables
+
+
+# ---------------------------------------------------------------- judgements
+
+
+def allowed_outside(n_cells: int) -> int:
+    """Cells that may fall outside their 99% range by chance: the 99th percentile of B(n, 0.01)."""
+    from scipy import stats
+
+    return int(stats.binom.ppf(FAMILY_LEVEL, n_cells, 0.01))
+
+
+def _cell_names(rows: pd.DataFrame) -> list[str]:
+    return [
+        f"{m} {p} {100 * level:.0f}%"
+        for m, p, level in zip(rows["model"], rows["param"], rows["level"], strict=True)
+    ]
+
+
+def _fixed_poses_text() -> str:
+    return ", ".join(
+        f"{name} angles {np.degrees(q[2:]).round(0).tolist()} deg"
+        for name, q in efficiency.FIXED_POSES.items()
+    )
+
+
+def judge(tables: dict) -> pd.DataFrame:
+    """One row per check: ``check, tolerance, result, passed`` (the report's summary)."""
+    rows = []
+    eff = tables["efficiency"]
+    worst = (eff["ratio"] - 1).abs().max()
+    rows.append(
+        (
+            "1. LS efficiency",
+            f"|empirical var / Cramér–Rao − 1| ≤ {efficiency.TOLERANCE:.0%}, every chain parameter",
+            f"largest gap {worst:.1%} (n = {eff['n'].iloc[0]} per model, "
+            f"SE {eff['ratio_se'].iloc[0]:.1%})",
+            bool(worst <= efficiency.TOLERANCE),
+        )
+    )
+    cov = tables["coverage"]
+    judged = cov[cov["param"] != "sigma_unscaled"]
+    outside = judged[~judged["inside"]]
+    rows.append(
+        (
+            "2a. coverage (vague prior)",
+            "each coverage inside its binomial 99% range; at most "
+            f"{allowed_outside(len(judged))} of {len(judged)} cells outside (the 99th percentile "
+            "of Binomial(cells, 1%))",
+            f"{len(outside)} of {len(judged)} cells outside"
+            + (f": {', '.join(_cell_names(outside))}" if len(outside) else ""),
+            bool(len(outside) <= allowed_outside(len(judged))),
+        )
+    )
+    uni = tables["sbc"]
+    threshold = (1 - FAMILY_LEVEL) / len(uni)
+    failing = uni[uni["p_value"] < threshold]
+    rows.append(
+        (
+            "2b. SBC rank uniformity",
+            f"chi-square p ≥ {threshold:.2g} (family-wise 99%, Bonferroni over {len(uni)})",
+            f"smallest p {uni['p_value'].min():.3g}; failing: "
+            + (", ".join(failing["model"] + " " + failing["param"]) or "none"),
+            bool(len(failing) == 0),
+        )
+    )
+    ref = tables["reference"]
+    ref_judged = ref[ref["judged"]]
+    z_max = {
+        m: two_sided_z(bonferroni_level(FAMILY_LEVEL, len(g)))
+        for m, g in ref_judged.groupby("model")
+    }
+    over = ref_judged[ref_judged["z"].abs() > ref_judged["model"].map(z_max)]
+    rows.append(
+        (
+            "3. default sampler vs long NUTS",
+            "|z| ≤ z_max (family-wise 99% per model: "
+            + ", ".join(f"{m} {z:.2f}" for m, z in z_max.items())
+            + ") on means and 2.5–97.5% quantiles",
+            f"max |z| {ref_judged['z'].abs().max():.2f}, "
+            f"RMS z {np.sqrt((ref_judged['z'] ** 2).mean()):.2f}; "
+            f"{len(over)} over",
+            bool(len(over) == 0),
+        )
+    )
+    inv = tables["invariance"]
+    exact = inv[(inv["method"] != "bayes") | (inv["transform"] == "translate")]
+    random = inv[(inv["method"] == "bayes") & (inv["transform"] != "translate")]
+    n_z = int(random["n"].sum()) if len(random) else 1
+    z_inv = two_sided_z(bonferroni_level(FAMILY_LEVEL, n_z))
+    rows.append(
+        (
+            "4a. rotation invariance",
+            f"LS methods and B-IK under translation change ≤ {ROUNDING_TOLERANCE:g} (m, rad); "
+            f"B-IK under rotation |z| ≤ {z_inv:.2f}",
+            f"largest exact change {exact['max_abs_change'].max():.2g}; B-IK rotated max |z| "
+            f"{random['max_z'].max():.2f}",
+            bool(
+                (exact["max_abs_change"] <= ROUNDING_TOLERANCE).all()
+                and (random["max_z"] <= z_inv).all()
+            ),
+        )
+    )
+    dphi = tables["dphi"]
+    decreasing = all(
+        np.all(np.diff(g.sort_values("dphi_deg")["rms_cor_error_m"]) < 0)
+        for _, g in dphi.groupby("method")
+    )
+    efficient = dphi[dphi["method"].isin(["ls", "soderkvist"]) & (dphi["dphi_deg"] >= 10)]
+    gap = (efficient["ratio"] - 1).abs().max()
+    rows.append(
+        (
+            "4b. CoR error vs Δφ",
+            "RMS CoR error falls as Δφ grows (every method); ls and Söderkvist within 10% of "
+            "first-order theory for Δφ ≥ 10°",
+            f"monotone: {'yes' if decreasing else 'no'}; largest gap to theory {gap:.1%}",
+            bool(decreasing and gap <= 0.10),
+        )
+    )
+    tell = tables["priors_tell"]
+    tell_ls = tell[tell["reference"] == "ls"]
+    oracle = tell_ls[tell_ls["prior"] == "oracle"]
+    vague = tell_ls[tell_ls["prior"] == "vague"]
+    vague_off = vague[(vague["pct_low"] > 50) | (vague["pct_high"] < 50)]
+    rows.append(
+        (
+            "5. priors tell",
+            "oracle: lower 99% bound of % B-IK better > 50 for every parameter; vague: 50% inside "
+            "the 99% interval",
+            f"oracle {oracle['pct_bayes_better'].min():.1f}–"
+            f"{oracle['pct_bayes_better'].max():.1f}%; "
+            f"vague {vague['pct_bayes_better'].min():.1f}–{vague['pct_bayes_better'].max():.1f}%"
+            f" ({len(vague_off)} cells away from 50%)",
+            bool((oracle["pct_low"] > 50).all() and len(vague_off) == 0),
+        )
+    )
+    return pd.DataFrame(rows, columns=["check", "tolerance", "result", "passed"])
+
+
+# ---------------------------------------------------------------- drawing
+
+
+def draw_figures(tables: dict) -> dict:
+    """Every figure of the report, by file stem, from the tables alone."""
+    import matplotlib.pyplot as plt
+
+    from bayesik.validate.plotting import MODEL_LABEL, PARAM_LABEL
+
+    figures = {}
+    fig, ax = plt.subplots(figsize=(9, 3.6))
+    efficiency.plot_efficiency(tables["efficiency"], ax=ax)
+    ax.set_title("1. LS error variance over the Cramér–Rao bound, fixed pose, σ = 1 mm", fontsize=9)
+    figures["efficiency"] = fig
+
+    coverage = tables["coverage"]
+    fig, axes = plt.subplots(1, len(MODEL_NAMES), figsize=(13, 3.4), sharey=True)
+    for ax, (_, rows) in zip(axes, coverage.groupby("model", sort=False), strict=True):
+        calibration.plot_coverage(rows[rows["param"] != "sigma_unscaled"], ax=ax)
+    axes[-1].legend(title="level", fontsize=7, title_fontsize=7)
+    fig.suptitle(
+        "2a. Coverage of truth-blind B-IK intervals (grey: binomial 99% range)", fontsize=10
+    )
+    fig.tight_layout()
+    figures["coverage"] = fig
+
+    histogram = tables["sbc_histogram"]
+    n_cols = max(histogram.groupby("model")["param"].nunique())
+    fig, axes = plt.subplots(
+        len(MODEL_NAMES), n_cols, figsize=(2.2 * n_cols, 1.9 * len(MODEL_NAMES)), squeeze=False
+    )
+    for i, name in enumerate(MODEL_NAMES):
+        rows = histogram[histogram["model"] == name]
+        params = list(dict.fromkeys(rows["param"]))
+        for j in range(n_cols):
+            ax = axes[i, j]
+            if j >= len(params):
+                ax.set_axis_off()
+                continue
+            sbc.plot_rank_histogram(rows[rows["param"] == params[j]], ax=ax)
+            if j == 0:
+                ax.set_ylabel(MODEL_LABEL[name], fontsize=8)
+    fig.suptitle("2b. SBC rank histograms (grey: 99% range of a bin under uniformity)", fontsize=10)
+    fig.tight_layout()
+    figures["sbc"] = fig
+
+    ref = tables["reference"]
+    fig, axes = plt.subplots(1, len(MODEL_NAMES), figsize=(13, 3.2), sharey=True)
+    for ax, (_, rows) in zip(axes, ref.groupby("model", sort=False), strict=True):
+        z_max = two_sided_z(bonferroni_level(FAMILY_LEVEL, int(rows["judged"].sum())))
+        reference.plot_z(rows, z_max, ax=ax)
+    fig.suptitle(
+        "3. Default sampler vs 16-chain NUTS: z per summary (sd grey, not judged)", fontsize=10
+    )
+    fig.tight_layout()
+    figures["reference"] = fig
+
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    rotation.plot_cor_error_vs_dphi(tables["dphi"], ax=ax)
+    ax.set_title("4b. CoR error against the rotation angle (σ = 1 mm)", fontsize=9)
+    figures["dphi"] = fig
+
+    tell = tables["priors_tell"]
+    fig, ax = plt.subplots(figsize=(11, 3.8))
+    priors_tell.plot_priors_tell(tell[tell["reference"] == "ls"], ax=ax)
+    ax.set_title("5. % of simulations where B-IK beats LS: oracle prior vs vague prior", fontsize=9)
+    figures["priors_tell"] = fig
+    del PARAM_LABEL
+    return figures
+
+
+# ---------------------------------------------------------------- writing
+
+
+def _md(frame: pd.DataFrame, columns=None, float_format: str = "{:.4g}") -> str:
+    frame = frame if columns is None else frame[list(columns)]
+    return files.markdown_table(frame, float_format)
+
+
+def report_markdown(tables: dict, verdicts: pd.DataFrame, config: dict) -> str:
+    """The text of ``validate.md``: summary of verdicts, then one section per check."""
+    mode = " (quick mode: small sizes, weak judgements)" if config["quick"] else ""
+    lines = [
+        "# bayesik validate",
+        "",
+        f"Seed {config['seed']}, n = {config['sizes']['n']} simulations per model{mode}. "
+        f"Command: `{config['command']}`.",
+        "",
+        "## Summary",
+        "",
+        _md(verdicts.assign(passed=verdicts["passed"].map({True: "pass", False: "FAIL"}))),
+        "",
+    ]
+    eff = tables["efficiency"].assign(
+        crb_sd=lambda t: np.sqrt(t["crb_var"]), empirical_sd=lambda t: np.sqrt(t["empirical_var"])
+    )
+    lines += [
+        "## 1. LS is efficient",
+        "",
+        f"At a fixed pose ({_fixed_poses_text()}, "
+        "r at the origin) and σ = 1 mm, the variance of `ls` errors over the Cramér–Rao bound "
+        "σ²(JᵀJ)⁻¹. `ratio_se` is √(2/(n−1)), the relative SE of a sample variance; "
+        "`reported_ratio` is the mean LS-reported variance σ̂²(JᵀJ)⁻¹ over the bound. "
+        "Tolerance: ±10%.",
+        "",
+        _md(
+            eff,
+            [
+                "model",
+                "param",
+                "n",
+                "crb_sd",
+                "empirical_sd",
+                "ratio",
+                "ratio_se",
+                "bias_z",
+                "reported_ratio",
+            ],
+        ),
+        "",
+        "![LS efficiency](efficiency.png)",
+        "",
+    ]
+    cov = tables["coverage"]
+    wide = cov.pivot_table(index=["model", "param"], columns="level", values="coverage", sort=False)
+    wide.columns = [f"{100 * c:.0f}%" for c in wide.columns]
+    wide = wide.reset_index()
+    bounds = ", ".join(
+        f"{100 * level:.0f}%: [{g['low99'].iloc[0]:.3f}, {g['high99'].iloc[0]:.3f}]"
+        for level, g in cov.groupby("level")
+    )
+    lines += [
+        "## 2a. Calibration: coverage of truth-blind B-IK",
+        "",
+        f"Design code-2021, vague prior, default sampler; binomial 99% ranges for n = "
+        f"{cov['n'].iloc[0]}: {bounds}. Rotation σ is scored against √2·σ_true (the sd of "
+        "after − R·before, which the rotation likelihood models); `sigma_unscaled` scores "
+        "it against σ_true itself, shown for the record, not judged.",
+        "",
+        _md(wide, float_format="{:.3f}"),
+        "",
+        "![coverage](coverage.png)",
+        "",
+    ]
+    uni = tables["sbc"]
+    priors_text = "; ".join(
+        f"{name}: " + ", ".join(f"{p} {spec}" for p, spec in sbc.sbc_prior(name).params.items())
+        for name in MODEL_NAMES
+    )
+    lines += [
+        "## 2b. Simulation-based calibration",
+        "",
+        f"Truths drawn from a proper prior, markers from the likelihood, posterior under the same "
+        f"prior (default sampler); rank of each truth among {sbc.N_RANK_DRAWS} thinned draws, "
+        f"{sbc.N_BINS} bins, chi-square test of uniformity. σ log-uniform over "
+        f"{sbc.SIGMA_RANGE_M[0] * 1e3:g}–{sbc.SIGMA_RANGE_M[1] * 1e3:g} mm. Priors (SI units): "
+        f"{priors_text}.",
+        "",
+        _md(uni),
+        "",
+        "![SBC](sbc.png)",
+        "",
+    ]
+    ref = tables["reference"]
+    summary = []
+    for _, rows in ref.groupby("model", sort=False):
+        judged = rows[rows["judged"]]
+        z_max = two_sided_z(bonferroni_level(FAMILY_LEVEL, len(judged)))
+        summary.append(reference.agreement_summary(rows, z_max))
+    summary = pd.concat(summary, ignore_index=True)
+    flags = (
+        ref.drop_duplicates(["model", "pose"])
+        .groupby("model", sort=False)[["converged", "reference_converged", "fallback"]]
+        .sum()
+        .reset_index()
+    )
+    lines += [
+        "## 3. Reference sampler",
+        "",
+        f"{config['sizes']['reference_poses']} poses per model (code-2021). z = (default − NUTS) "
+        "/ √(MCSE² + MCSE²), MCSE from ArviZ; NUTS: 16 chains × (1000 warm-up + 1000 draws). "
+        "Standard deviations are shown but not judged (heavy-tailed posteriors: an sd's MCSE is "
+        "unreliable; the quantiles carry the spread).",
+        "",
+        _md(summary, float_format="{:.3g}"),
+        "",
+        "Poses converged (R-hat ≤ 1.01, ESS ≥ 400) and fallbacks to NUTS, per model:",
+        "",
+        _md(flags),
+        "",
+        "![reference](reference.png)",
+        "",
+    ]
+    inv = tables["invariance"]
+    dphi = tables["dphi"]
+    lines += [
+        "## 4. Rotation geometry",
+        "",
+        "Whole scene moved by x → R(α)x + t; estimates moved back and compared with the "
+        "original ones (`max_abs_change`, m or rad), and |error| changes. B-IK uses the same "
+        "seed; `max_z` is its change over the Monte Carlo SE.",
+        "",
+        _md(
+            inv,
+            [
+                "method",
+                "transform",
+                "param",
+                "n",
+                "max_abs_change",
+                "max_abs_error",
+                "max_abs_error_change",
+                "max_z",
+            ],
+            "{:.3g}",
+        ),
+        "",
+        "CoR error against Δφ (σ = 1 mm, CoR at the origin, plate as in the design). Theory: "
+        "first-order RMS √tr(2σ²[(JᵀJ)⁻¹]_rr), the 2 for noise in both frames.",
+        "",
+        _md(
+            dphi,
+            [
+                "method",
+                "dphi_deg",
+                "n",
+                "rms_cor_error_m",
+                "rms_se_m",
+                "median_cor_error_m",
+                "theory_rms_m",
+                "ratio",
+            ],
+            "{:.4g}",
+        ),
+        "",
+        "![CoR error vs dphi](dphi.png)",
+        "",
+    ]
+    tell = tables["priors_tell"]
+    lines += [
+        "## 5. Priors tell",
+        "",
+        "% of simulations (code-2021) where |B-IK error| < |LS error|, with Clopper–Pearson 99% "
+        "intervals; `published_pct`: the 2019 paper (beside oracle) and the 2021 corrigendum "
+        "(beside vague).",
+        "",
+        _md(
+            tell,
+            [
+                "model",
+                "prior",
+                "reference",
+                "param",
+                "n",
+                "pct_bayes_better",
+                "pct_low",
+                "pct_high",
+                "published_pct",
+            ],
+            "{:.1f}",
+        ),
+        "",
+        "![priors tell](priors_tell.png)",
+        "",
+        "## Timing",
+        "",
+        _md(tables["timing"], float_format="{:.1f}"),
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _quiet(*_) -> None:
+    return None
+
+
+TABLE_FILES = (
+    "efficiency",
+    "coverage",
+    "sbc",
+    "sbc_ranks",
+    "reference",
+    "invariance",
+    "dphi",
+    "priors_tell",
+)
+
+
+def run_validation(
+    out,
+    n: int | None = None,
+    seed: int = 0,
+    quick: bool = False,
+    progress: bool = True,
+    command: str = "bayesik validate",
+    log=print,
+) -> dict[str, Path]:
+    """Run every check and write ``validate.md``, its figures (PNG) and tables (CSV) to ``out``.
+
+    Parameters
+    ----------
+    out : path
+        Output folder (created if needed).
+    n : int, optional
+        Simulations per model for calibration, SBC and the priors check
+        (default 1000, or 40 with ``quick``).
+    seed : int
+    quick : bool
+        Small sizes everywhere (a smoke run; the judgements are then weak).
+    progress : bool
+        Progress messages and bars.
+
+    Returns
+    -------
+    dict of str to Path
+        Every file written, ``report`` being ``validate.md``.
+    """
+    out = files.prepare_output_folder(out)
+    sizes = Sizes.quick(n) if quick else Sizes(n=n or 1000)
+    tables = compute(sizes, seed, progress=progress, log=log if progress else _quiet)
+    verdicts = judge(tables)
+    config = {"command": command, "seed": seed, "quick": quick, "sizes": asdict(sizes)}
+    figures = draw_figures(tables)
+    written = {}
+    from bayesik.validate.plotting import save
+
+    for stem, fig in figures.items():
+        written[stem] = out / f"{stem}.png"
+        save(fig, written[stem])
+    for stem in TABLE_FILES:
+        written[f"{stem}.csv"] = files.write_csv_atomic(tables[stem], out / f"{stem}.csv")
+    written["verdicts.csv"] = files.write_csv_atomic(verdicts, out / "verdicts.csv")
+    written["config"] = files.write_json_atomic(config, out / "config.json")
+    written["report"] = files.write_text_atomic(
+        out / "validate.md", report_markdown(tables, verdicts, config)
+    )
+    return written
