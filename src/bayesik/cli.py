@@ -129,6 +129,9 @@ def build_parser() -> argparse.ArgumentParser:
     from bayesik.cli_bench import add_bench_command
 
     add_bench_command(sub)
+    from bayesik.cli_validate import add_validate_command
+
+    add_validate_command(sub)
     return parser
 
 
