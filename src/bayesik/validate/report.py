@@ -182,20 +182,23 @@ def judge(tables: dict) -> pd.DataFrame:
         )
     )
     inv = tables["invariance"]
-    exact = inv[(inv["method"] != "bayes") | (inv["transform"] == "translate")]
-    random = inv[(inv["method"] == "bayes") & (inv["transform"] != "translate")]
-    n_z = int(random["n"].sum()) if len(random) else 1
+    ls_rows = inv[inv["method"] != "bayes"]
+    bayes_rows = inv[inv["method"] == "bayes"]
+    exact_bayes = bayes_rows[bayes_rows["transform"] == "translate"]
+    n_z = int(bayes_rows["n"].sum()) if len(bayes_rows) else 1
     z_inv = two_sided_z(bonferroni_level(FAMILY_LEVEL, n_z))
     rows.append(
         (
             "4a. rotation invariance",
-            f"LS methods and B-IK under translation change ≤ {ROUNDING_TOLERANCE:g} (m, rad); "
-            f"B-IK under rotation |z| ≤ {z_inv:.2f}",
-            f"largest exact change {exact['max_abs_change'].max():.2g}; B-IK rotated max |z| "
-            f"{random['max_z'].max():.2f}",
+            f"LS methods change ≤ {ROUNDING_TOLERANCE:g} (m, rad); B-IK translated, poses not "
+            f"resampled by NUTS, too; B-IK |z| ≤ {z_inv:.2f}",
+            f"LS largest change {ls_rows['max_abs_change'].max():.2g}; B-IK translated (IMH "
+            f"poses) {exact_bayes['max_abs_change_not_fallback'].max():.2g}; B-IK max |z| "
+            f"{bayes_rows['max_z'].max():.2f}",
             bool(
-                (exact["max_abs_change"] <= ROUNDING_TOLERANCE).all()
-                and (random["max_z"] <= z_inv).all()
+                (ls_rows["max_abs_change"] <= ROUNDING_TOLERANCE).all()
+                and (exact_bayes["max_abs_change_not_fallback"] <= ROUNDING_TOLERANCE).all()
+                and (bayes_rows["max_z"] <= z_inv).all()
             ),
         )
     )

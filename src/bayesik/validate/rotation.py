@@ -74,7 +74,8 @@ def _estimates(obs: RotationObservation, seed: int, methods) -> dict:
             posterior = fit_posterior(obs, seed=seed)
             # Monte Carlo standard error of each posterior mean (sd / sqrt(bulk ESS))
             mcse = posterior.sd / np.sqrt(posterior.ess_bulk[:, :-1])
-            out[method] = (posterior.mean, mcse)
+            fallback = np.asarray(posterior.sample_stats["fallback"], dtype=bool)
+            out[method] = (posterior.mean, (mcse, fallback))
         else:
             out[method] = (ls.estimate(method, obs).q, None)
     return out
@@ -102,7 +103,11 @@ def invariance_table(
         estimate moved back, m or rad), ``max_abs_error`` (of the original
         estimate, for scale), ``max_abs_error_change`` (of |error|) and, for
         ``bayes``, ``max_z`` (the change over its Monte Carlo standard error
-        ``sqrt(mcse_1^2 + mcse_2^2)``; NaN otherwise).
+        ``sqrt(mcse_1^2 + mcse_2^2)``; NaN otherwise), and
+        ``max_abs_change_not_fallback`` over the ``n_not_fallback`` poses that
+        neither B-IK run resampled with NUTS (all poses for the LS methods):
+        NUTS amplifies rounding into different trajectories, so only the
+        independence sampler's draws can repeat to rounding.
     """
     transforms = TRANSFORMS if transforms is None else transforms
     model = RotationModel()
@@ -113,14 +118,18 @@ def invariance_table(
     for name, (translation, angle) in transforms.items():
         moved = _estimates(move_scene(obs, translation, angle), bayes_seed, methods)
         for method in methods:
-            q0, mcse0 = original[method]
-            q1, mcse1 = moved[method]
+            q0, extra0 = original[method]
+            q1, extra1 = moved[method]
+            mcse0, fallback0 = extra0 if extra0 is not None else (None, None)
+            mcse1, fallback1 = extra1 if extra1 is not None else (None, None)
             back = move_back(q1, translation, angle)
             change = np.abs(errors(back, q0, model.angle_mask))
             error0 = np.abs(errors(q0, truth.q, model.angle_mask))
             error1 = np.abs(errors(back, truth.q, model.angle_mask))
             z = np.full(change.shape, np.nan)
+            imh = np.ones(len(change), dtype=bool)
             if mcse0 is not None:
+                imh = ~(fallback0 | fallback1)
                 # the moved run's standard errors are along its own axes: carry
                 # their variances back through R^T (cross terms neglected)
                 c2, s2 = np.cos(angle) ** 2, np.sin(angle) ** 2
@@ -145,6 +154,8 @@ def invariance_table(
                         "max_abs_error": float(np.nanmax(error0[:, j])),
                         "max_abs_error_change": float(np.nanmax(np.abs(error1 - error0)[:, j])),
                         "max_z": float(np.nanmax(z[:, j])) if mcse0 is not None else np.nan,
+                        "n_not_fallback": int(imh.sum()),
+                        "max_abs_change_not_fallback": float(np.max(change[imh, j], initial=0.0)),
                     }
                 )
     return pd.DataFrame(rows)
