@@ -23,6 +23,8 @@ def one_param_row(family, a, b, c=0.0):
         jnp.array(-1.0),
         jnp.array(1.0),
         jnp.array(0.0),
+        jnp.zeros(1),
+        jnp.zeros((1, 1)),
     )
 
 
@@ -72,8 +74,21 @@ def test_oracle_prior_is_centred_on_the_truth():
         from_truth(truth, OracleNoise),
         from_truth(truth, OraclePose),
     )
-    np.testing.assert_allclose(row.a, truth.q, atol=1e-12)
-    np.testing.assert_allclose(row.b, centre.sd)
+    np.testing.assert_allclose(row.joint_mean, truth.q, atol=1e-12)
+    np.testing.assert_allclose(row.joint_precision, np.linalg.inv(centre.cov), rtol=1e-10)
+    # it halves the LS error: the posterior mean sits about halfway to the truth
+    post = fit_posterior(
+        obs,
+        prior="oracle",
+        sampler="imh",
+        seed=0,
+        oracle_noise=from_truth(truth, OracleNoise),
+        oracle_pose=from_truth(truth, OraclePose),
+    )
+    halfway = 0.5 * (centre.q + truth.q)
+    se = post.sd / np.sqrt(post.ess_bulk[:, :-1])
+    # within 5 MC errors plus the slack of sigma's posterior (sd_LS uses sigma-hat)
+    assert np.all(np.abs(post.mean - halfway) < 5 * se + 0.15 * np.abs(centre.q - truth.q))
 
 
 def test_custom_prior_moves_angle_ranges_to_the_ls_branch():

@@ -91,8 +91,12 @@ def standardise(laplace: LSResult, prior: PriorArrays, n_coords: np.ndarray) -> 
     with np.errstate(invalid="ignore", divide="ignore"):
         rescale = np.where(ok, laplace.sigma_hat_m**2 * np.exp(-2 * mu_s), 1.0)
     precision_ls = np.linalg.inv(cov) * rescale[:, None, None]
-    precision = precision_ls + weight[..., None] * np.eye(p)
-    rhs = np.einsum("nij,nj->ni", precision_ls, q_ls) + weight * np.where(weight > 0, prior.a, 0)
+    precision = precision_ls + weight[..., None] * np.eye(p) + prior.joint_precision
+    rhs = (
+        np.einsum("nij,nj->ni", precision_ls, q_ls)
+        + weight * np.where(weight > 0, prior.a, 0)
+        + np.einsum("nij,nj->ni", prior.joint_precision, prior.joint_mean)
+    )
     mu_q = np.linalg.solve(precision, rhs[..., None])[..., 0]
     chol_q = np.linalg.cholesky(np.linalg.inv(precision))
     mu = np.concatenate([mu_q, mu_s[:, None]], axis=-1)

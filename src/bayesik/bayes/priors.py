@@ -47,7 +47,9 @@ class PriorArrays(NamedTuple):
 
     ``family``, ``a``, ``b``, ``c``: shape (n, p): uniform on [a, b]; normal
     (mean a, sd b); Student-t (location a, scale b, dof c). ``log_sigma_low``,
-    ``log_sigma_high``, ``log_sigma_slope``: shape (n,).
+    ``log_sigma_high``, ``log_sigma_slope``: shape (n,). ``joint_mean`` (n, p)
+    and ``joint_precision`` (n, p, p): an optional correlated Gaussian factor
+    ``exp(-(q - mean)^T P (q - mean) / 2)`` on top of the families (P = 0: none).
     """
 
     family: np.ndarray
@@ -57,6 +59,8 @@ class PriorArrays(NamedTuple):
     log_sigma_low: np.ndarray
     log_sigma_high: np.ndarray
     log_sigma_slope: np.ndarray
+    joint_mean: np.ndarray
+    joint_precision: np.ndarray
 
 
 def log_prior(q, log_sigma, row: PriorArrays):
@@ -87,7 +91,9 @@ def log_prior(q, log_sigma, row: PriorArrays):
     per_param = jnp.where(is_normal, normal, jnp.where(is_t, student, uniform))
     in_range = (log_sigma >= row.log_sigma_low) & (log_sigma <= row.log_sigma_high)
     noise = jnp.where(in_range, row.log_sigma_slope * log_sigma, -jnp.inf)
-    return jnp.sum(per_param) + noise
+    offset = q - row.joint_mean
+    joint = -0.5 * offset @ row.joint_precision @ offset
+    return jnp.sum(per_param) + noise + joint
 
 
 def nearest_branch(angle: np.ndarray, centre: np.ndarray) -> np.ndarray:
@@ -135,7 +141,7 @@ def _noise_from_true_precision(oracle: OracleNoise, factor: tuple[float, float])
     return low, high, np.full_like(low, -2.0)
 
 
-def _arrays(family, a, b, c, noise) -> PriorArrays:
+def _arrays(family, a, b, c, noise, joint_mean=None, joint_precision=None) -> PriorArrays:
     n, p = a.shape
     return PriorArrays(
         np.broadcast_to(np.asarray(family, dtype=np.int32), (n, p)).copy(),
@@ -143,6 +149,8 @@ def _arrays(family, a, b, c, noise) -> PriorArrays:
         b,
         np.broadcast_to(c, (n, p)).astype(float),
         *noise,
+        np.zeros((n, p)) if joint_mean is None else joint_mean,
+        np.zeros((n, p, p)) if joint_precision is None else joint_precision,
     )
 
 
@@ -240,11 +248,12 @@ class LSNormal:
 class Oracle:
     """The 2019 leak, made explicit: a prior centred on the *true* pose.
 
-    Each parameter ``~ N(q_true, sd_LS)``, where ``sd_LS`` is the LS Laplace
-    standard error of that parameter: a prior as informative as the data
-    themselves, centred on the answer. (With the 2021 code's wide widths,
+    The pose ``~ N(q_true, Sigma_LS)``, with ``Sigma_LS`` the LS Laplace
+    covariance: a prior exactly as informative as the data, centred on the
+    answer, so the posterior sits about halfway between the LS estimate and
+    the truth (inside the ``vague`` box). With the 2021 code's wide widths,
     0.1 m and pi/4, a correctly mixing sampler forgets the centre; the 2019
-    run also started its poorly mixing Metropolis chains there.) Noise:
+    run also started its poorly mixing Metropolis chains there. Noise:
     precision uniform over [0.1, 10] times the true precision. Needs an
     :class:`~bayesik.oracle.OraclePose` and an OracleNoise, which only code
     holding a :class:`~bayesik.truth.Truth` can build. Invalid for real data.
@@ -262,12 +271,19 @@ class Oracle:
         mean = np.where(
             angle_mask, nearest_branch(oracle_pose.q_true, centre.q), oracle_pose.q_true
         )
+        a, b = _box_about(centre.q, angle_mask, 0.1, centre.q)
+        cov = np.where(np.isfinite(laplace.cov), laplace.cov, 0.0)
+        identifiable = np.all(np.isfinite(laplace.cov), axis=(-2, -1))
+        precision = np.zeros_like(cov)
+        precision[identifiable] = np.linalg.inv(cov[identifiable])
         return _arrays(
-            NORMAL,
-            mean,
-            np.array(laplace.sd),
+            UNIFORM,
+            a,
+            b,
             0.0,
             _noise_from_true_precision(oracle_noise, self.factor),
+            joint_mean=mean,
+            joint_precision=precision,
         )
 
 
@@ -327,11 +343,11 @@ class Custom:
                 if values[0] == UNIFORM:
                     b[:, j] += shift
         if self.sigma_range_m is None:
-            noise = base[4:]
+            noise = base[4:7]
         else:
             low, high = np.log(self.sigma_range_m)
             noise = (np.full(len(a), low), np.full(len(a), high), np.zeros(len(a)))
-        return PriorArrays(family.astype(np.int32), a, b, c, *noise)
+        return PriorArrays(family.astype(np.int32), a, b, c, *noise, *base[7:])
 
 
 PRIORS = {
