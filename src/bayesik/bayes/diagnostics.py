@@ -60,7 +60,8 @@ def _rhat(draws: np.ndarray) -> np.ndarray:
     n = draws.shape[-1]
     between = n * np.var(draws.mean(axis=-1), axis=-1, ddof=1)
     within = np.mean(np.var(draws, axis=-1, ddof=1), axis=-1)
-    return np.sqrt((between / within + n - 1) / n)
+    with np.errstate(invalid="ignore", divide="ignore"):  # chains that never moved: NaN or inf
+        return np.sqrt((between / within + n - 1) / n)
 
 
 def rhat(draws: np.ndarray) -> np.ndarray:
