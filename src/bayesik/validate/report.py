@@ -37,11 +37,17 @@ class Sizes:
     invariance_sims: int = 64
     dphi_sims: int = 2000
     dphi_bayes: int = 128
+    reference_chains: int = reference.REFERENCE_CHAINS
 
     @classmethod
     def quick(cls, n: int | None = None) -> Sizes:
-        """Small sizes for a smoke run (the judgements are then weak)."""
-        return cls(n or 40, 3, 4000, 16, 400, 16)
+        """Small sizes for a smoke run (the judgements are then weak).
+
+        The B-IK batches are kept at 8 poses or fewer where possible (8
+        rotation angles x 1 simulation, 8 scenes, 3 reference poses, 4
+        reference chains), so they share one compiled program per model.
+        """
+        return cls(n or 40, 3, 4000, 8, 400, 1, 4)
 
 
 def compute(sizes: Sizes, seed: int = 0, progress: bool = False, log=print) -> dict:
@@ -79,7 +85,9 @@ def compute(sizes: Sizes, seed: int = 0, progress: bool = False, log=print) -> d
         [
             timed(
                 f"reference sampler {name}",
-                lambda m=name: reference.compare_samplers(m, sizes.reference_poses, seed),
+                lambda m=name: reference.compare_samplers(
+                    m, sizes.reference_poses, seed, reference_chains=sizes.reference_chains
+                ),
             )
             for name in MODEL_NAMES
         ],
@@ -290,7 +298,7 @@ def draw_figures(tables: dict) -> dict:
         z_max = two_sided_z(bonferroni_level(FAMILY_LEVEL, int(rows["judged"].sum())))
         reference.plot_z(rows, z_max, ax=ax)
     fig.suptitle(
-        "3. Default sampler vs 16-chain NUTS: z per summary (sd grey, not judged)", fontsize=10
+        "3. Default sampler vs long NUTS runs: z per summary (sd grey, not judged)", fontsize=10
     )
     fig.tight_layout()
     figures["reference"] = fig
@@ -418,7 +426,8 @@ def report_markdown(tables: dict, verdicts: pd.DataFrame, config: dict) -> str:
         "## 3. Reference sampler",
         "",
         f"{config['sizes']['reference_poses']} poses per model (code-2021). z = (default − NUTS) "
-        "/ √(MCSE² + MCSE²), MCSE from ArviZ; NUTS: 16 chains × (1000 warm-up + 1000 draws). "
+        f"/ √(MCSE² + MCSE²), MCSE from ArviZ; NUTS: {config['sizes']['reference_chains']} chains "
+        "× (1000 warm-up + 1000 draws). "
         "Standard deviations are shown but not judged (heavy-tailed posteriors: an sd's MCSE is "
         "unreliable; the quantiles carry the spread).",
         "",
