@@ -119,6 +119,37 @@ def test_sbc_ranks_are_uniform():
     assert table["p_value"].min() >= 0.01 / len(table), table[["model", "param", "p_value"]]
 
 
+@pytest.mark.xfail(
+    strict=True,
+    reason="engine: chains start at the Laplace point (sigma-hat) even when a bounded prior "
+    "excludes it; NUTS then adapts its step size to 0 and returns the start point, so the "
+    "default sampler's NUTS fallback cannot be used for SBC under a bounded sigma prior",
+)
+def test_sampling_starts_inside_a_bounded_prior():
+    from bayesik import ls
+    from bayesik.bayes import Custom, Normal, fit_posterior
+    from bayesik.kinematics import chain_markers
+    from bayesik.models import paper_chain
+    from bayesik.observation import ChainObservation
+
+    model = paper_chain(1)
+    rng = np.random.default_rng(0)
+    markers = chain_markers(np.array([[0.0, 0.0, 0.5]]), model)
+    obs = ChainObservation(model, markers + 1e-3 * rng.standard_normal((1, 4, 2)))
+    sigma_hat = ls.estimate("ls", obs).sigma_hat_m[0]
+    # a proper prior whose sigma range lies above sigma-hat (a known noise floor)
+    support = (1.5 * sigma_hat, 3 * sigma_hat)
+    prior = Custom(
+        {"rx": Normal(0, 0.01), "ry": Normal(0, 0.01), "phi1": Normal(0.5, 0.1)},
+        sigma_range_m=support,
+    )
+    post = fit_posterior(obs, prior=prior, sampler="nuts", seed=0)
+    sigma = post.sigma_draws[0]
+    # every draw inside the prior's support, and the chains move
+    assert np.all((sigma >= support[0]) & (sigma <= support[1]))
+    assert post.converged()[0]
+
+
 def test_sbc_can_fail_when_the_prior_is_not_the_one_fitted():
     # ranks of truths drawn from a prior twice as wide as the fitted one pile up
     # at the ends: the same test must reject uniformity
