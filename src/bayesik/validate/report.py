@@ -399,7 +399,11 @@ def report_markdown(tables: dict, verdicts: pd.DataFrame, config: dict) -> str:
         "## 2b. Simulation-based calibration",
         "",
         f"Truths drawn from a proper prior, markers from the likelihood, posterior under the same "
-        f"prior (default sampler); rank of each truth among {sbc.N_RANK_DRAWS} thinned draws, "
+        "prior, sampled by the default sampler's first stage (independence Metropolis–Hastings) "
+        "without its NUTS fallback: chains start at the Laplace point, which lies outside the "
+        "σ prior's support whenever σ̂ does, and NUTS cannot leave a point of zero density "
+        "(tests/test_validate.py::test_sampling_starts_inside_a_bounded_prior). "
+        f"Rank of each truth among {sbc.N_RANK_DRAWS} thinned draws, "
         f"{sbc.N_BINS} bins, chi-square test of uniformity. σ log-uniform over "
         f"{sbc.SIGMA_RANGE_M[0] * 1e3:g}–{sbc.SIGMA_RANGE_M[1] * 1e3:g} mm. Priors (SI units): "
         f"{priors_text}.",
