@@ -119,12 +119,6 @@ def test_sbc_ranks_are_uniform():
     assert table["p_value"].min() >= 0.01 / len(table), table[["model", "param", "p_value"]]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="engine: chains start at the Laplace point (sigma-hat) even when a bounded prior "
-    "excludes it; NUTS then adapts its step size to 0 and returns the start point, so the "
-    "default sampler's NUTS fallback cannot be used for SBC under a bounded sigma prior",
-)
 def test_sampling_starts_inside_a_bounded_prior():
     from bayesik import ls
     from bayesik.bayes import Custom, Normal, fit_posterior

@@ -85,7 +85,10 @@ def standardise(laplace: LSResult, prior: PriorArrays, n_coords: np.ndarray) -> 
     )
     dof = np.maximum(n_coords - p - prior.log_sigma_slope, 1.0)
     rss = np.where(np.isfinite(laplace.rss) & (laplace.rss > 0), laplace.rss, 1e-12)
-    mu_s = 0.5 * np.log(rss / dof)
+    s_margin = 0.01 * (prior.log_sigma_high - prior.log_sigma_low)
+    mu_s = np.clip(
+        0.5 * np.log(rss / dof), prior.log_sigma_low + s_margin, prior.log_sigma_high - s_margin
+    )
     sd_s = 1 / np.sqrt(2 * dof)
     # the likelihood's precision at sigma = exp(mu_s), plus the prior's
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -98,6 +101,10 @@ def standardise(laplace: LSResult, prior: PriorArrays, n_coords: np.ndarray) -> 
         + np.einsum("nij,nj->ni", prior.joint_precision, prior.joint_mean)
     )
     mu_q = np.linalg.solve(precision, rhs[..., None])[..., 0]
+    # start inside every bounded support (a prior may exclude the LS point)
+    uniform = (prior.family != NORMAL) & (prior.family != STUDENT_T)
+    margin = 0.01 * (prior.b - prior.a)
+    mu_q = np.where(uniform, np.clip(mu_q, prior.a + margin, prior.b - margin), mu_q)
     chol_q = np.linalg.cholesky(np.linalg.inv(precision))
     mu = np.concatenate([mu_q, mu_s[:, None]], axis=-1)
     chol = np.zeros((n, p + 1, p + 1))
