@@ -43,7 +43,7 @@ class Sizes:
     def quick(cls, n: int | None = None) -> Sizes:
         """Small sizes for a smoke run (the judgements are then weak).
 
-        The B-IK batches are kept at 8 poses or fewer where possible (8
+        The B-IK batches are kept at 8 poses or fewer where possible (6
         rotation angles x 1 simulation, 8 scenes, 3 reference poses, 4
         reference chains), so they share one compiled program per model.
         """

@@ -198,6 +198,7 @@ def cor_error_vs_dphi(
     sigma_m: float = SIGMA_M,
     seed: int = 0,
     methods=LS_METHODS + ("bayes",),
+    bayes_min_dphi_deg: float = 10.0,
 ) -> pd.DataFrame:
     """CoR error of each method against the rotation angle, beside first-order theory.
 
@@ -209,6 +210,11 @@ def cor_error_vs_dphi(
         Simulations per angle for the LS methods.
     n_bayes : int
         Simulations per angle for B-IK (the first ``n_bayes`` of the same ones).
+    bayes_min_dphi_deg : float
+        B-IK runs only from this angle up: below it the CoR's sd (tens of mm)
+        approaches the vague prior's +-100 mm box, the posterior is cut by it and
+        no longer comparable with first-order theory (and NUTS, hitting the box,
+        is slow).
     sigma_m : float
     seed : int
 
@@ -226,17 +232,21 @@ def cor_error_vs_dphi(
     results = {m: [] for m in methods}
     for method in methods:
         if method == "bayes":
+            kept = [i for i, d in enumerate(dphi_deg) if d >= bayes_min_dphi_deg]
             stacked = RotationObservation(
                 RotationModel(),
-                np.concatenate([obs.markers_before_m[:n_bayes] for obs, _, _ in scenes]),
-                np.concatenate([obs.markers_after_m[:n_bayes] for obs, _, _ in scenes]),
+                np.concatenate([scenes[i][0].markers_before_m[:n_bayes] for i in kept]),
+                np.concatenate([scenes[i][0].markers_after_m[:n_bayes] for i in kept]),
             )
             mean = fit_posterior(stacked, seed=check_seed(seed, "rotation", 1, purpose=1)).mean
-            results[method] = np.split(mean, len(scenes))
+            parts = dict(zip(kept, np.split(mean, len(kept)), strict=True))
+            results[method] = [parts.get(i) for i in range(len(scenes))]
         else:
             results[method] = [ls.estimate(method, obs).q for obs, _, _ in scenes]
     for method in methods:
         for d, (_, q_true, before), q_hat in zip(dphi_deg, scenes, results[method], strict=True):
+            if q_hat is None:
+                continue
             squared = np.sum((q_hat[:, :2] - q_true[:2]) ** 2, axis=-1)
             rms = np.sqrt(np.mean(squared))
             rows.append(
