@@ -400,9 +400,9 @@ def report_markdown(tables: dict, verdicts: pd.DataFrame, config: dict) -> str:
         "",
         f"Truths drawn from a proper prior, markers from the likelihood, posterior under the same "
         "prior, sampled by the default sampler's first stage (independence Metropolis–Hastings) "
-        "without its NUTS fallback: chains start at the Laplace point, which lies outside the "
-        "σ prior's support whenever σ̂ does, and NUTS cannot leave a point of zero density "
-        "(tests/test_validate.py::test_sampling_starts_inside_a_bounded_prior). "
+        "without its NUTS fallback, which under these prior-shaped posteriors costs minutes per "
+        "model instead of seconds (`n_not_converged`: poses that miss the R-hat/ESS thresholds "
+        "and would be resampled). "
         f"Rank of each truth among {sbc.N_RANK_DRAWS} thinned draws, "
         f"{sbc.N_BINS} bins, chi-square test of uniformity. σ log-uniform over "
         f"{sbc.SIGMA_RANGE_M[0] * 1e3:g}–{sbc.SIGMA_RANGE_M[1] * 1e3:g} mm. Priors (SI units): "

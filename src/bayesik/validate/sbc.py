@@ -135,10 +135,11 @@ def sbc_ranks(
     """Rank of every true value among thinned posterior draws under the SBC prior.
 
     The sampler is the default's first stage (independence Metropolis-Hastings)
-    alone unless ``fallback``: its NUTS fallback stalls on these posteriors
-    (chains start at the Laplace point, which lies outside the sigma prior's
-    support when sigma-hat does, and NUTS cannot leave a point of zero density;
-    see the validation report), at hundreds of times the cost.
+    alone unless ``fallback``: under these prior-shaped posteriors a quarter
+    of the poses miss its R-hat/ESS thresholds, and resampling them with NUTS
+    costs minutes per model instead of seconds (over 400 s for 512 chain1
+    poses, against 8 s). IMH is an exact MCMC on its own, so its ranks test
+    the likelihood, the prior and the sampler together.
 
     Returns
     -------
