@@ -39,7 +39,8 @@ def run_validate(args) -> int:
     from bayesik.study.files import markdown_table, read_csv
     from bayesik.validate.report import run_validation
 
-    command = "bayesik validate " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["validate"] else ""
+    from_shell = sys.argv[1:2] == ["validate"]
+    command = "bayesik " + " ".join(sys.argv[1:]) if from_shell else "bayesik validate"
 
     def log(message):
         print(message, file=sys.stderr)
@@ -50,7 +51,7 @@ def run_validate(args) -> int:
         seed=args.seed,
         quick=args.quick,
         progress=not args.quiet,
-        command=command.strip() or "bayesik validate",
+        command=command,
         log=log,
     )
     verdicts = read_csv(written["verdicts.csv"])
