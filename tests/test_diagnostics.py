@@ -70,3 +70,112 @@ def test_summary_equals_the_separate_diagnostics_and_scipy_ranks():
     np.testing.assert_allclose(
         diagnostics.rhat(batch[0]), az.rhat(batch[0], method="rank"), rtol=1e-10
     )
+
+
+# --- summary() in blocks and threads: the same numbers as before and as one block
+
+
+def _baseline():
+    """The unblocked implementation summary() replaced, kept in the benchmark."""
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).parents[1] / "benchmarks" / "bench_diagnostics.py"
+    spec = importlib.util.spec_from_file_location("bench_diagnostics", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def imh_batch(rng, n_pose, n_param=3, n_chain=4, n_draw=200, accept=0.4):
+    """Independence-Metropolis-like chains: rejected proposals repeat a draw (many ties)."""
+    proposal = rng.standard_normal((n_pose, n_param, n_chain, n_draw))
+    accepted = rng.random(proposal.shape) < accept
+    accepted[..., 0] = True
+    source = np.maximum.accumulate(np.where(accepted, np.arange(n_draw), 0), axis=-1)
+    return np.take_along_axis(proposal, source, axis=-1)
+
+
+def awkward_batch():
+    """Ties, NaNs, never-moving and infinite chains, an all-NaN pose: what summary() may meet."""
+    rng = np.random.default_rng(7)
+    batch = imh_batch(rng, 9)
+    batch[1] = np.nan  # a pose fit_posterior could not standardise
+    batch[2, 0, 1, 5] = np.nan
+    batch[3, 1] = 7.0  # never moved
+    batch[4, 2, 0] = 7.0  # one chain never moved
+    batch[5, 0, :, :100] = np.inf
+    batch[6, 1, 0] = -np.inf
+    batch[7, 2] = np.round(batch[7, 2], 1)
+    return batch
+
+
+def assert_same(actual, expected, rtol=1e-12):
+    for a, e in zip(actual, expected, strict=True):
+        assert a.shape == np.shape(e)
+        np.testing.assert_allclose(a, e, rtol=rtol, atol=0, equal_nan=True)
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+@pytest.mark.parametrize("n_draw", [200, 201])
+def test_summary_equals_the_unblocked_implementation(n_draw):
+    baseline = _baseline()
+    rng = np.random.default_rng(n_draw)
+    batch = imh_batch(rng, 11, n_draw=n_draw)
+    assert_same(diagnostics.summary(batch), baseline.baseline_summary(batch))
+    batch = awkward_batch()
+    assert_same(diagnostics.summary(batch), baseline.baseline_summary(batch))
+    # as Posterior passes them: a moved axis, not C-contiguous
+    stored = np.ascontiguousarray(np.moveaxis(imh_batch(rng, 5, n_draw=n_draw), 1, -1))
+    draws = np.moveaxis(stored, -1, 1)
+    assert not draws.flags.c_contiguous
+    assert_same(diagnostics.summary(draws), baseline.baseline_summary(draws))
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_summary_does_not_depend_on_block_size_or_threads():
+    batch = np.concatenate([awkward_batch(), imh_batch(np.random.default_rng(8), 4)])
+    reference = diagnostics._summary(batch, (0.05, 0.95), batch[..., 0, 0].size, 1)
+    for block_rows in (1, 7, 16, 1000):  # 7 does not divide the 39 rows
+        for n_threads in (1, 2, 3):
+            result = diagnostics._summary(batch, (0.05, 0.95), block_rows, n_threads)
+            for r, e in zip(result, reference, strict=True):
+                np.testing.assert_array_equal(r, e)
+
+
+def test_summary_shapes():
+    rng = np.random.default_rng(9)
+    chains = imh_batch(rng, 1)[0, 0]
+    for value, expected in zip(
+        diagnostics.summary(chains), diagnostics.summary(chains[None]), strict=True
+    ):
+        assert np.shape(value) == ()
+        np.testing.assert_array_equal(value, expected[0])
+    for value in diagnostics.summary(np.zeros((0, 6, 4, 100))):
+        assert value.shape == (0, 6)
+
+
+def test_z_scores_and_folded_sort_with_ties():
+    from scipy import stats
+
+    rng = np.random.default_rng(10)
+    block = imh_batch(rng, 4, n_param=1, n_chain=8, n_draw=150)[:, 0].reshape(4, -1)
+    block[0, ::3] = np.round(block[0, ::3], 1)
+    block[1] = np.round(block[1])  # few distinct values
+    block[2] = 1.0  # one run of ties
+    flat_index, ordered = diagnostics._argsort_rows(block)
+    np.testing.assert_array_equal(ordered, np.sort(block, axis=-1))
+    _, ranks = diagnostics._sorted_with_ranks(block)
+    np.testing.assert_array_equal(
+        diagnostics._z_from_sorted(flat_index, ordered),
+        diagnostics._z_from_ranks(ranks, block.shape),
+    )
+    median = diagnostics._quantile_sorted(ordered, 0.5)
+    folded = np.abs(block - median[:, None])
+    index, folded_ordered = diagnostics._argsort_folded(block, flat_index, ordered, median)
+    np.testing.assert_array_equal(folded_ordered, np.sort(folded, axis=-1))
+    np.testing.assert_array_equal(np.take(folded, index), folded_ordered)
+    np.testing.assert_array_equal(
+        diagnostics._z_from_sorted(index, folded_ordered),
+        diagnostics._z_from_ranks(stats.rankdata(folded, axis=-1), block.shape),
+    )

@@ -11,8 +11,21 @@ Every function takes draws of shape ``(..., n_chains, n_draws)``.
 
 from __future__ import annotations
 
+import functools
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 from scipy import fft, special
+
+# summary() works on blocks of this many rows (pose x parameter), so that
+# every pass over a block stays in the CPU cache (~1 MB per array for 4
+# chains x 600 draws), and hands the blocks to up to this many threads:
+# NumPy and SciPy release the GIL in sorts, ufuncs, indexing and pocketfft.
+# Neither changes a number (tested): every row is computed alone.
+BLOCK_ROWS = 16
+MAX_THREADS = 8
 
 
 def split_chains(draws: np.ndarray) -> np.ndarray:
@@ -73,20 +86,27 @@ def rhat(draws: np.ndarray) -> np.ndarray:
     return np.maximum(bulk, _rhat(z_scale(folded)))
 
 
-def _autocovariance(draws: np.ndarray) -> np.ndarray:
+def _autocovariance(draws: np.ndarray, workers: int = -1) -> np.ndarray:
     n = draws.shape[-1]
     centred = draws - draws.mean(axis=-1, keepdims=True)
     size = fft.next_fast_len(2 * n)
-    spectrum = fft.rfft(centred, n=size, axis=-1, workers=-1)
+    spectrum = fft.rfft(centred, n=size, axis=-1, workers=workers)
+    return _acov_from_spectrum(spectrum, n, size, workers)
+
+
+def _acov_from_spectrum(spectrum: np.ndarray, n: int, size: int, workers: int) -> np.ndarray:
     power = spectrum.real**2 + spectrum.imag**2
-    return fft.irfft(power, n=size, axis=-1, workers=-1)[..., :n] / n
+    return fft.irfft(power, n=size, axis=-1, workers=workers)[..., :n] / n
 
 
 def _ess(draws: np.ndarray) -> np.ndarray:
     """ESS with Geyer's initial monotone sequence, as ArviZ's ``_ess``."""
     draws = np.asarray(draws, dtype=float)
+    return _ess_from_acov(draws, _autocovariance(draws))
+
+
+def _ess_from_acov(draws: np.ndarray, acov: np.ndarray) -> np.ndarray:
     n_chain, n_draw = draws.shape[-2:]
-    acov = _autocovariance(draws)
     mean_var = acov[..., 0].mean(axis=-1) * n_draw / (n_draw - 1.0)
     var_plus = mean_var * (n_draw - 1.0) / n_draw
     if n_chain > 1:
@@ -134,36 +154,189 @@ def _quantile_sorted(ordered: np.ndarray, prob: float) -> np.ndarray:
     return ordered[..., below] + fraction * (ordered[..., above] - ordered[..., below])
 
 
+@functools.lru_cache(maxsize=8)
+def _z_of_rank_keys(n: int) -> np.ndarray:
+    """``_z_from_ranks`` of every possible average rank among ``n`` values.
+
+    A run of ties at sorted positions ``first..last`` (0-based) has average
+    rank ``(first + last) / 2 + 1``; entry ``first + last`` of the table holds
+    its z-score, computed from the same double as ``_sorted_with_ranks``
+    gives, so the look-up equals calling ``special.ndtri`` on every draw.
+    """
+    ranks = 0.5 * np.arange(2 * n - 1) + 1.0
+    table = special.ndtri((ranks - 0.375) / (n + 0.25))
+    table.flags.writeable = False
+    return table
+
+
+def _argsort_rows(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sort each row of a 2-D block: flat indices into ``values.reshape(-1)``, sorted values."""
+    n_row, n = values.shape
+    flat_index = np.argsort(values, axis=-1)
+    flat_index += np.arange(0, n_row * n, n)[:, None]
+    return flat_index, np.take(values.reshape(-1), flat_index)
+
+
+def _z_from_sorted(flat_index: np.ndarray, ordered: np.ndarray) -> np.ndarray:
+    """``_z_from_ranks(_sorted_with_ranks(values)[1])`` from the sort of a 2-D block.
+
+    The same ranks in fewer passes than ``_sorted_with_ranks``: the tie runs
+    from the flattened block as there, the z-scores looked up by rank
+    instead of one ``ndtri`` per draw, and one scatter back to the draws'
+    places (no ``put_along_axis``).
+    """
+    n = ordered.shape[-1]
+    starts = np.empty(ordered.shape, dtype=bool)
+    starts[:, 0] = True
+    np.not_equal(ordered[:, 1:], ordered[:, :-1], out=starts[:, 1:])
+    flat_starts = starts.reshape(-1)
+    run = np.cumsum(flat_starts)
+    run -= 1
+    first = np.flatnonzero(flat_starts)
+    last = np.empty_like(first)
+    last[:-1] = first[1:] - 1
+    last[-1] = flat_starts.size - 1
+    key = first + last  # both ends lie in one row: take off twice its offset
+    key -= 2 * n * (first // n)
+    z = np.empty(ordered.size)
+    z[flat_index] = np.take(np.take(_z_of_rank_keys(n), key), run).reshape(ordered.shape)
+    return z.reshape(ordered.shape)
+
+
+def _argsort_folded(
+    pooled: np.ndarray, flat_index: np.ndarray, ordered: np.ndarray, median: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``_argsort_rows(abs(pooled - median))`` from the sort of ``pooled`` (rows of even length).
+
+    In sorted order the folded values fall to the median and rise after it:
+    the first half reversed and the second half are two sorted runs (a
+    rounded subtraction is monotone), which a stable sort merges in linear
+    time. The sort found may order ties differently from ``_argsort_rows``,
+    which changes no average rank; but NaNs are never ties there (each has
+    its own rank, by its place), so rows holding one are sorted as
+    ``_argsort_rows`` does.
+    """
+    n_row, n = ordered.shape
+    half = n // 2
+    folded = np.abs(ordered - median[:, None])
+    runs = np.concatenate([folded[:, half - 1 :: -1], folded[:, half:]], axis=1)
+    merged = np.argsort(runs, axis=-1, kind="stable")
+    place = np.where(merged < half, half - 1 - merged, merged)  # back to sorted order
+    place += np.arange(0, n_row * n, n)[:, None]
+    folded_index = np.take(flat_index, place)
+    folded_ordered = np.take(folded.reshape(-1), place)
+    with_nan = np.isnan(folded_ordered[:, -1])  # NaNs sort last
+    if with_nan.any():
+        rows = np.flatnonzero(with_nan)
+        index, folded_ordered[rows] = _argsort_rows(np.abs(pooled[rows] - median[rows, None]))
+        folded_index[rows] = index + ((rows - np.arange(rows.size)) * n)[:, None]
+    return folded_index, folded_ordered
+
+
+_scratches = threading.local()
+
+
+def _scratch(name: str, shape: tuple[int, ...], dtype) -> np.ndarray:
+    """A buffer kept per thread for the next block of the same shape (zeros when new)."""
+    buffers = _scratches.__dict__.setdefault("buffers", {})
+    buffer = buffers.get(name)
+    if buffer is None or buffer.shape != shape or buffer.dtype != dtype:
+        buffer = buffers[name] = np.zeros(shape, dtype)
+    return buffer
+
+
+def _summary_rows(draws: np.ndarray, prob: tuple[float, ...]):
+    """``summary`` of a C-contiguous block of shape (rows, chains, draws)."""
+    split = split_chains(draws)
+    pooled = split.reshape(split.shape[0], -1)
+    flat_index, ordered = _argsort_rows(pooled)
+    z_bulk = _z_from_sorted(flat_index, ordered).reshape(split.shape)
+    median = _quantile_sorted(ordered, 0.5)
+    z_folded = _z_from_sorted(*_argsort_folded(pooled, flat_index, ordered, median))
+    rhat_value = np.maximum(_rhat(z_bulk), _rhat(z_folded.reshape(split.shape)))
+    # tail ESS uses the quantiles of the unsplit draws; the pooled values are
+    # the same whether or not the chains are split when the draw count is even
+    full = draws.reshape(draws.shape[0], -1)
+    ordered_full = ordered if full.shape[-1] == pooled.shape[-1] else np.sort(full, axis=-1)
+    # bulk ESS and every tail ESS in one pass: stacked, with the chains
+    # centred into a zero-padded buffer for the FFT (what ``rfft(..., n=)``
+    # does inside, at the cost of a copy)
+    stacked = np.empty((1 + len(prob),) + split.shape)
+    stacked[0] = z_bulk
+    for i, p in enumerate(prob, start=1):
+        quantile = _quantile_sorted(ordered_full, p)
+        stacked[i] = split_chains(draws <= quantile[:, None, None])
+    n = split.shape[-1]
+    size = fft.next_fast_len(2 * n)
+    padded = _scratch("padded", stacked.shape[:-1] + (size,), float)
+    np.subtract(stacked, stacked.mean(axis=-1, keepdims=True), out=padded[..., :n])
+    spectrum = fft.rfft(padded, axis=-1, workers=1)
+    # |spectrum|^2 as _acov_from_spectrum has it, written as the complex
+    # array irfft would make of it (``power + 0j``)
+    real, imag = spectrum.real, spectrum.imag
+    square = _scratch("square", real.shape, float)
+    np.multiply(imag, imag, out=square)
+    np.multiply(real, real, out=real)
+    real += square
+    imag[...] = 0.0
+    acov = fft.irfft(spectrum, n=size, axis=-1, workers=1)[..., :n] / n
+    ess = _ess_from_acov(stacked, acov)
+    return rhat_value, ess[0], ess[1:].min(axis=0)
+
+
+def _summary(draws: np.ndarray, prob: tuple[float, ...], block_rows: int, n_threads: int):
+    """``summary`` in blocks of ``block_rows`` rows, on ``n_threads`` threads."""
+    draws = np.asarray(draws, dtype=float)
+    lead = draws.shape[:-2]
+    n_rows = int(np.prod(lead, dtype=np.int64))
+    out = np.empty((3, n_rows))
+    block_rows = max(1, int(block_rows))
+
+    def run_block(start: int) -> None:
+        stop = min(start + block_rows, n_rows)
+        if lead:  # the block's rows, gathered (a copy, C-contiguous)
+            block = draws[np.unravel_index(np.arange(start, stop), lead)]
+        else:
+            block = draws[None]
+        block = np.ascontiguousarray(block)
+        for i, value in enumerate(_summary_rows(block, tuple(prob))):
+            out[i, start:stop] = value
+
+    starts = range(0, n_rows, block_rows)
+    n_threads = max(1, min(int(n_threads), len(starts)))
+    if n_threads == 1:
+        for start in starts:
+            run_block(start)
+    else:
+        with ThreadPoolExecutor(n_threads) as pool:
+            for _ in pool.map(run_block, starts):  # re-raises a block's error
+                pass
+    return tuple(value.reshape(lead) for value in out)
+
+
+def _default_threads() -> int:
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(cores, MAX_THREADS))
+
+
 def summary(draws: np.ndarray, prob: tuple[float, float] = (0.05, 0.95)):
     """R-hat, bulk ESS and tail ESS at once, sharing the sorts they need.
 
     Equal to :func:`rhat`, :func:`ess_bulk` and :func:`ess_tail` (tested), in
-    two sorts of the pooled draws instead of five.
+    one sort of the pooled draws (and a linear merge for the folded ones)
+    instead of five sorts; the bulk z-scores serve both the bulk R-hat and
+    the bulk ESS, and the three ESS share one FFT pass. Computed in
+    cache-sized blocks of rows on a few threads: the numbers do not depend on
+    either (tested).
 
     Returns
     -------
     rhat, ess_bulk, ess_tail : ndarray, each of shape ``draws.shape[:-2]``
     """
-    draws = np.asarray(draws, dtype=float)
-    split = split_chains(draws)
-    pooled = split.reshape(split.shape[:-2] + (-1,))
-    ordered, ranks = _sorted_with_ranks(pooled)
-    z_bulk = _z_from_ranks(ranks, split.shape)
-    median = _quantile_sorted(ordered, 0.5)
-    _, folded_ranks = _sorted_with_ranks(np.abs(pooled - median[..., None]))
-    rhat_value = np.maximum(_rhat(z_bulk), _rhat(_z_from_ranks(folded_ranks, split.shape)))
-    bulk = _ess(z_bulk)
-    # tail ESS uses the quantiles of the unsplit draws; the pooled values are
-    # the same whether or not the chains are split when the draw count is even
-    full = draws.reshape(draws.shape[:-2] + (-1,))
-    ordered_full = ordered if full.shape[-1] == pooled.shape[-1] else np.sort(full, axis=-1)
-    tail = None
-    for p in prob:
-        quantile = _quantile_sorted(ordered_full, p)
-        indicator = (draws <= quantile[..., None, None]).astype(float)
-        ess = _ess(split_chains(indicator))
-        tail = ess if tail is None else np.minimum(tail, ess)
-    return rhat_value, bulk, tail
+    return _summary(draws, prob, BLOCK_ROWS, _default_threads())
 
 
 def ess_tail(draws: np.ndarray, prob: tuple[float, float] = (0.05, 0.95)) -> np.ndarray:
