@@ -164,12 +164,85 @@ def test_fallback_keeps_diagnostics_equal_to_a_fresh_computation():
 
     truth, obs = simulate(RotationModel(), "code-2021", 16, seed=13)
     saved = fit_module.FALLBACK_ESS
-    fit_module.FALLBACK_ESS = 1100  # send some poses (not all) through the NUTS fallback
+    # ESS 2000 sends every pose through the longer IMH chain (whose ESS is
+    # ~2000-2300 here) and some, not all, on to NUTS
+    fit_module.FALLBACK_ESS = 2000
     try:
         post = fit_posterior(obs, seed=1)
     finally:
         fit_module.FALLBACK_ESS = saved
+    assert post.sample_stats["extended"].sum() > 0
     assert 0 < post.sample_stats["fallback"].sum() < 16
+    assert not np.any(post.sample_stats["fallback"] & ~post.sample_stats["extended"])
     fresh = diagnostics.summary(np.moveaxis(post._all_draws, -1, 1))
     for ours, theirs in zip((post.rhat, post.ess_bulk, post.ess_tail), fresh, strict=True):
         np.testing.assert_allclose(ours, theirs, rtol=1e-12)
+
+
+def _quadrature_moments(obs, laplace, half_width_sd=12.0, n_grid=101):
+    """Posterior mean and sd of (rx, ry, dphi) of a one-pose rotation under ``vague``,
+    by quadrature on a CoR grid: the CoR box is +-100 mm about the LS CoR, and
+    sigma (log-uniform on [0.1, 10] sigma-hat) is integrated exactly,
+    ``∫ s^-n exp(-RSS / 2 s^2) ds / s ∝ RSS^(-n/2) ΔP(n/2, ·)``. No sampler and
+    no change of variables: an independent check of both."""
+    from scipy import special
+
+    from bayesik.kinematics import rotate_about
+
+    q0, sd = laplace.q[0], laplace.sd[0]
+    half = half_width_sd * sd
+    axes = [np.linspace(m - h, m + h, n_grid) for m, h in zip(q0, half, strict=True)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    before, after = obs.markers_before_m[0], obs.markers_after_m[0]
+    predicted = rotate_about(before[None], grid[:, :2], grid[:, 2])
+    rss = np.sum((after[None] - predicted) ** 2, axis=(-2, -1))
+    n = after.size
+    sigma_hat = laplace.sigma_hat_m[0]
+    x_low, x_high = rss / (2 * (0.1 * sigma_hat) ** 2), rss / (2 * (10 * sigma_hat) ** 2)
+    mass = special.gammainc(n / 2, x_low) - special.gammainc(n / 2, x_high)
+    inside = np.all(np.abs(grid[:, :2] - q0[:2]) <= 0.1, axis=-1) & (mass > 0)
+    log_w = np.full(len(grid), -np.inf)
+    log_w[inside] = -n / 2 * np.log(rss[inside]) + np.log(mass[inside])
+    w = np.exp(log_w - log_w.max())
+    # the grid must hold the posterior: its faces carry a negligible share
+    cube = w.reshape((n_grid,) * 3)
+    faces = max(np.abs(np.take(cube, i, axis=a)).max() for a in range(3) for i in (0, -1))
+    assert faces < 1e-4, faces
+    w /= w.sum()
+    mean = w @ grid
+    return mean, np.sqrt(w @ (grid - mean) ** 2)
+
+
+def _small_turn(seed, dphi_deg, sigma=2e-3):
+    """One rotation by only ``dphi_deg`` about the origin: a wide, curved CoR posterior."""
+    from bayesik.kinematics import rotate_about
+    from bayesik.observation import RotationObservation
+
+    model = RotationModel()
+    rng = np.random.default_rng(seed)
+    before = rotate_about(model.plate_m, np.zeros(2), np.radians(30.0))
+    after = rotate_about(before, np.zeros(2), np.radians(dphi_deg))
+    noisy = [x + sigma * rng.standard_normal(x.shape) for x in (before, after)]
+    return RotationObservation(model, noisy[0][None], noisy[1][None])
+
+
+@pytest.mark.parametrize("case", ["sim0", "sim1", "sim2", "turn12-a", "turn12-b", "turn20"])
+def test_rotation_posterior_matches_quadrature_in_cor_space(case):
+    # the sampler moves in translation coordinates with a Jacobian; quadrature
+    # in the CoR itself must agree within Monte Carlo error: 5 se of the mean,
+    # and the sd within 5 se of an sd, sd * sqrt((kurtosis - 1) / (4 ESS)) with
+    # kurtosis <= 9 for these t-like posteriors. The small turns make the
+    # Jacobian matter: with it left out, all three of them fail.
+    if case.startswith("sim"):
+        _, obs = simulate(RotationModel(), "code-2021", [int(case[3:])], seed=11)
+    else:
+        dphi = float(case[4:6])
+        obs = _small_turn({"turn12-a": 1, "turn12-b": 2, "turn20": 3}[case], dphi)
+    laplace = ls.fit_rotation_ls(obs)
+    mean, sd = _quadrature_moments(obs, laplace)
+    post = fit_posterior(obs, seed=5)
+    ess = post.ess_bulk[0, :3]
+    z_mean = (post.mean[0] - mean) / (sd / np.sqrt(ess))
+    z_sd = (post.sd[0] - sd) / (sd * np.sqrt(8 / (4 * ess)))
+    assert np.all(np.abs(z_mean) < 5), z_mean
+    assert np.all(np.abs(z_sd) < 5), z_sd

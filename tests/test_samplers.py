@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from bayesik.bayes.samplers import imh
 
@@ -12,8 +13,9 @@ def banana(z):
     return -0.5 * jnp.sum(z**2) - 0.3 * z[0] * z[1] ** 2 / (1 + z[1] ** 2) - 0.02 * z[2] ** 4
 
 
-def test_vectorised_imh_is_the_blackjax_chain():
-    settings = imh.IMHSettings(n_warmup=20, n_draws=2000)
+@pytest.mark.parametrize("thin", [1, 3])
+def test_vectorised_imh_is_the_blackjax_chain(thin):
+    settings = imh.IMHSettings(n_warmup=20, n_draws=2000 // thin, thin=thin)
     key = jax.random.PRNGKey(3)
     z0 = jnp.zeros(4)
     ours, our_stats = jax.jit(lambda k: imh.sample_chain(k, banana, z0, settings, 0.2))(key)
@@ -22,6 +24,7 @@ def test_vectorised_imh_is_the_blackjax_chain():
     )(key)
     # same keys, same proposals, same accept rule: the same chain (a rounding
     # difference in the acceptance ratio could flip a borderline step; none may)
+    assert ours.shape == (2000 // thin, 4)
     np.testing.assert_allclose(np.asarray(ours), np.asarray(theirs), rtol=0, atol=1e-12)
     assert float(our_stats["acceptance_rate"]) == float(their_stats["acceptance_rate"])
 

@@ -167,18 +167,12 @@ def test_sbc_can_fail_when_the_prior_is_not_the_one_fitted():
 # ---------------------------------------------------------------- 3. reference sampler
 
 
-IMH_TAIL = pytest.mark.xfail(
-    strict=True,
-    reason="engine: the default (IMH) sampler's tail quantiles of some rotation posteriors are "
-    "off by more than their ArviZ MCSE says (seed 0, pose 13: ry 2.5% quantile -4.4 mm vs NUTS "
-    "-5.9 mm, z = 5.2; 16 IMH chains agree with NUTS): IMH's ESS is optimistic in the tails",
-)
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "model_name",
-    ["chain1", "chain2", "chain3", pytest.param("rotation", marks=IMH_TAIL)],
+    # rotation included: it was a strict xfail (IMH tail quantiles too narrow
+    # on some poses) until its sampler moved to translation coordinates
+    ["chain1", "chain2", "chain3", "rotation"],
 )
 def test_default_sampler_agrees_with_long_nuts(model_name):
     table = reference.compare_samplers(model_name, n_poses=20, seed=0)

@@ -79,6 +79,10 @@ class OraclePose:
     def subset(self, index) -> OraclePose:
         return OraclePose(self.q_true[index], _FROM_TRUTH)
 
+    def transformed(self, to_params) -> OraclePose:
+        """The same true pose in other parameters, ``to_params(q_true)``."""
+        return OraclePose(np.asarray(to_params(self.q_true)), _FROM_TRUTH)
+
 
 def from_truth(truth: Truth, kind: type):
     """Build the oracle ``kind`` (OracleStart, OracleNoise or OraclePose) from a Truth."""

@@ -10,8 +10,9 @@
    ``z`` (likelihood from per-plate sufficient statistics, see
    :mod:`bayesik.bayes.likelihood`), vmapped over chains and poses and
    compiled once per model and batch shape;
-3. maps the draws back and, for the default sampler, resamples with NUTS any
-   pose whose R-hat or ESS fails, recording that it did.
+3. maps the draws back and, for the default sampler, resamples any pose whose
+   R-hat or ESS fails, first with an IMH chain four times as long, then, if
+   that fails too, with NUTS, recording which it did.
 
 Every pose's random key is ``fold_in(PRNGKey(seed), pose_id)``, so its draws
 do not depend on the batch it was fitted in.
@@ -41,7 +42,7 @@ if _CACHE.lower() not in ("", "0", "off", "none"):
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from bayesik import ls  # noqa: E402
+from bayesik import kinematics, ls  # noqa: E402
 from bayesik.bayes import diagnostics, likelihood  # noqa: E402
 from bayesik.bayes.posterior import ESS_MIN, RHAT_MAX, Posterior  # noqa: E402
 from bayesik.bayes.priors import NORMAL, STUDENT_T, PriorArrays, log_prior, prior_by_name  # noqa: E402
@@ -50,19 +51,39 @@ from bayesik.ls.result import LSResult  # noqa: E402
 from bayesik.observation import ChainObservation, RotationObservation  # noqa: E402
 
 SAMPLER_NAMES = ("default", "imh", "nuts", "metropolis-paper")
+ROTATION_PARAMETERS = ("cor", "translation")
+"""How a rotation is parameterised: by its CoR ``(rx, ry, dphi)`` (ours) or by the
+translation of ``x -> R x + d``, ``(dx, dy, dphi)`` (the 2019/2021 code's)."""
 DEFAULT_SAMPLER = "imh"
 """The sampler ``default`` runs (chosen by ESS per second, see benchmarks/)."""
 
 FALLBACK_ESS = ESS_MIN
-"""The default sampler falls back to NUTS for a pose whose bulk or tail ESS is below this."""
+"""The default sampler resamples a pose whose bulk or tail ESS is below this."""
+
+EXTENDED_IMH = imh.IMHSettings(n_warmup=4 * imh.DEFAULT.n_warmup, thin=4)
+"""The first resampling of a pose that failed: the same IMH chain four times as
+long, thinned to the same number of draws (cheap: no gradient, no tree)."""
 
 
 class Standardisation(NamedTuple):
-    """``theta = mu + L z`` per pose: ``mu`` (n, d), ``chol`` (n, d, d); ``ok`` (n,)."""
+    """``theta = mu + L z`` per pose: ``mu`` (n, d), ``chol`` (n, d, d); ``ok`` (n,).
+
+    ``anchor`` (n, 2), rotations only: the point about which the sampler's
+    translation coordinates are taken (see :func:`to_translation_coordinates`).
+    """
 
     mu: np.ndarray
     chol: np.ndarray
     ok: np.ndarray
+    anchor: np.ndarray | None = None
+
+    def subset(self, index) -> Standardisation:
+        anchor = None if self.anchor is None else self.anchor[index]
+        return Standardisation(self.mu[index], self.chol[index], self.ok[index], anchor)
+
+    def anchors(self) -> np.ndarray:
+        """``anchor``, zeros where there is none."""
+        return np.zeros((len(self.mu), 2)) if self.anchor is None else self.anchor
 
 
 def standardise(laplace: LSResult, prior: PriorArrays, n_coords: np.ndarray) -> Standardisation:
@@ -116,6 +137,8 @@ def standardise(laplace: LSResult, prior: PriorArrays, n_coords: np.ndarray) -> 
 def _settings(sampler: str, kind: str):
     if sampler == "imh":
         return imh, imh.IMHSettings()
+    if sampler == "imh-extended":
+        return imh, EXTENDED_IMH
     if sampler == "nuts":
         return nuts, nuts.NUTSSettings()
     if sampler == "metropolis-paper":
@@ -139,26 +162,47 @@ def prior_standardisation(prior: PriorArrays) -> Standardisation:
 
 
 @lru_cache(maxsize=32)
-def _program(kind: str, lengths_m: tuple, sampler: str, n_chains: int, use_likelihood: bool):
-    """The jitted program for one model shape and sampler: (keys, data) -> (z draws, stats)."""
+def _program(
+    kind: str,
+    lengths_m: tuple,
+    sampler: str,
+    n_chains: int,
+    use_likelihood: bool,
+    cor_params: bool = False,
+):
+    """The jitted program for one model shape and sampler: (keys, data) -> (z draws, stats).
+
+    Rotations are always sampled in translation coordinates ``(u, dphi)``,
+    where the likelihood is Gaussian in ``u`` given the angle: the image of the
+    origin is ``d = u + (I - R) a`` for the pose's anchor ``a``. With
+    ``cor_params`` the prior is on the CoR ``r = a + (I - R)^-1 u`` and the
+    target carries the Jacobian ``|dr/du| = 1 / (4 sin^2(dphi / 2))``.
+    """
     module, settings = _settings(sampler, kind)
     lengths = jnp.asarray(lengths_m)
 
-    def rss(q, stats_row):
-        if kind == "rotation":
-            return likelihood.rotation_rss(q, stats_row)
-        return likelihood.chain_rss(q, stats_row, lengths)
+    def log_prior_and_rss(u, log_sigma, stats_row, prior_row, anchor):
+        if kind == "chain":
+            return log_prior(u, log_sigma, prior_row), likelihood.chain_rss(u, stats_row, lengths)
+        angle = u[2]
+        image = u[:2] + kinematics.translation_from_cor(anchor, angle, xp=jnp)
+        rss = likelihood.rotation_rss_translation(jnp.concatenate([image, u[2:]]), stats_row)
+        if not cor_params:
+            return log_prior(u, log_sigma, prior_row), rss
+        cor = anchor + kinematics.cor_from_translation(u[:2], angle, xp=jnp)
+        log_jacobian = -jnp.log(4 * jnp.sin(0.5 * angle) ** 2)
+        lp = log_prior(jnp.concatenate([cor, u[2:]]), log_sigma, prior_row) + log_jacobian
+        return lp, rss
 
-    def one_pose(key, stats_row, prior_row, mu, chol, n_coords):
+    def one_pose(key, stats_row, prior_row, mu, chol, n_coords, anchor):
         p = mu.shape[-1] - 1
 
         def logdensity(z):
             theta = mu + chol @ z
-            q, log_sigma = theta[:p], theta[p]
-            lp = log_prior(q, log_sigma, prior_row)
+            lp, rss = log_prior_and_rss(theta[:p], theta[p], stats_row, prior_row, anchor)
             if not use_likelihood:
                 return lp
-            return lp + likelihood.gaussian_loglik(rss(q, stats_row), log_sigma, n_coords)
+            return lp + likelihood.gaussian_loglik(rss, theta[p], n_coords)
 
         keys = jax.random.split(key, n_chains)
         z0 = jnp.zeros(p + 1)
@@ -166,6 +210,39 @@ def _program(kind: str, lengths_m: tuple, sampler: str, n_chains: int, use_likel
         return jax.vmap(lambda k: module.sample_chain(k, logdensity, z0, settings, **extra))(keys)
 
     return jax.jit(jax.vmap(one_pose))
+
+
+def to_translation_coordinates(standard: Standardisation) -> Standardisation:
+    """Carry a rotation's standardisation from CoR to translation coordinates.
+
+    The coordinates are ``u = (I - R)(r - a)`` and the angle, about the anchor
+    ``a`` = the CoR of ``mu``: ``mu`` maps to ``u = 0``, the covariance is
+    carried by the Jacobian there (exact for a Laplace covariance at a mode),
+    and moving the scene moves ``a`` with it, so the draws repeat to rounding.
+    Poses where that is singular keep their CoR-space spread.
+    """
+    mu, chol = standard.mu, standard.chol
+    anchor = mu[:, :2].copy()
+    angle = mu[:, 2]
+    moved = mu.copy()
+    moved[:, :2] = 0.0
+    jac = np.broadcast_to(np.eye(mu.shape[1]), chol.shape).copy()
+    jac[:, :3, :3] = kinematics.translation_jacobian(np.zeros_like(anchor), angle)
+    cov = jac @ chol @ np.swapaxes(jac @ chol, -1, -2)
+    usable = standard.ok & np.all(np.isfinite(cov), axis=(-2, -1))
+    usable &= np.abs(np.sin(0.5 * angle)) > 1e-6
+    cov = np.where(usable[:, None, None], cov, chol @ np.swapaxes(chol, -1, -2))
+    return Standardisation(moved, np.linalg.cholesky(cov), standard.ok, anchor)
+
+
+def _to_params(theta: np.ndarray, cor_params: bool, anchor=None) -> np.ndarray:
+    """Sampler coordinates (n, ..., p + 1) to parameters: the CoR ``a + (I - R)^-1 u`` if asked."""
+    if not cor_params:
+        return theta
+    theta = np.array(theta)
+    anchor = np.asarray(anchor).reshape((len(theta),) + (1,) * (theta.ndim - 2) + (2,))
+    theta[..., :2] = anchor + kinematics.cor_from_translation(theta[..., :2], theta[..., 2])
+    return theta
 
 
 _COMPILED: dict = {}
@@ -210,10 +287,11 @@ def _run_sampler(
     chunk_size,
     progress,
     use_likelihood=True,
+    cor_params=False,
 ):
     kind = obs.model.kind
     lengths = tuple(obs.model.lengths_m) if kind == "chain" else ()
-    program = _program(kind, lengths, sampler, n_chains, use_likelihood)
+    program = _program(kind, lengths, sampler, n_chains, use_likelihood, cor_params)
     n = obs.n_poses
     # batch sizes are powers of two (padded), so few programs are compiled;
     # a pose's draws do not depend on the batch it runs in (tested)
@@ -237,6 +315,7 @@ def _run_sampler(
                 standard.mu[index],
                 standard.chol[index],
                 n_coords[index],
+                standard.anchors()[index],
             ),
             size,
         )
@@ -264,6 +343,7 @@ def fit_posterior(
     fallback: bool = True,
     progress: bool = False,
     use_likelihood: bool = True,
+    rotation_parameters: str = "cor",
 ) -> Posterior:
     """B-IK: posterior draws of every pose in ``obs``.
 
@@ -287,14 +367,21 @@ def fit_posterior(
     chunk_size : int
         Poses per compiled call (memory is proportional to it).
     fallback : bool
-        For the default sampler: resample with NUTS every pose whose R-hat
-        exceeds 1.01 or whose bulk or tail ESS is below 400 (recorded in
-        ``sample_stats["fallback"]``).
+        For the default sampler: resample every pose whose R-hat exceeds 1.01
+        or whose bulk or tail ESS is below 400 with a four times longer IMH
+        chain (``sample_stats["extended"]``), and with NUTS where that fails
+        too (``sample_stats["fallback"]``).
     progress : bool
         Show a progress bar on stderr.
     use_likelihood : bool
         False samples the prior alone (a prior check): the markers are then
         used only through what the prior itself uses (e.g. the LS centre).
+    rotation_parameters : {"cor", "translation"}
+        For a rotation: the parameters the prior is on and the draws are of,
+        the CoR ``(rx, ry, dphi)`` or, as in the 2019/2021 code, the translation
+        ``(dx, dy, dphi)`` of ``x -> R x + d`` (then ``centre`` and
+        ``oracle_pose`` given as CoR are converted). Either way the sampler
+        moves in translation coordinates.
 
     Returns
     -------
@@ -305,6 +392,14 @@ def fit_posterior(
     _settings(name, obs.model.kind)  # validate early
     if n_chains < 2:
         raise ValueError("at least 2 chains are needed for R-hat")
+    if rotation_parameters not in ROTATION_PARAMETERS:
+        raise ValueError(
+            f"unknown rotation_parameters {rotation_parameters!r}; "
+            f"choose one of {', '.join(ROTATION_PARAMETERS)}"
+        )
+    rotation = obs.model.kind == "rotation"
+    translation = rotation and rotation_parameters == "translation"
+    cor_params = rotation and not translation
     # standardise on the given centre when it carries a Laplace fit (e.g. the
     # best of several LS starts), else on a fresh ``ls`` fit
     has_laplace = (
@@ -314,6 +409,12 @@ def fit_posterior(
     )
     laplace = centre if has_laplace else ls.estimate("ls", obs)
     centre = laplace if centre is None else centre
+    param_names = obs.model.param_names
+    if translation:
+        laplace, centre = ls.as_translation(laplace), ls.as_translation(centre)
+        param_names = ls.TRANSLATION_PARAM_NAMES
+        if oracle_pose is not None:
+            oracle_pose = oracle_pose.transformed(ls.translation_pose)
     angle_mask = obs.model.angle_mask
     prior_rows = prior.arrays(angle_mask, centre, laplace, oracle_noise, oracle_pose)
     stats = (
@@ -327,6 +428,8 @@ def fit_posterior(
         if use_likelihood
         else prior_standardisation(prior_rows)
     )
+    if cor_params:
+        standard = to_translation_coordinates(standard)
     pose_ids = np.arange(obs.n_poses) if pose_ids is None else np.asarray(pose_ids)
     if pose_ids.shape != (obs.n_poses,):
         raise ValueError(f"pose_ids must have shape ({obs.n_poses},), got {pose_ids.shape}")
@@ -343,16 +446,19 @@ def fit_posterior(
         chunk_size,
         progress,
         use_likelihood,
+        cor_params,
     )
-    draws = standard.mu[:, None, None, :] + np.einsum("nij,ncdj->ncdi", standard.chol, z)
+    theta = standard.mu[:, None, None, :] + np.einsum("nij,ncdj->ncdi", standard.chol, z)
+    draws = _to_params(theta, cor_params, standard.anchors())
     draws[~standard.ok] = np.nan
     p = obs.model.n_params
+    chain_stats["extended"] = np.zeros(obs.n_poses, dtype=bool)
     chain_stats["fallback"] = np.zeros(obs.n_poses, dtype=bool)
     chain_stats["identifiable"] = standard.ok
     posterior = Posterior(
         name,
         prior.name,
-        obs.model.param_names,
+        param_names,
         angle_mask,
         draws[..., :p],
         np.exp(draws[..., p]),
@@ -372,44 +478,68 @@ def fit_posterior(
             n_chains,
             chunk_size,
             progress,
+            cor_params,
         )
     return posterior
 
 
 def _fall_back(
-    obs, posterior, stats, prior_rows, standard, n_coords, keys, n_chains, chunk_size, progress
+    obs,
+    posterior,
+    stats,
+    prior_rows,
+    standard,
+    n_coords,
+    keys,
+    n_chains,
+    chunk_size,
+    progress,
+    cor_params=False,
 ) -> Posterior:
-    failed = ~posterior.converged(RHAT_MAX, FALLBACK_ESS) & standard.ok
-    if not failed.any():
-        return posterior
+    """Resample the poses whose diagnostics fail: first with IMH four times as long
+    (``sample_stats["extended"]``), then what still fails with NUTS (``"fallback"``)."""
+    inputs = (obs, stats, prior_rows, standard, n_coords, keys, n_chains, chunk_size, progress)
+    for sampler, flag in (("imh-extended", "extended"), ("nuts", "fallback")):
+        failed = ~posterior.converged(RHAT_MAX, FALLBACK_ESS) & standard.ok
+        if failed.any():
+            posterior = _resample(posterior, failed, sampler, inputs, cor_params)
+            posterior.sample_stats[flag] = failed
+    return posterior
+
+
+def _resample(posterior, failed, sampler, inputs, cor_params) -> Posterior:
+    """``posterior`` with the poses ``failed`` drawn again by ``sampler``."""
+    obs, stats, prior_rows, standard, n_coords, keys, n_chains, chunk_size, progress = inputs
     index = np.flatnonzero(failed)
     sub = jax.tree.map(lambda x: np.asarray(x)[index], (stats, prior_rows))
-    sub_standard = Standardisation(standard.mu[index], standard.chol[index], standard.ok[index])
-    z, nuts_stats, duration, compile_s = _run_sampler(
+    sub_standard = standard.subset(index)
+    z, new_stats, duration, compile_s = _run_sampler(
         obs.subset(index),
         sub[0],
         sub[1],
         sub_standard,
         n_coords[index],
         np.asarray(keys)[index],
-        "nuts",
+        sampler,
         n_chains,
         chunk_size,
         progress,
+        True,
+        cor_params,
     )
     mu, chol = sub_standard.mu, sub_standard.chol
     theta = mu[:, None, None, :] + np.einsum("nij,ncdj->ncdi", chol, z)
+    theta = _to_params(theta, cor_params, sub_standard.anchors())
     p = obs.model.n_params
     n_draws = posterior.draws.shape[2]
     if theta.shape[2] < n_draws:
-        raise RuntimeError("NUTS fallback drew fewer draws than the default sampler")
+        raise RuntimeError(f"the {sampler} resampling drew fewer draws than the default sampler")
     draws = np.array(posterior.draws)
     sigma = np.array(posterior.sigma_draws)
     draws[index] = theta[:, :, -n_draws:, :p]
     sigma[index] = np.exp(theta[:, :, -n_draws:, p])
     stats_out = dict(posterior.sample_stats)
-    stats_out["fallback"] = failed
-    for key, value in nuts_stats.items():
+    for key, value in new_stats.items():
         merged = np.zeros((obs.n_poses,) + value.shape[1:])
         if key in posterior.sample_stats:
             merged[:] = posterior.sample_stats[key]

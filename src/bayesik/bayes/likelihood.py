@@ -27,7 +27,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from bayesik.kinematics import chain_markers, rotate_about, rotation_matrix
+from bayesik.kinematics import chain_markers, rotate_about, rotation_matrix, translation_from_cor
 from bayesik.observation import ChainObservation, RotationObservation
 
 
@@ -126,9 +126,17 @@ def rotation_rss(q, stats_row):
     The before-frame is mapped by ``x -> r + R(dphi)(x - r)``: a plate at angle
     ``dphi`` whose origin is the image of the global origin, ``(I - R) r``.
     """
-    c, s = jnp.cos(q[2]), jnp.sin(q[2])
-    image_of_origin = jnp.stack([q[0] - (c * q[0] - s * q[1]), q[1] - (s * q[0] + c * q[1])])
-    return _plate_rss(stats_row, image_of_origin[None], q[2:3])
+    translation = translation_from_cor(q[:2], q[2], xp=jnp)
+    return rotation_rss_translation(jnp.concatenate([translation, q[2:]]), stats_row)
+
+
+def rotation_rss_translation(u, stats_row):
+    """The same RSS for the rotation written as ``x -> R(dphi) x + d``, ``u = (dx, dy, dphi)``.
+
+    The likelihood is Gaussian in ``d`` given the angle, so samplers move in
+    these coordinates (see :func:`bayesik.bayes.fit_posterior`).
+    """
+    return _plate_rss(stats_row, u[None, :2], u[2:3])
 
 
 def gaussian_loglik(rss, log_sigma, n_coords):

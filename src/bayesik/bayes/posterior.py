@@ -55,7 +55,9 @@ class Posterior:
     sample_stats : dict of str to ndarray
         Per-pose sampler statistics, each of shape (n_poses,) or
         (n_poses, n_chains): e.g. ``acceptance_rate``, ``n_divergent``,
-        ``fallback`` (True where the pose was resampled by a reference sampler).
+        ``extended`` (True where the default sampler's diagnostics failed and
+        the pose was drawn again by an IMH chain four times as long) and
+        ``fallback`` (True where that failed too and NUTS drew the pose).
     """
 
     sampler: str

@@ -218,7 +218,9 @@ class LSNormal:
 
     Chains: ``r ~ N(r_LS, 0.1 m)``, each angle ``~ N(phi_LS, pi/4)``. Rotation:
     ``r ~ N(r_Soderkvist, 1 mm)``, ``dphi ~ N(dphi_Soderkvist, pi/40)`` (pass the
-    Soderkvist result as the centre). Noise: precision uniform over [0.1, 10]
+    Soderkvist result as the centre); the 2021 code put the 1 mm on the
+    translation ``d`` of ``x -> R x + d`` instead (``fit_posterior(...,
+    rotation_parameters="translation")``). Noise: precision uniform over [0.1, 10]
     times the true precision when an OracleNoise is given (as the 2021 code);
     otherwise sigma log-uniform over [0.1, 10] sigma-hat, truth-blind.
     """
@@ -232,7 +234,7 @@ class LSNormal:
     def arrays(
         self, angle_mask, centre: LSResult, laplace: LSResult, oracle_noise=None, oracle_pose=None
     ):
-        rotation = centre.param_names == ("rx", "ry", "dphi")
+        rotation = centre.param_names[-1] == "dphi"
         position_sd = self.position_sd_m or (1e-3 if rotation else 0.1)
         angle_sd = self.angle_sd_rad or (np.pi / 40 if rotation else np.pi / 4)
         sd = np.where(angle_mask, angle_sd, position_sd) * np.ones_like(centre.q)

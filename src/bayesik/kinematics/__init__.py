@@ -8,13 +8,22 @@ formula serves both the least-squares and the Bayesian code.
 
 from bayesik.kinematics.angles import wrap_angle
 from bayesik.kinematics.chain import chain_jacobian, chain_markers, joint_positions
-from bayesik.kinematics.rotation import rotate_about, rotation_matrix
+from bayesik.kinematics.rotation import (
+    cor_from_translation,
+    rotate_about,
+    rotation_matrix,
+    translation_from_cor,
+    translation_jacobian,
+)
 
 __all__ = [
     "chain_jacobian",
     "chain_markers",
+    "cor_from_translation",
     "joint_positions",
     "rotate_about",
     "rotation_matrix",
+    "translation_from_cor",
+    "translation_jacobian",
     "wrap_angle",
 ]

@@ -19,7 +19,14 @@ from __future__ import annotations
 from bayesik.ls.bfgs import fit_chain_bfgs, fit_rotation_bfgs
 from bayesik.ls.chain import fit_chain_ls, plate_fit_start
 from bayesik.ls.result import LSResult
-from bayesik.ls.rotation import fit_halvorsen, fit_rotation_ls, fit_soderkvist
+from bayesik.ls.rotation import (
+    TRANSLATION_PARAM_NAMES,
+    as_translation,
+    fit_halvorsen,
+    fit_rotation_ls,
+    fit_soderkvist,
+    translation_pose,
+)
 from bayesik.observation import ChainObservation, RotationObservation
 
 METHODS = {
@@ -50,6 +57,8 @@ def estimate(method: str, obs: ChainObservation | RotationObservation, **options
 __all__ = [
     "LSResult",
     "METHODS",
+    "TRANSLATION_PARAM_NAMES",
+    "as_translation",
     "estimate",
     "fit_chain_bfgs",
     "fit_chain_ls",
@@ -58,4 +67,5 @@ __all__ = [
     "fit_rotation_ls",
     "fit_soderkvist",
     "plate_fit_start",
+    "translation_pose",
 ]

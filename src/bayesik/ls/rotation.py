@@ -8,10 +8,17 @@ drop out.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
-from bayesik.kinematics import rotate_about, rotation_matrix, wrap_angle
+from bayesik.kinematics import (
+    rotate_about,
+    rotation_matrix,
+    translation_from_cor,
+    translation_jacobian,
+    wrap_angle,
+)
 from bayesik.ls.chain import laplace_covariance, resolve_start
 from bayesik.ls.levenberg_marquardt import levenberg_marquardt
 from bayesik.ls.result import LSResult
@@ -181,3 +188,32 @@ def fit_rotation_ls(obs: RotationObservation, init="soderkvist") -> LSResult:
     q[:, 2] = wrap_angle(q[:, 2])
     sigma_hat, cov = laplace_covariance(jtj, rss, n_coords - 3)
     return _result("ls", obs, q, rss, start_time, sigma_hat, cov, converged, n_iter)
+
+
+TRANSLATION_PARAM_NAMES = ("dx", "dy", "dphi")
+"""Parameters of a rotation written as ``x -> R(dphi) x + d`` (the 2019/2021 code's)."""
+
+
+def translation_pose(q: np.ndarray) -> np.ndarray:
+    """Rotations ``(rx, ry, dphi)`` (n, 3) as ``(dx, dy, dphi)``, ``d = (I - R) r``."""
+    q = np.asarray(q, dtype=float)
+    return np.concatenate([translation_from_cor(q[:, :2], q[:, 2]), q[:, 2:]], axis=-1)
+
+
+def as_translation(result: LSResult) -> LSResult:
+    """``result`` with the CoR ``r`` replaced by the translation ``d = (I - R) r``.
+
+    The 2019 and 2021 code parameterised the rotation as ``x -> R x + d``; its
+    ``d`` is the CoR only when the CoR is the origin. The Laplace covariance,
+    if any, is carried over by the Jacobian. A result already in this form is
+    returned as it is.
+    """
+    if result.param_names == TRANSLATION_PARAM_NAMES:
+        return result
+    q = np.asarray(result.q, dtype=float)
+    moved = translation_pose(q)
+    cov = None
+    if result.cov is not None:
+        jac = translation_jacobian(q[:, :2], q[:, 2])
+        cov = jac @ result.cov @ np.swapaxes(jac, -1, -2)
+    return replace(result, q=moved, param_names=TRANSLATION_PARAM_NAMES, cov=cov)

@@ -26,7 +26,8 @@ import jax.numpy as jnp
 
 
 class IMHSettings(NamedTuple):
-    """``n_warmup`` steps discarded, ``n_draws`` kept per chain; proposal widths.
+    """``n_warmup`` steps discarded, then ``n_draws * thin`` steps of which every
+    ``thin``-th is kept (``n_draws`` per chain); proposal widths.
 
     With probability ``wide_weight`` a draw comes from a component ``wide``
     times wider, so the proposal's tails stay heavier than the posterior's
@@ -39,6 +40,7 @@ class IMHSettings(NamedTuple):
     s_scale: float = 0.7
     wide_weight: float = 0.05
     wide: float = 2.0
+    thin: int = 1
 
 
 def proposal_draw(rng_key, dim: int, sd_s, settings: IMHSettings):
@@ -90,7 +92,7 @@ def sample_chain(rng_key, logdensity_fn, z0, settings: IMHSettings = DEFAULT, sd
     several times faster.
     """
     dim = z0.shape[-1]
-    n_steps = settings.n_warmup + settings.n_draws
+    n_steps = settings.n_warmup + settings.n_draws * settings.thin
     keys = jax.random.split(rng_key, n_steps)
     proposals, uniforms = jax.vmap(lambda k: _step_randomness(k, dim, sd_s, settings))(keys)
     log_weight = jax.vmap(logdensity_fn)(proposals) - jax.vmap(
@@ -112,9 +114,9 @@ def sample_chain(rng_key, logdensity_fn, z0, settings: IMHSettings = DEFAULT, sd
     _, (index, accepted) = jax.lax.scan(
         step, (jnp.array(-1), start_weight), (log_weight, uniforms, steps)
     )
-    positions = jnp.where((index >= 0)[:, None], proposals[jnp.maximum(index, 0)], z0)
-    kept = slice(settings.n_warmup, None)
-    return positions[kept], {"acceptance_rate": jnp.mean(accepted[kept])}
+    kept = index[settings.n_warmup :: settings.thin]
+    positions = jnp.where((kept >= 0)[:, None], proposals[jnp.maximum(kept, 0)], z0)
+    return positions, {"acceptance_rate": jnp.mean(accepted[settings.n_warmup :])}
 
 
 def sample_chain_blackjax(rng_key, logdensity_fn, z0, settings: IMHSettings = DEFAULT, sd_s=0.0):
@@ -132,7 +134,7 @@ def sample_chain_blackjax(rng_key, logdensity_fn, z0, settings: IMHSettings = DE
         state, info = algorithm.step(key, state)
         return state, (state.position, info.is_accepted)
 
-    keys = jax.random.split(rng_key, settings.n_warmup + settings.n_draws)
+    keys = jax.random.split(rng_key, settings.n_warmup + settings.n_draws * settings.thin)
     _, (positions, accepted) = jax.lax.scan(step, algorithm.init(z0), keys)
     kept = slice(settings.n_warmup, None)
-    return positions[kept], {"acceptance_rate": jnp.mean(accepted[kept])}
+    return positions[kept][:: settings.thin], {"acceptance_rate": jnp.mean(accepted[kept])}
