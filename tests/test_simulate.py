@@ -58,3 +58,9 @@ def test_truth_and_observation_share_no_base():
 def test_bad_sims_are_refused():
     with pytest.raises(ValueError):
         simulate(paper_chain(1), "code-2021", 0)
+
+
+def test_the_authors_table1_rotation_turns_by_30_degrees_about_the_origin():
+    truth, _ = simulate(RotationModel(), "code-2021-table1", 50, seed=0)
+    np.testing.assert_allclose(truth.q[:, 2], np.radians(30.0), rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(truth.q[:, :2], 0.0)

@@ -237,3 +237,26 @@ def test_joined_csv_files_keep_their_rows_byte_for_byte(tmp_path):
     files.write_csv_atomic(pd.DataFrame({"z": [1]}), tmp_path / "other.csv")
     with pytest.raises(ValueError, match="different header"):
         files.concatenate_csv([parts[0], tmp_path / "other.csv"], tmp_path / "bad.csv")
+
+
+def test_the_authors_rotation_scores_the_translation_as_the_cor():
+    # corrigendum-2021 and published-2019 follow the authors' code: Soderkvist,
+    # ls, ls-bfgs and B-IK report the translation d of x -> R x + d, Halvorsen the
+    # CoR; truth-blind reports the CoR for every method
+    from bayesik.ls.rotation import soderkvist_transform
+
+    truth, obs = simulate(model_by_name("rotation"), "code-2021-table1", 6, seed=4)
+    _, translation = soderkvist_transform(obs)
+    authors, _ = estimate_all(obs, truth, config_by_name("corrigendum-2021"), seed=0, stream=3)
+    ours, _ = estimate_all(obs, truth, config_by_name("truth-blind"), seed=0, stream=3)
+    np.testing.assert_allclose(authors["soderkvist"].q[:, :2], translation, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(authors["halvorsen"].q, ours["halvorsen"].q)
+    assert authors["bayes"].param_names == ("dx", "dy", "dphi")
+    assert ours["bayes"].param_names == ("rx", "ry", "dphi")
+    # B-IK's prior d ~ N(d_Soderkvist, 1 mm) and its likelihood both centre on
+    # d_Soderkvist: the posterior mean is within a few of its sds of it
+    gap = np.abs(authors["bayes"].mean - authors["soderkvist"].q)
+    assert np.all(gap < 3 * authors["bayes"].sd)
+    # and in the truth-blind study the CoR is the CoR
+    np.testing.assert_allclose(ours["soderkvist"].q, ours["ls"].q, rtol=0, atol=1e-9)
+    assert np.all(np.abs(ours["bayes"].mean - ours["ls"].q) < 4 * ours["bayes"].sd)

@@ -68,6 +68,18 @@ DESIGNS = {
         sigma_range_m=(0.2 * MM, 2.0 * MM),
         angle_range_rad=(-90 * DEG, 90 * DEG),
     ),
+    # The design of the authors' Table 1 rotation run (sim_twoframe.py: first
+    # frame at 30 deg, second at 60 deg, so dphi = 30 deg in every
+    # simulation, CoR at the origin). Their Table 1 run also fixed sigma at
+    # 2 mm; it is drawn as in code-2021 here, since the Table 1 percentages
+    # hardly depend on sigma (errors scale with it) and Fig 6 needs it to vary.
+    # Chains as in code-2021.
+    "code-2021-table1": Design(
+        name="code-2021-table1",
+        sigma_range_m=(0.2 * MM, 2.0 * MM),
+        angle_range_rad=(-90 * DEG, 90 * DEG),
+        dphi_range_rad=(30 * DEG, 30 * DEG),
+    ),
 }
 
 

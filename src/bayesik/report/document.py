@@ -171,9 +171,18 @@ def _reading(table1: pd.DataFrame, configs, n: int) -> list[str]:
         )
         if len(halvorsen) and len(soderkvist):
             lines.append(
-                f"Its rotation prior (CoR ~ N(Söderkvist, 1 mm), Δφ ~ N(Söderkvist, π/40)) gives "
-                f"{_span(halvorsen['pct_bayes_better'])} against Halvorsen and "
-                f"{_span(soderkvist['pct_bayes_better'])} against Söderkvist."
+                "For the rotation it follows the authors' code and their Table 1 run (Δφ = 30° "
+                "in every simulation): ls, Söderkvist and B-IK estimate the translation d of "
+                "x ↦ R x + d, with the prior d ~ N(d_Söderkvist, 1 mm), Δφ ~ N(Söderkvist, "
+                "π/40), and d is scored against the true CoR, which is right only because the "
+                "true CoR is the origin. B-IK then beats Halvorsen in "
+                f"{_span(halvorsen['pct_bayes_better'])} and Söderkvist in "
+                f"{_span(soderkvist['pct_bayes_better'])} of simulations. Against Söderkvist "
+                "that is a tie: both sit on the same estimate of d. Against Halvorsen the "
+                "margin has two parts: B-IK sits on the least-squares fit, which is more "
+                "efficient than Halvorsen's bisectors (the truth-blind rows, which score the "
+                "CoR for every method, show this part alone), and d is better determined than "
+                "the CoR that Halvorsen is scored on."
             )
         lines.append("")
     if "published-2019" in configs:

@@ -36,7 +36,14 @@ def run_ls(
     for method in methods or tuple(ls.METHODS[obs.model.kind]):
         options = {"init": start} if start is not None and method in ("ls", "ls-bfgs") else {}
         results[method] = ls.estimate(method, obs, **options)
+        if _as_translation(config, obs) and method != "halvorsen":
+            results[method] = ls.as_translation(results[method])
     return results
+
+
+def _as_translation(config: StudyConfig, obs) -> bool:
+    """Whether ``config`` reports this rotation's ``rx, ry`` as the translation d."""
+    return obs.model.kind == "rotation" and config.rotation_parameters == "translation"
 
 
 def bayes_oracles(config: StudyConfig, truth: Truth) -> dict:
@@ -86,5 +93,6 @@ def run_bayes(
         pose_ids=np.asarray(truth.sim),
         centre=centre,
         progress=progress,
+        rotation_parameters=config.rotation_parameters,
         **bayes_oracles(config, truth),
     )
