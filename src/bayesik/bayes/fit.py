@@ -64,22 +64,43 @@ EXTENDED_IMH = imh.IMHSettings(n_warmup=4 * imh.DEFAULT.n_warmup, thin=4)
 """The first resampling of a pose that failed: the same IMH chain four times as
 long, thinned to the same number of draws (cheap: no gradient, no tree)."""
 
+FALLBACK_NUTS = nuts.NUTSSettings(n_warmup=500, n_draws=imh.DEFAULT.n_draws)
+"""The last resampling: NUTS, adapted in the standardised coordinates (where
+500 warm-up steps suffice) and drawing as many draws as the default sampler."""
+
+RESAMPLE_BATCH = {"imh-extended": 32, "nuts-fallback": 8}
+"""Resampled poses run in batches of exactly this size (padded), so each model
+compiles one program per resampler, whatever the number of failed poses."""
+
 
 class Standardisation(NamedTuple):
     """``theta = mu + L z`` per pose: ``mu`` (n, d), ``chol`` (n, d, d); ``ok`` (n,).
 
     ``anchor`` (n, 2), rotations only: the point about which the sampler's
     translation coordinates are taken (see :func:`to_translation_coordinates`).
+    ``coupling`` (n,): how the spread of the pose scales with sigma, ``d log
+    sd(q) / d log sigma``: 1 when the likelihood alone sets it, less when a
+    Gaussian prior adds precision that does not scale with sigma (the IMH
+    proposal copies it).
     """
 
     mu: np.ndarray
     chol: np.ndarray
     ok: np.ndarray
     anchor: np.ndarray | None = None
+    coupling: np.ndarray | None = None
 
     def subset(self, index) -> Standardisation:
-        anchor = None if self.anchor is None else self.anchor[index]
-        return Standardisation(self.mu[index], self.chol[index], self.ok[index], anchor)
+        def pick(x):
+            return None if x is None else x[index]
+
+        return Standardisation(
+            self.mu[index], self.chol[index], self.ok[index], pick(self.anchor), pick(self.coupling)
+        )
+
+    def couplings(self) -> np.ndarray:
+        """``coupling``, ones where there is none."""
+        return np.ones(len(self.mu)) if self.coupling is None else self.coupling
 
     def anchors(self) -> np.ndarray:
         """``anchor``, zeros where there is none."""
@@ -122,6 +143,8 @@ def standardise(laplace: LSResult, prior: PriorArrays, n_coords: np.ndarray) -> 
         + np.einsum("nij,nj->ni", prior.joint_precision, prior.joint_mean)
     )
     mu_q = np.linalg.solve(precision, rhs[..., None])[..., 0]
+    # the share of the precision that scales with sigma^-2
+    coupling = np.trace(np.linalg.solve(precision, precision_ls), axis1=-2, axis2=-1) / p
     # start inside every bounded support (a prior may exclude the LS point)
     uniform = (prior.family != NORMAL) & (prior.family != STUDENT_T)
     margin = 0.01 * (prior.b - prior.a)
@@ -131,7 +154,7 @@ def standardise(laplace: LSResult, prior: PriorArrays, n_coords: np.ndarray) -> 
     chol = np.zeros((n, p + 1, p + 1))
     chol[:, :p, :p] = chol_q
     chol[:, p, p] = sd_s
-    return Standardisation(mu, chol, ok & (n_coords > p))
+    return Standardisation(mu, chol, ok & (n_coords > p), coupling=np.clip(coupling, 0.0, 1.0))
 
 
 def _settings(sampler: str, kind: str):
@@ -141,6 +164,8 @@ def _settings(sampler: str, kind: str):
         return imh, EXTENDED_IMH
     if sampler == "nuts":
         return nuts, nuts.NUTSSettings()
+    if sampler == "nuts-fallback":
+        return nuts, FALLBACK_NUTS
     if sampler == "metropolis-paper":
         budget = metropolis.ROTATION_BUDGET if kind == "rotation" else metropolis.POSTURE_BUDGET
         return metropolis, budget
@@ -158,7 +183,8 @@ def prior_standardisation(prior: PriorArrays) -> Standardisation:
     chol = np.zeros(mu.shape + mu.shape[-1:])
     diagonal = np.concatenate([spread, s_spread[:, None]], axis=-1)
     chol[:, np.arange(mu.shape[1]), np.arange(mu.shape[1])] = diagonal
-    return Standardisation(mu, chol, np.ones(len(mu), dtype=bool))
+    # no likelihood: the pose's spread does not depend on sigma
+    return Standardisation(mu, chol, np.ones(len(mu), dtype=bool), coupling=np.zeros(len(mu)))
 
 
 @lru_cache(maxsize=32)
@@ -194,7 +220,7 @@ def _program(
         lp = log_prior(jnp.concatenate([cor, u[2:]]), log_sigma, prior_row) + log_jacobian
         return lp, rss
 
-    def one_pose(key, stats_row, prior_row, mu, chol, n_coords, anchor):
+    def one_pose(key, stats_row, prior_row, mu, chol, n_coords, anchor, coupling):
         p = mu.shape[-1] - 1
 
         def logdensity(z):
@@ -206,7 +232,7 @@ def _program(
 
         keys = jax.random.split(key, n_chains)
         z0 = jnp.zeros(p + 1)
-        extra = {"sd_s": chol[p, p]} if module is imh else {}
+        extra = {"sd_s": coupling * chol[p, p]} if module is imh else {}
         return jax.vmap(lambda k: module.sample_chain(k, logdensity, z0, settings, **extra))(keys)
 
     return jax.jit(jax.vmap(one_pose))
@@ -232,7 +258,7 @@ def to_translation_coordinates(standard: Standardisation) -> Standardisation:
     usable = standard.ok & np.all(np.isfinite(cov), axis=(-2, -1))
     usable &= np.abs(np.sin(0.5 * angle)) > 1e-6
     cov = np.where(usable[:, None, None], cov, chol @ np.swapaxes(chol, -1, -2))
-    return Standardisation(moved, np.linalg.cholesky(cov), standard.ok, anchor)
+    return standard._replace(mu=moved, chol=np.linalg.cholesky(cov), anchor=anchor)
 
 
 def _to_params(theta: np.ndarray, cor_params: bool, anchor=None) -> np.ndarray:
@@ -288,14 +314,15 @@ def _run_sampler(
     progress,
     use_likelihood=True,
     cor_params=False,
+    batch_size=None,
 ):
     kind = obs.model.kind
     lengths = tuple(obs.model.lengths_m) if kind == "chain" else ()
     program = _program(kind, lengths, sampler, n_chains, use_likelihood, cor_params)
     n = obs.n_poses
-    # batch sizes are powers of two (padded), so few programs are compiled;
-    # a pose's draws do not depend on the batch it runs in (tested)
-    size = min(chunk_size, max(8, 1 << (n - 1).bit_length()))
+    # batch sizes are powers of two (padded) or ``batch_size``, so few programs
+    # are compiled; a pose's draws do not depend on the batch it runs in (tested)
+    size = batch_size or min(chunk_size, max(8, 1 << (n - 1).bit_length()))
     z_parts, stat_parts = [], []
     compile_s = 0.0
     chunks = range(0, n, size)
@@ -316,6 +343,7 @@ def _run_sampler(
                 standard.chol[index],
                 n_coords[index],
                 standard.anchors()[index],
+                standard.couplings()[index],
             ),
             size,
         )
@@ -499,7 +527,7 @@ def _fall_back(
     """Resample the poses whose diagnostics fail: first with IMH four times as long
     (``sample_stats["extended"]``), then what still fails with NUTS (``"fallback"``)."""
     inputs = (obs, stats, prior_rows, standard, n_coords, keys, n_chains, chunk_size, progress)
-    for sampler, flag in (("imh-extended", "extended"), ("nuts", "fallback")):
+    for sampler, flag in (("imh-extended", "extended"), ("nuts-fallback", "fallback")):
         failed = ~posterior.converged(RHAT_MAX, FALLBACK_ESS) & standard.ok
         if failed.any():
             posterior = _resample(posterior, failed, sampler, inputs, cor_params)
@@ -526,6 +554,7 @@ def _resample(posterior, failed, sampler, inputs, cor_params) -> Posterior:
         progress,
         True,
         cor_params,
+        RESAMPLE_BATCH[sampler],
     )
     mu, chol = sub_standard.mu, sub_standard.chol
     theta = mu[:, None, None, :] + np.einsum("nij,ncdj->ncdi", chol, z)
