@@ -151,3 +151,26 @@ def test_plate_fit_of_a_one_marker_plate_is_undetermined():
     markers[0, 5:8] = np.nan
     start = ls.plate_fit_start(ChainObservation(model, markers))
     assert np.isnan(start[0, 3]) and np.isfinite(start[0, :3]).all()
+
+
+def test_the_bfgs_objectives_are_the_direct_sums_of_squares():
+    # the paper's BFGS minimises the sum over markers; ours evaluates it from
+    # per-plate statistics: the same function to rounding, with missing markers
+    from bayesik.bayes.likelihood import direct_rss_chain, direct_rss_rotation
+    from bayesik.ls.bfgs import chain_objective, rotation_objective
+    from bayesik.plates import chain_plate_stats, rotation_plate_stats
+
+    rng = np.random.default_rng(2)
+    truth, obs = simulate(paper_chain(3), "code-2021", 5, seed=1)
+    markers = obs.markers_m.copy()
+    markers[0, [1, 6]] = np.nan
+    holed = ChainObservation(obs.model, markers)
+    q = truth.q + rng.normal(0, 0.05, truth.q.shape)
+    stats = chain_plate_stats(holed)
+    ours = [chain_objective(stats, i, holed.model.lengths_m)(q[i]) for i in range(5)]
+    np.testing.assert_allclose(ours, direct_rss_chain(q, holed), rtol=1e-12, atol=0)
+    truth, obs = simulate(RotationModel(), "code-2021", 5, seed=1)
+    q = truth.q + rng.normal(0, 0.05, truth.q.shape)
+    stats = rotation_plate_stats(obs)
+    ours = [rotation_objective(stats, i)(q[i]) for i in range(5)]
+    np.testing.assert_allclose(ours, direct_rss_rotation(q, obs), rtol=1e-12, atol=0)
