@@ -18,9 +18,11 @@ def test_vectorised_imh_is_the_blackjax_chain(thin):
     settings = imh.IMHSettings(n_warmup=20, n_draws=2000 // thin, thin=thin)
     key = jax.random.PRNGKey(3)
     z0 = jnp.zeros(4)
-    ours, our_stats = jax.jit(lambda k: imh.sample_chain(k, banana, z0, settings, 0.2))(key)
+    # a proposal whose mean moves with z_s, as under a Gaussian prior
+    shift = jnp.array([0.3, -0.2, 0.1])
+    ours, our_stats = jax.jit(lambda k: imh.sample_chain(k, banana, z0, settings, 0.2, shift))(key)
     theirs, their_stats = jax.jit(
-        lambda k: imh.sample_chain_blackjax(k, banana, z0, settings, 0.2)
+        lambda k: imh.sample_chain_blackjax(k, banana, z0, settings, 0.2, shift)
     )(key)
     # same keys, same proposals, same accept rule: the same chain (a rounding
     # difference in the acceptance ratio could flip a borderline step; none may)

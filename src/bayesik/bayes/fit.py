@@ -81,7 +81,9 @@ class Standardisation(NamedTuple):
     ``coupling`` (n,): how the spread of the pose scales with sigma, ``d log
     sd(q) / d log sigma``: 1 when the likelihood alone sets it, less when a
     Gaussian prior adds precision that does not scale with sigma (the IMH
-    proposal copies it).
+    proposal copies it). ``shift`` (n, d - 1): ``d z_q / d z_s``, how the
+    posterior mean of the pose moves with sigma in standardised units (0 unless
+    a Gaussian prior pulls it away from the LS estimate).
     """
 
     mu: np.ndarray
@@ -89,14 +91,25 @@ class Standardisation(NamedTuple):
     ok: np.ndarray
     anchor: np.ndarray | None = None
     coupling: np.ndarray | None = None
+    shift: np.ndarray | None = None
 
     def subset(self, index) -> Standardisation:
         def pick(x):
             return None if x is None else x[index]
 
         return Standardisation(
-            self.mu[index], self.chol[index], self.ok[index], pick(self.anchor), pick(self.coupling)
+            self.mu[index],
+            self.chol[index],
+            self.ok[index],
+            pick(self.anchor),
+            pick(self.coupling),
+            pick(self.shift),
         )
+
+    def shifts(self) -> np.ndarray:
+        """``shift``, zeros where there is none."""
+        size = (len(self.mu), self.mu.shape[1] - 1)
+        return np.zeros(size) if self.shift is None else self.shift
 
     def couplings(self) -> np.ndarray:
         """``coupling``, ones where there is none."""
@@ -127,11 +140,21 @@ def standardise(laplace: LSResult, prior: PriorArrays, n_coords: np.ndarray) -> 
     )
     dof = np.maximum(n_coords - p - prior.log_sigma_slope, 1.0)
     rss = np.where(np.isfinite(laplace.rss) & (laplace.rss > 0), laplace.rss, 1e-12)
-    s_margin = 0.01 * (prior.log_sigma_high - prior.log_sigma_low)
-    mu_s = np.clip(
-        0.5 * np.log(rss / dof), prior.log_sigma_low + s_margin, prior.log_sigma_high - s_margin
-    )
+    low, high = prior.log_sigma_low, prior.log_sigma_high
+    s_margin = 0.01 * (high - low)
+    mu_s = np.clip(0.5 * np.log(rss / dof), low + s_margin, high - s_margin)
     sd_s = 1 / np.sqrt(2 * dof)
+    # a noise prior that excludes the mode (e.g. one built around the true
+    # sigma, which sigma-hat misses with few markers): the marginal of log
+    # sigma then decays from the bound like exp(-g |s - bound|), g its slope there
+    with np.errstate(over="ignore"):
+        slope_low = dof - rss * np.exp(-2 * low)
+        slope_high = rss * np.exp(-2 * high) - dof
+    for bound, slope, inward in ((low, slope_low, 1.0), (high, slope_high, -1.0)):
+        cut = np.isfinite(slope) & (slope * sd_s > 1.0)
+        scale = np.minimum(1 / np.where(cut, slope, 1.0), 0.25 * (high - low))
+        mu_s = np.where(cut, bound + inward * scale, mu_s)
+        sd_s = np.where(cut, scale, sd_s)
     # the likelihood's precision at sigma = exp(mu_s), plus the prior's
     with np.errstate(invalid="ignore", divide="ignore"):
         rescale = np.where(ok, laplace.sigma_hat_m**2 * np.exp(-2 * mu_s), 1.0)
@@ -143,18 +166,25 @@ def standardise(laplace: LSResult, prior: PriorArrays, n_coords: np.ndarray) -> 
         + np.einsum("nij,nj->ni", prior.joint_precision, prior.joint_mean)
     )
     mu_q = np.linalg.solve(precision, rhs[..., None])[..., 0]
-    # the share of the precision that scales with sigma^-2
+    # the share of the precision that scales with sigma^-2, and how the mean
+    # moves with log sigma: d mu / ds = -2 P^-1 P_ls (q_ls - mu)
     coupling = np.trace(np.linalg.solve(precision, precision_ls), axis1=-2, axis2=-1) / p
+    pull = np.einsum("nij,nj->ni", precision_ls, q_ls - mu_q)
+    mean_slope = -2 * np.linalg.solve(precision, pull[..., None])[..., 0]
     # start inside every bounded support (a prior may exclude the LS point)
     uniform = (prior.family != NORMAL) & (prior.family != STUDENT_T)
     margin = 0.01 * (prior.b - prior.a)
     mu_q = np.where(uniform, np.clip(mu_q, prior.a + margin, prior.b - margin), mu_q)
     chol_q = np.linalg.cholesky(np.linalg.inv(precision))
+    shift = np.linalg.solve(chol_q, mean_slope[..., None])[..., 0] * sd_s[:, None]
+    shift = np.where(np.isfinite(shift) & ok[:, None], shift, 0.0)
     mu = np.concatenate([mu_q, mu_s[:, None]], axis=-1)
     chol = np.zeros((n, p + 1, p + 1))
     chol[:, :p, :p] = chol_q
     chol[:, p, p] = sd_s
-    return Standardisation(mu, chol, ok & (n_coords > p), coupling=np.clip(coupling, 0.0, 1.0))
+    return Standardisation(
+        mu, chol, ok & (n_coords > p), coupling=np.clip(coupling, 0.0, 1.0), shift=shift
+    )
 
 
 def _settings(sampler: str, kind: str):
@@ -220,7 +250,7 @@ def _program(
         lp = log_prior(jnp.concatenate([cor, u[2:]]), log_sigma, prior_row) + log_jacobian
         return lp, rss
 
-    def one_pose(key, stats_row, prior_row, mu, chol, n_coords, anchor, coupling):
+    def one_pose(key, stats_row, prior_row, mu, chol, n_coords, anchor, coupling, shift):
         p = mu.shape[-1] - 1
 
         def logdensity(z):
@@ -232,7 +262,7 @@ def _program(
 
         keys = jax.random.split(key, n_chains)
         z0 = jnp.zeros(p + 1)
-        extra = {"sd_s": coupling * chol[p, p]} if module is imh else {}
+        extra = {"sd_s": coupling * chol[p, p], "shift": shift} if module is imh else {}
         return jax.vmap(lambda k: module.sample_chain(k, logdensity, z0, settings, **extra))(keys)
 
     return jax.jit(jax.vmap(one_pose))
@@ -258,7 +288,13 @@ def to_translation_coordinates(standard: Standardisation) -> Standardisation:
     usable = standard.ok & np.all(np.isfinite(cov), axis=(-2, -1))
     usable &= np.abs(np.sin(0.5 * angle)) > 1e-6
     cov = np.where(usable[:, None, None], cov, chol @ np.swapaxes(chol, -1, -2))
-    return standard._replace(mu=moved, chol=np.linalg.cholesky(cov), anchor=anchor)
+    chol_u = np.linalg.cholesky(cov)
+    jac = np.where(usable[:, None, None], jac, np.eye(mu.shape[1]))
+    # the direction z moves in as sigma changes, in the new standardised units
+    direction = np.concatenate([standard.shifts(), np.ones((len(mu), 1))], axis=-1)
+    moved_direction = np.linalg.solve(chol_u, (jac @ chol @ direction[..., None]))[..., 0]
+    shift = moved_direction[:, :-1] / moved_direction[:, -1:]
+    return standard._replace(mu=moved, chol=chol_u, anchor=anchor, shift=shift)
 
 
 def _to_params(theta: np.ndarray, cor_params: bool, anchor=None) -> np.ndarray:
@@ -344,6 +380,7 @@ def _run_sampler(
                 n_coords[index],
                 standard.anchors()[index],
                 standard.couplings()[index],
+                standard.shifts()[index],
             ),
             size,
         )

@@ -43,13 +43,14 @@ class IMHSettings(NamedTuple):
     thin: int = 1
 
 
-def proposal_draw(rng_key, dim: int, sd_s, settings: IMHSettings):
+def proposal_draw(rng_key, dim: int, sd_s, settings: IMHSettings, shift=0.0):
     key_u, key_n = jax.random.split(rng_key)
     u = jax.random.uniform(key_u, (2,), minval=1e-12, maxval=1 - 1e-12)
     widen = jnp.where(u[1] < settings.wide_weight, settings.wide, 1.0)
     z_s = widen * settings.s_scale * jnp.log(u[0] / (1 - u[0]))
     width = widen * settings.q_scale * jnp.exp(sd_s * z_s)
-    return jnp.concatenate([width * jax.random.normal(key_n, (dim - 1,)), z_s[None]])
+    z_q = shift * z_s + width * jax.random.normal(key_n, (dim - 1,))
+    return jnp.concatenate([z_q, z_s[None]])
 
 
 def _component_logdensity(z_q, z_s, sd_s, q_scale, s_scale):
@@ -60,9 +61,10 @@ def _component_logdensity(z_q, z_s, sd_s, q_scale, s_scale):
     return logistic + normal
 
 
-def proposal_logdensity(z, sd_s, settings: IMHSettings):
+def proposal_logdensity(z, sd_s, settings: IMHSettings, shift=0.0):
     """Log density of the proposal mixture, up to a constant."""
-    z_q, z_s = z[:-1], z[-1]
+    z_s = z[-1]
+    z_q = z[:-1] - shift * z_s
     main = _component_logdensity(z_q, z_s, sd_s, settings.q_scale, settings.s_scale)
     wide = _component_logdensity(
         z_q, z_s, sd_s, settings.wide * settings.q_scale, settings.wide * settings.s_scale
@@ -75,14 +77,16 @@ def proposal_logdensity(z, sd_s, settings: IMHSettings):
 DEFAULT = IMHSettings()
 
 
-def _step_randomness(rng_key, dim: int, sd_s, settings: IMHSettings):
+def _step_randomness(rng_key, dim: int, sd_s, settings: IMHSettings, shift=0.0):
     """The proposal and acceptance uniform of one step, drawn as ``blackjax.irmh`` draws them."""
     key_proposal, key_accept = jax.random.split(rng_key)
-    return proposal_draw(key_proposal, dim, sd_s, settings), jax.random.uniform(key_accept)
+    proposal = proposal_draw(key_proposal, dim, sd_s, settings, shift)
+    return proposal, jax.random.uniform(key_accept)
 
 
-def sample_chain(rng_key, logdensity_fn, z0, settings: IMHSettings = DEFAULT, sd_s=0.0):
-    """One chain; ``sd_s`` is the standardisation's sd of log sigma (see module doc).
+def sample_chain(rng_key, logdensity_fn, z0, settings: IMHSettings = DEFAULT, sd_s=0.0, shift=0.0):
+    """One chain; ``sd_s`` is the standardisation's sd of log sigma (see module doc),
+    ``shift`` the slope of the pose's mean in ``z_s`` (the proposal's mean is ``shift z_s``).
 
     Because an independence proposal does not depend on the state, every
     step's proposal and its importance weight ``log pi(z) - log q(z)`` are
@@ -94,11 +98,11 @@ def sample_chain(rng_key, logdensity_fn, z0, settings: IMHSettings = DEFAULT, sd
     dim = z0.shape[-1]
     n_steps = settings.n_warmup + settings.n_draws * settings.thin
     keys = jax.random.split(rng_key, n_steps)
-    proposals, uniforms = jax.vmap(lambda k: _step_randomness(k, dim, sd_s, settings))(keys)
+    proposals, uniforms = jax.vmap(lambda k: _step_randomness(k, dim, sd_s, settings, shift))(keys)
     log_weight = jax.vmap(logdensity_fn)(proposals) - jax.vmap(
-        lambda z: proposal_logdensity(z, sd_s, settings)
+        lambda z: proposal_logdensity(z, sd_s, settings, shift)
     )(proposals)
-    start_weight = logdensity_fn(z0) - proposal_logdensity(z0, sd_s, settings)
+    start_weight = logdensity_fn(z0) - proposal_logdensity(z0, sd_s, settings, shift)
 
     def step(carry, inputs):
         index, weight = carry
@@ -119,15 +123,17 @@ def sample_chain(rng_key, logdensity_fn, z0, settings: IMHSettings = DEFAULT, sd
     return positions, {"acceptance_rate": jnp.mean(accepted[settings.n_warmup :])}
 
 
-def sample_chain_blackjax(rng_key, logdensity_fn, z0, settings: IMHSettings = DEFAULT, sd_s=0.0):
+def sample_chain_blackjax(
+    rng_key, logdensity_fn, z0, settings: IMHSettings = DEFAULT, sd_s=0.0, shift=0.0
+):
     """The same chain with ``blackjax.irmh``, step by step (the reference for tests)."""
     dim = z0.shape[-1]
     algorithm = blackjax.irmh(
         logdensity_fn,
-        lambda key: proposal_draw(key, dim, sd_s, settings),
+        lambda key: proposal_draw(key, dim, sd_s, settings, shift),
         # blackjax passes (from_state, to_state); an independent proposal's
         # density depends on the destination only
-        lambda from_state, to_state: proposal_logdensity(to_state.position, sd_s, settings),
+        lambda from_state, to_state: proposal_logdensity(to_state.position, sd_s, settings, shift),
     )
 
     def step(state, key):
