@@ -48,10 +48,14 @@ def main() -> None:
     fast_s, bfgs_s = statistics.median(fast_times), statistics.median(bfgs_times)
     print(f"{args.links}-link chain, {args.n} poses, angles U[0, 360) deg, sigma U[0.1, 2] mm")
     print(f"ls converged:                  {fast.converged.sum()}/{args.n}")
-    print(f"ls at the global optimum:      {at_optimum.sum()}/{args.n} "
-          f"(max (RSS_ls - RSS_bfgs)/RSS_bfgs = {relative.max():.2e})")
-    print(f"ls iterations:                 median {np.median(fast.n_iter):.0f}, "
-          f"max {fast.n_iter.max()}")
+    print(
+        f"ls at the global optimum:      {at_optimum.sum()}/{args.n} "
+        f"(max (RSS_ls - RSS_bfgs)/RSS_bfgs = {relative.max():.2e})"
+    )
+    print(
+        f"ls iterations:                 median {np.median(fast.n_iter):.0f}, "
+        f"max {fast.n_iter.max()}"
+    )
     print(f"ls per pose (median of {args.repeats}):     {fast_s * 1e6:9.1f} us")
     print(f"ls-bfgs per pose (median of {args.bfgs_repeats}): {bfgs_s * 1e6:9.1f} us")
     print(f"speed-up ls-bfgs / ls:         {bfgs_s / fast_s:9.1f} x")
