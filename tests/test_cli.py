@@ -129,6 +129,15 @@ def test_reproduce_end_to_end_writes_every_file(tmp_path, capsys):
     )
     assert code == 0 and (out / "table1.csv").read_bytes() == before
 
+    # the default ran the studies on two worker processes; one after another in
+    # this process, every estimate is the same to the bit
+    serial = tmp_path / "serial"
+    argv = ["reproduce", "--out", str(serial), "--n", str(N_SIMS), "--quiet", "--workers", "1"]
+    code, _, err = run(argv, capsys)
+    assert code == 0, err
+    again = read_csv(serial / "estimates.csv")
+    assert estimates.drop(columns="duration_s").equals(again.drop(columns="duration_s"))
+
 
 def test_readme_first_command_is_the_default_reproduction():
     commands = [

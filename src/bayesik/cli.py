@@ -87,6 +87,7 @@ def _reproduce(args) -> int:
         configs=(args.config,) if args.config else CONFIG_NAMES,
         resume=args.resume,
         progress=not args.quiet,
+        workers=args.workers,
     )
     written = write_report(args.out)
     print(f"wrote {written['report']} and its tables and figures")
@@ -122,6 +123,12 @@ def build_parser() -> argparse.ArgumentParser:
         "reproduce", help="every model under every configuration: the paper's tables and figures"
     )
     _add_study_options(reproduce, "run only this configuration (default: all three)", None)
+    reproduce.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=None,
+        help="studies run at once, one process each (default: one per core, at most 2)",
+    )
     reproduce.set_defaults(run=_reproduce)
     from bayesik.cli_fit import add_fit_command
 

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import multiprocessing
+import os
+import queue
+from concurrent import futures
 from pathlib import Path
 
 from bayesik import __version__
@@ -27,6 +31,7 @@ def run_reproduction(
     resume: bool = False,
     progress: bool = True,
     chunk_size: int = CHUNK_SIZE,
+    workers: int | None = None,
 ) -> dict[str, Path]:
     """Run every (config, model) study and join their tidy tables in ``out_dir``.
 
@@ -35,6 +40,12 @@ def run_reproduction(
     ``estimates.csv`` and ``poses.csv`` and a ``config.json`` recording every
     study. The report (:func:`bayesik.report.write_report`) is drawn from
     these.
+
+    ``workers`` studies run at once, each in its own process (default: one
+    per CPU core, at most 2; 1 runs them here, one after another). The
+    estimates do not depend on it: every simulation has its own random
+    stream. The measured durations do, a little: with two workers both cores
+    are busy.
 
     Returns
     -------
@@ -50,18 +61,22 @@ def run_reproduction(
     studies = [(config, model) for config in configs for model in models]
     from tqdm.auto import tqdm
 
+    workers = min(os.cpu_count() or 1, 2) if workers is None else workers
+    if workers < 1:
+        raise ValueError(f"workers must be at least 1, got {workers}")
+    jobs = [
+        (model, config, n, seed, study_folder(out, config, model), resume, chunk_size)
+        for config, model in studies
+    ]
     with tqdm(total=n * len(studies), unit="sim", disable=not progress) as bar:
-        for config, model in studies:
-            run_study(
-                model,
-                config,
-                n,
-                seed,
-                study_folder(out, config, model),
-                resume=resume,
-                progress=bar,
-                chunk_size=chunk_size,
-            )
+        if workers == 1 or len(jobs) == 1:
+            for job in jobs:
+                _run_job(job, bar)
+        else:
+            # the slowest studies (the leak's NUTS resampling) first, so the
+            # workers finish together
+            jobs.sort(key=lambda job: job[1] != "published-2019")
+            _run_in_processes(jobs, min(workers, len(jobs)), bar)
     written = {
         name: files.concatenate_csv(
             [study_folder(out, c, m) / f"{name}.csv" for c, m in studies], out / f"{name}.csv"
@@ -86,3 +101,64 @@ def run_reproduction(
     }
     written["config"] = files.write_json_atomic(record, out / "config.json")
     return written
+
+
+def _run_job(job, progress) -> None:
+    model, config, n, seed, folder, resume, chunk_size = job
+    run_study(
+        model, config, n, seed, folder, resume=resume, progress=progress, chunk_size=chunk_size
+    )
+
+
+class _QueueBar:
+    """Stands in for a tqdm bar in a worker: sends each advance to the parent's bar."""
+
+    def __init__(self, counts):
+        self.counts = counts
+
+    def set_description(self, description: str) -> None:
+        self.counts.put(("description", description))
+
+    def update(self, k: int) -> None:
+        self.counts.put(("update", k))
+
+
+def _run_job_in_worker(job, counts) -> None:
+    _run_job(job, _QueueBar(counts))
+
+
+def _run_in_processes(jobs, workers: int, bar) -> None:
+    """Run ``jobs`` on ``workers`` fresh processes, advancing ``bar`` as their chunks finish.
+
+    A failed study stops the run: the studies not started are cancelled and
+    the error is raised here (finished chunks stay on disk for ``--resume``).
+    """
+    context = multiprocessing.get_context("spawn")  # no fork of a process running JAX
+    with context.Manager() as manager:
+        counts = manager.Queue()
+        with futures.ProcessPoolExecutor(workers, mp_context=context) as pool:
+            pending = {pool.submit(_run_job_in_worker, job, counts) for job in jobs}
+            try:
+                while pending:
+                    done, pending = futures.wait(pending, timeout=0.5)
+                    _drain(counts, bar)
+                    for future in done:
+                        future.result()
+            except BaseException:
+                for future in pending:
+                    future.cancel()
+                raise
+            finally:
+                _drain(counts, bar)
+
+
+def _drain(counts, bar) -> None:
+    while True:
+        try:
+            kind, value = counts.get_nowait()
+        except queue.Empty:
+            return
+        if kind == "update":
+            bar.update(value)
+        else:
+            bar.set_description(value)
