@@ -89,35 +89,12 @@ class Standardisation(NamedTuple):
     mu: np.ndarray
     chol: np.ndarray
     ok: np.ndarray
-    anchor: np.ndarray | None = None
-    coupling: np.ndarray | None = None
-    shift: np.ndarray | None = None
+    anchor: np.ndarray
+    coupling: np.ndarray
+    shift: np.ndarray
 
     def subset(self, index) -> Standardisation:
-        def pick(x):
-            return None if x is None else x[index]
-
-        return Standardisation(
-            self.mu[index],
-            self.chol[index],
-            self.ok[index],
-            pick(self.anchor),
-            pick(self.coupling),
-            pick(self.shift),
-        )
-
-    def shifts(self) -> np.ndarray:
-        """``shift``, zeros where there is none."""
-        size = (len(self.mu), self.mu.shape[1] - 1)
-        return np.zeros(size) if self.shift is None else self.shift
-
-    def couplings(self) -> np.ndarray:
-        """``coupling``, ones where there is none."""
-        return np.ones(len(self.mu)) if self.coupling is None else self.coupling
-
-    def anchors(self) -> np.ndarray:
-        """``anchor``, zeros where there is none."""
-        return np.zeros((len(self.mu), 2)) if self.anchor is None else self.anchor
+        return Standardisation(*(field[index] for field in self))
 
 
 def standardise(laplace: LSResult, prior: PriorArrays, n_coords: np.ndarray) -> Standardisation:
@@ -182,9 +159,8 @@ def standardise(laplace: LSResult, prior: PriorArrays, n_coords: np.ndarray) -> 
     chol = np.zeros((n, p + 1, p + 1))
     chol[:, :p, :p] = chol_q
     chol[:, p, p] = sd_s
-    return Standardisation(
-        mu, chol, ok & (n_coords > p), coupling=np.clip(coupling, 0.0, 1.0), shift=shift
-    )
+    anchor = np.zeros((n, 2))  # set for rotations by to_translation_coordinates
+    return Standardisation(mu, chol, ok & (n_coords > p), anchor, np.clip(coupling, 0, 1), shift)
 
 
 def _settings(sampler: str, kind: str):
@@ -213,8 +189,10 @@ def prior_standardisation(prior: PriorArrays) -> Standardisation:
     chol = np.zeros(mu.shape + mu.shape[-1:])
     diagonal = np.concatenate([spread, s_spread[:, None]], axis=-1)
     chol[:, np.arange(mu.shape[1]), np.arange(mu.shape[1])] = diagonal
-    # no likelihood: the pose's spread does not depend on sigma
-    return Standardisation(mu, chol, np.ones(len(mu), dtype=bool), coupling=np.zeros(len(mu)))
+    # no likelihood: the pose's spread does not depend on sigma, nor its mean
+    n = len(mu)
+    ok = np.ones(n, dtype=bool)
+    return Standardisation(mu, chol, ok, np.zeros((n, 2)), np.zeros(n), np.zeros(centre.shape))
 
 
 @lru_cache(maxsize=32)
@@ -291,7 +269,7 @@ def to_translation_coordinates(standard: Standardisation) -> Standardisation:
     chol_u = np.linalg.cholesky(cov)
     jac = np.where(usable[:, None, None], jac, np.eye(mu.shape[1]))
     # the direction z moves in as sigma changes, in the new standardised units
-    direction = np.concatenate([standard.shifts(), np.ones((len(mu), 1))], axis=-1)
+    direction = np.concatenate([standard.shift, np.ones((len(mu), 1))], axis=-1)
     moved_direction = np.linalg.solve(chol_u, (jac @ chol @ direction[..., None]))[..., 0]
     shift = moved_direction[:, :-1] / moved_direction[:, -1:]
     return standard._replace(mu=moved, chol=chol_u, anchor=anchor, shift=shift)
@@ -378,9 +356,9 @@ def _run_sampler(
                 standard.mu[index],
                 standard.chol[index],
                 n_coords[index],
-                standard.anchors()[index],
-                standard.couplings()[index],
-                standard.shifts()[index],
+                standard.anchor[index],
+                standard.coupling[index],
+                standard.shift[index],
             ),
             size,
         )
@@ -514,7 +492,7 @@ def fit_posterior(
         cor_params,
     )
     theta = standard.mu[:, None, None, :] + np.einsum("nij,ncdj->ncdi", standard.chol, z)
-    draws = _to_params(theta, cor_params, standard.anchors())
+    draws = _to_params(theta, cor_params, standard.anchor)
     draws[~standard.ok] = np.nan
     p = obs.model.n_params
     chain_stats["extended"] = np.zeros(obs.n_poses, dtype=bool)
@@ -595,7 +573,7 @@ def _resample(posterior, failed, sampler, inputs, cor_params) -> Posterior:
     )
     mu, chol = sub_standard.mu, sub_standard.chol
     theta = mu[:, None, None, :] + np.einsum("nij,ncdj->ncdi", chol, z)
-    theta = _to_params(theta, cor_params, sub_standard.anchors())
+    theta = _to_params(theta, cor_params, sub_standard.anchor)
     p = obs.model.n_params
     n_draws = posterior.draws.shape[2]
     if theta.shape[2] < n_draws:
