@@ -510,38 +510,19 @@ def fit_posterior(
         chain_stats,
     )
     if fallback and use_likelihood and sampler == "default" and name != "nuts":
-        posterior = _fall_back(
-            obs,
-            posterior,
-            stats,
-            prior_rows,
-            standard,
-            n_coords,
-            keys,
-            n_chains,
-            chunk_size,
-            progress,
-            cor_params,
-        )
+        inputs = (obs, stats, prior_rows, standard, n_coords, keys, n_chains, chunk_size, progress)
+        posterior = _fall_back(posterior, inputs, cor_params)
     return posterior
 
 
-def _fall_back(
-    obs,
-    posterior,
-    stats,
-    prior_rows,
-    standard,
-    n_coords,
-    keys,
-    n_chains,
-    chunk_size,
-    progress,
-    cor_params=False,
-) -> Posterior:
+def _fall_back(posterior: Posterior, inputs: tuple, cor_params: bool) -> Posterior:
     """Resample the poses whose diagnostics fail: first with IMH four times as long
-    (``sample_stats["extended"]``), then what still fails with NUTS (``"fallback"``)."""
-    inputs = (obs, stats, prior_rows, standard, n_coords, keys, n_chains, chunk_size, progress)
+    (``sample_stats["extended"]``), then what still fails with NUTS (``"fallback"``).
+
+    ``inputs`` are the sampler's: ``(obs, stats, prior_rows, standard, n_coords,
+    keys, n_chains, chunk_size, progress)``.
+    """
+    standard = inputs[3]
     for sampler, flag in (("imh-extended", "extended"), ("nuts-fallback", "fallback")):
         failed = ~posterior.converged(RHAT_MAX, FALLBACK_ESS) & standard.ok
         if failed.any():
