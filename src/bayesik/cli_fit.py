@@ -24,15 +24,10 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
-def _positive_int(text: str) -> int:
-    value = _non_negative_int(text)
-    if value == 0:
-        raise argparse.ArgumentTypeError("must be positive, got 0")
-    return value
-
-
 def add_fit_command(subparsers) -> argparse.ArgumentParser:
     """Add the ``fit`` subcommand to the ``bayesik`` parser's ``subparsers``."""
+    from bayesik.cli import _positive_int
+
     fit = subparsers.add_parser(
         "fit",
         help="fit your own recording: LS-IK and B-IK per frame, with a status per frame",
