@@ -164,9 +164,9 @@ def test_fallback_keeps_diagnostics_equal_to_a_fresh_computation():
 
     truth, obs = simulate(RotationModel(), "code-2021", 16, seed=13)
     saved = fit_module.FALLBACK_ESS
-    # ESS 2000 sends every pose through the longer IMH chain (whose ESS is
-    # ~2000-2300 here) and some, not all, on to NUTS
-    fit_module.FALLBACK_ESS = 2000
+    # ESS 2200 sends every pose through the longer IMH chain (whose ESS is
+    # ~2050-2500 here) and some, not all, on to NUTS
+    fit_module.FALLBACK_ESS = 2200
     try:
         post = fit_posterior(obs, seed=1)
     finally:

@@ -20,7 +20,9 @@ def test_vectorised_imh_is_the_blackjax_chain(thin):
     z0 = jnp.zeros(4)
     # a proposal whose mean moves with z_s, as under a Gaussian prior
     shift = jnp.array([0.3, -0.2, 0.1])
-    ours, our_stats = jax.jit(lambda k: imh.sample_chain(k, banana, z0, settings, 0.2, shift))(key)
+    ours, our_stats = jax.jit(
+        lambda k: imh.sample_chain(k, banana, z0, settings, 0.2, shift, step_keys=True)
+    )(key)
     theirs, their_stats = jax.jit(
         lambda k: imh.sample_chain_blackjax(k, banana, z0, settings, 0.2, shift)
     )(key)

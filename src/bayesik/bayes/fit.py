@@ -204,7 +204,9 @@ def _program(
     use_likelihood: bool,
     cor_params: bool = False,
 ):
-    """The jitted program for one model shape and sampler: (keys, data) -> (z draws, stats).
+    """The jitted program for one model shape and sampler: (keys, data) -> (draws, stats).
+
+    The draws are of ``theta = mu + L z`` (pose in sampler coordinates, log sigma).
 
     Rotations are always sampled in translation coordinates ``(u, dphi)``,
     where the likelihood is Gaussian in ``u`` given the angle: the image of the
@@ -216,14 +218,16 @@ def _program(
     lengths = jnp.asarray(lengths_m)
 
     def log_prior_and_rss(u, log_sigma, stats_row, prior_row, anchor):
+        # u (p, ...): components first, further axes are batch axes
         if kind == "chain":
             return log_prior(u, log_sigma, prior_row), likelihood.chain_rss(u, stats_row, lengths)
         angle = u[2]
-        image = u[:2] + kinematics.translation_from_cor(anchor, angle, xp=jnp)
+        image = u[:2] + jnp.moveaxis(kinematics.translation_from_cor(anchor, angle, xp=jnp), -1, 0)
         rss = likelihood.rotation_rss_translation(jnp.concatenate([image, u[2:]]), stats_row)
         if not cor_params:
             return log_prior(u, log_sigma, prior_row), rss
-        cor = anchor + kinematics.cor_from_translation(u[:2], angle, xp=jnp)
+        offset = kinematics.cor_from_translation(jnp.moveaxis(u[:2], 0, -1), angle, xp=jnp)
+        cor = jnp.moveaxis(anchor + offset, -1, 0)
         log_jacobian = -jnp.log(4 * jnp.sin(0.5 * angle) ** 2)
         lp = log_prior(jnp.concatenate([cor, u[2:]]), log_sigma, prior_row) + log_jacobian
         return lp, rss
@@ -232,7 +236,8 @@ def _program(
         p = mu.shape[-1] - 1
 
         def logdensity(z):
-            theta = mu + chol @ z
+            # z (p + 1,) or, for IMH, every proposal at once (p + 1, n_steps)
+            theta = mu.reshape(mu.shape + (1,) * (z.ndim - 1)) + jnp.tensordot(chol, z, axes=1)
             lp, rss = log_prior_and_rss(theta[:p], theta[p], stats_row, prior_row, anchor)
             if not use_likelihood:
                 return lp
@@ -240,8 +245,15 @@ def _program(
 
         keys = jax.random.split(key, n_chains)
         z0 = jnp.zeros(p + 1)
-        extra = {"sd_s": coupling * chol[p, p], "shift": shift} if module is imh else {}
-        return jax.vmap(lambda k: module.sample_chain(k, logdensity, z0, settings, **extra))(keys)
+        extra = (
+            {"sd_s": coupling * chol[p, p], "shift": shift, "batched": True}
+            if module is imh
+            else {}
+        )
+        z, chain_stats = jax.vmap(
+            lambda k: module.sample_chain(k, logdensity, z0, settings, **extra)
+        )(keys)
+        return mu + z @ chol.T, chain_stats
 
     return jax.jit(jax.vmap(one_pose))
 
@@ -290,7 +302,9 @@ _COMPILED: dict = {}
 
 def _compiled(program, args):
     """The compiled executable of ``program`` for these argument shapes, and its compile time."""
-    signature = (id(program),) + tuple((leaf.shape, leaf.dtype) for leaf in jax.tree.leaves(args))
+    # keyed on the program itself, not its id: the key keeps it alive, so an id
+    # freed by _program's cache can never bring back another program's code
+    signature = (program,) + tuple((leaf.shape, leaf.dtype) for leaf in jax.tree.leaves(args))
     if signature in _COMPILED:
         return _COMPILED[signature], 0.0
     start = time.perf_counter()
@@ -337,7 +351,7 @@ def _run_sampler(
     # batch sizes are powers of two (padded) or ``batch_size``, so few programs
     # are compiled; a pose's draws do not depend on the batch it runs in (tested)
     size = batch_size or min(chunk_size, max(8, 1 << (n - 1).bit_length()))
-    z_parts, stat_parts = [], []
+    draw_parts, stat_parts = [], []
     compile_s = 0.0
     chunks = range(0, n, size)
     if progress:
@@ -364,12 +378,12 @@ def _run_sampler(
         )
         executable, seconds = _compiled(program, args)
         compile_s += seconds
-        z, chain_stats = executable(*args)
-        z_parts.append(np.asarray(z)[:count])
+        draws, chain_stats = executable(*args)
+        draw_parts.append(np.asarray(draws)[:count])
         stat_parts.append({k: np.asarray(v)[:count] for k, v in chain_stats.items()})
     duration = time.perf_counter() - start - compile_s
     stats_all = {k: np.concatenate([part[k] for part in stat_parts]) for k in stat_parts[0]}
-    return np.concatenate(z_parts), stats_all, duration, compile_s
+    return np.concatenate(draw_parts), stats_all, duration, compile_s
 
 
 def fit_posterior(
@@ -477,7 +491,7 @@ def fit_posterior(
     if pose_ids.shape != (obs.n_poses,):
         raise ValueError(f"pose_ids must have shape ({obs.n_poses},), got {pose_ids.shape}")
     keys = pose_keys(seed, pose_ids)
-    z, chain_stats, duration, compile_s = _run_sampler(
+    theta, chain_stats, duration, compile_s = _run_sampler(
         obs,
         stats,
         prior_rows,
@@ -491,7 +505,6 @@ def fit_posterior(
         use_likelihood,
         cor_params,
     )
-    theta = standard.mu[:, None, None, :] + np.einsum("nij,ncdj->ncdi", standard.chol, z)
     draws = _to_params(theta, cor_params, standard.anchor)
     draws[~standard.ok] = np.nan
     p = obs.model.n_params
@@ -537,7 +550,7 @@ def _resample(posterior, failed, sampler, inputs, cor_params) -> Posterior:
     index = np.flatnonzero(failed)
     sub = jax.tree.map(lambda x: np.asarray(x)[index], (stats, prior_rows))
     sub_standard = standard.subset(index)
-    z, new_stats, duration, compile_s = _run_sampler(
+    theta, new_stats, duration, compile_s = _run_sampler(
         obs.subset(index),
         sub[0],
         sub[1],
@@ -552,8 +565,6 @@ def _resample(posterior, failed, sampler, inputs, cor_params) -> Posterior:
         cor_params,
         RESAMPLE_BATCH[sampler],
     )
-    mu, chol = sub_standard.mu, sub_standard.chol
-    theta = mu[:, None, None, :] + np.einsum("nij,ncdj->ncdi", chol, z)
     theta = _to_params(theta, cor_params, sub_standard.anchor)
     p = obs.model.n_params
     n_draws = posterior.draws.shape[2]

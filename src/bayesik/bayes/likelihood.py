@@ -30,47 +30,53 @@ from bayesik.observation import ChainObservation, RotationObservation
 from bayesik.plates import PlateStats, chain_plate_stats, rotation_plate_stats
 
 
-def _plate_rss(stats_row, origin, angle):
-    """RSS of plates placed at ``origin`` (n_plates, 2) with angle (n_plates,)."""
+def _plate_rss(stats_row, j, origin_x, origin_y, angle):
+    """RSS of plate ``j`` placed at ``(origin_x, origin_y)`` with ``angle`` (arrays alike)."""
     count, best_rss, rho, best_angle, measured_mean, local_mean = stats_row
     c, s = jnp.cos(angle), jnp.sin(angle)
-    rotated = jnp.stack(
-        [c * local_mean[:, 0] - s * local_mean[:, 1], s * local_mean[:, 0] + c * local_mean[:, 1]],
-        axis=-1,
-    )
-    offset = measured_mean - origin - rotated
-    spin = jnp.sin(0.5 * (angle - best_angle))
-    return jnp.sum(best_rss + 4.0 * rho * spin**2 + count * jnp.sum(offset**2, axis=-1))
+    offset_x = measured_mean[j, 0] - origin_x - (c * local_mean[j, 0] - s * local_mean[j, 1])
+    offset_y = measured_mean[j, 1] - origin_y - (s * local_mean[j, 0] + c * local_mean[j, 1])
+    spin = jnp.sin(0.5 * (angle - best_angle[j]))
+    return best_rss[j] + 4.0 * rho[j] * spin**2 + count[j] * (offset_x**2 + offset_y**2)
 
 
 def chain_rss(q, stats_row, lengths_m):
-    """Residual sum of squares of one chain pose ``q`` (n + 2,) from one pose's statistics (m^2).
+    """Residual sum of squares of chain poses ``q`` (n + 2, ...) from one pose's statistics (m^2).
 
-    ``stats_row`` is a :class:`PlateStats` of one pose (fields without the pose axis).
+    ``stats_row`` is a :class:`PlateStats` of one pose (fields without the
+    pose axis). Components come first and any further axes are batch axes
+    (e.g. every proposal of a chain at once): each operation then runs
+    elementwise over them.
     """
-    psi = jnp.cumsum(q[2:])
-    steps = jnp.stack([lengths_m * jnp.cos(psi), lengths_m * jnp.sin(psi)], axis=-1)
-    origins = q[None, :2] + jnp.concatenate([jnp.zeros((1, 2)), jnp.cumsum(steps, axis=0)[:-1]])
-    return _plate_rss(stats_row, origins, psi)
+    x, y, psi = q[0], q[1], 0.0
+    total = 0.0
+    for j in range(lengths_m.shape[0]):
+        psi = psi + q[2 + j]
+        total = total + _plate_rss(stats_row, j, x, y, psi)
+        x = x + lengths_m[j] * jnp.cos(psi)
+        y = y + lengths_m[j] * jnp.sin(psi)
+    return total
 
 
 def rotation_rss(q, stats_row):
-    """Residual sum of squares of one rotation ``q = (rx, ry, dphi)`` (m^2).
+    """Residual sum of squares of rotations ``q = (rx, ry, dphi)`` (3, ...) (m^2).
 
     The before-frame is mapped by ``x -> r + R(dphi)(x - r)``: a plate at angle
     ``dphi`` whose origin is the image of the global origin, ``(I - R) r``.
     """
-    translation = translation_from_cor(q[:2], q[2], xp=jnp)
-    return rotation_rss_translation(jnp.concatenate([translation, q[2:]]), stats_row)
+    translation = translation_from_cor(jnp.moveaxis(q[:2], 0, -1), q[2], xp=jnp)
+    return rotation_rss_translation(
+        jnp.concatenate([jnp.moveaxis(translation, -1, 0), q[2:]]), stats_row
+    )
 
 
 def rotation_rss_translation(u, stats_row):
-    """The same RSS for the rotation written as ``x -> R(dphi) x + d``, ``u = (dx, dy, dphi)``.
+    """The same RSS for rotations ``x -> R(dphi) x + d``, ``u = (dx, dy, dphi)`` (3, ...).
 
     The likelihood is Gaussian in ``d`` given the angle, so samplers move in
     these coordinates (see :func:`bayesik.bayes.fit_posterior`).
     """
-    return _plate_rss(stats_row, u[None, :2], u[2:3])
+    return _plate_rss(stats_row, 0, u[0], u[1], u[2])
 
 
 def gaussian_loglik(rss, log_sigma, n_coords):

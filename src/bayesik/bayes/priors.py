@@ -64,36 +64,44 @@ class PriorArrays(NamedTuple):
 
 
 def log_prior(q, log_sigma, row: PriorArrays):
-    """Log prior density of one pose (row fields without the pose axis).
+    """Log prior density of poses ``q`` (p, ...) and ``log_sigma`` (...) of one pose's row.
 
-    Exact for the pose families; the noise part is up to a constant. ``-inf``
-    outside a uniform's support. Every branch is computed with parameters
-    that are safe for it, so gradients stay finite (no NaN leaks through
-    ``where``).
+    ``row`` fields come without the pose axis; further axes of ``q`` are batch
+    axes (e.g. every proposal of a chain). Exact for the pose families; the
+    noise part is up to a constant. ``-inf`` outside a uniform's support.
+    Every branch is computed with parameters that are safe for it, so
+    gradients stay finite (no NaN leaks through ``where``).
     """
+
+    def along(value):  # a per-parameter row field, broadcast against q
+        return value.reshape(value.shape + (1,) * (q.ndim - 1))
+
     is_normal = row.family == NORMAL
     is_t = row.family == STUDENT_T
     is_uniform = ~(is_normal | is_t)
     scale = jnp.where(is_uniform, 1.0, row.b)
-    z = (q - jnp.where(is_uniform, 0.0, row.a)) / scale
-    normal = -0.5 * z**2 - jnp.log(scale) - 0.5 * jnp.log(2 * jnp.pi)
+    z = (q - along(jnp.where(is_uniform, 0.0, row.a))) / along(scale)
     nu = jnp.where(is_t, row.c, 1.0)
-    student = (
+    # the constants of each family, per parameter (not per point)
+    normal_const = -jnp.log(scale) - 0.5 * jnp.log(2 * jnp.pi)
+    t_const = (
         jspecial.gammaln((nu + 1) / 2)
         - jspecial.gammaln(nu / 2)
         - 0.5 * jnp.log(nu * jnp.pi)
         - jnp.log(scale)
-        - (nu + 1) / 2 * jnp.log1p(z**2 / nu)
     )
     low = jnp.where(is_uniform, row.a, 0.0)
     high = jnp.where(is_uniform, row.b, 1.0)
-    uniform = jnp.where((q >= low) & (q <= high), -jnp.log(high - low), -jnp.inf)
-    per_param = jnp.where(is_normal, normal, jnp.where(is_t, student, uniform))
+    normal = along(normal_const) - 0.5 * z**2
+    student = along(t_const) - along((nu + 1) / 2) * jnp.log1p(z**2 / along(nu))
+    inside = (q >= along(low)) & (q <= along(high))
+    uniform = jnp.where(inside, along(-jnp.log(high - low)), -jnp.inf)
+    per_param = jnp.where(along(is_normal), normal, jnp.where(along(is_t), student, uniform))
     in_range = (log_sigma >= row.log_sigma_low) & (log_sigma <= row.log_sigma_high)
     noise = jnp.where(in_range, row.log_sigma_slope * log_sigma, -jnp.inf)
-    offset = q - row.joint_mean
-    joint = -0.5 * offset @ row.joint_precision @ offset
-    return jnp.sum(per_param) + noise + joint
+    offset = q - along(row.joint_mean)
+    joint = -0.5 * jnp.einsum("i...,ij,j...->...", offset, row.joint_precision, offset)
+    return jnp.sum(per_param, axis=0) + noise + joint
 
 
 def nearest_branch(angle: np.ndarray, centre: np.ndarray) -> np.ndarray:

@@ -11,7 +11,10 @@ with ``sigma / sigma_0 = exp(sd_s z_s)``. The proposal copies that structure:
 
 so its marginal in ``z_q`` has the Student-t-like tails of the posterior,
 acceptance is high, and each step costs one log-density evaluation, a few
-normal draws and no gradient. The chain is exact (``blackjax.irmh``); where
+random numbers and no gradient. As the proposal does not depend on the
+state, a chain's proposals, random numbers and log densities are computed
+all at once, components first, and only the accept/reject recursion is
+sequential. The chain is exact (``blackjax.irmh``, tested); where
 the Laplace fit is poor, acceptance and ESS drop, the diagnostics say so, and
 :func:`bayesik.bayes.fit_posterior` resamples the pose with NUTS.
 """
@@ -43,28 +46,44 @@ class IMHSettings(NamedTuple):
     thin: int = 1
 
 
+def _along(value, like):
+    """``value`` (k,) or scalar, shaped to broadcast against ``like`` (k, ...)."""
+    value = jnp.asarray(value)
+    return value.reshape(value.shape + (1,) * (like.ndim - 1)) if value.ndim else value
+
+
+def proposal_from_noise(normals, uniforms, sd_s, settings: IMHSettings, shift=0.0):
+    """Proposals from their randomness: ``normals`` (dim - 1, ...) standard normal,
+    ``uniforms`` (2, ...) on (0, 1); returns (dim, ...), components first."""
+    widen = jnp.where(uniforms[1] < settings.wide_weight, settings.wide, 1.0)
+    z_s = widen * settings.s_scale * jnp.log(uniforms[0] / (1 - uniforms[0]))
+    width = widen * settings.q_scale * jnp.exp(sd_s * z_s)
+    z_q = _along(shift, normals) * z_s + width * normals
+    return jnp.concatenate([z_q, z_s[None]], axis=0)
+
+
+def _uniform(key, shape):
+    return jax.random.uniform(key, shape, minval=1e-12, maxval=1 - 1e-12)
+
+
 def proposal_draw(rng_key, dim: int, sd_s, settings: IMHSettings, shift=0.0):
     key_u, key_n = jax.random.split(rng_key)
-    u = jax.random.uniform(key_u, (2,), minval=1e-12, maxval=1 - 1e-12)
-    widen = jnp.where(u[1] < settings.wide_weight, settings.wide, 1.0)
-    z_s = widen * settings.s_scale * jnp.log(u[0] / (1 - u[0]))
-    width = widen * settings.q_scale * jnp.exp(sd_s * z_s)
-    z_q = shift * z_s + width * jax.random.normal(key_n, (dim - 1,))
-    return jnp.concatenate([z_q, z_s[None]])
+    normals, uniforms = jax.random.normal(key_n, (dim - 1,)), _uniform(key_u, (2,))
+    return proposal_from_noise(normals, uniforms, sd_s, settings, shift)
 
 
 def _component_logdensity(z_q, z_s, sd_s, q_scale, s_scale):
     x = z_s / s_scale
     logistic = -x - 2 * jnp.log1p(jnp.exp(-x)) - jnp.log(s_scale)
     log_width = jnp.log(q_scale) + sd_s * z_s
-    normal = -z_q.shape[-1] * log_width - 0.5 * jnp.sum(z_q**2) * jnp.exp(-2 * log_width)
+    normal = -z_q.shape[0] * log_width - 0.5 * jnp.sum(z_q**2, axis=0) * jnp.exp(-2 * log_width)
     return logistic + normal
 
 
 def proposal_logdensity(z, sd_s, settings: IMHSettings, shift=0.0):
-    """Log density of the proposal mixture, up to a constant."""
+    """Log density of the proposal mixture at ``z`` (dim, ...), up to a constant."""
     z_s = z[-1]
-    z_q = z[:-1] - shift * z_s
+    z_q = z[:-1] - _along(shift, z[:-1]) * z_s
     main = _component_logdensity(z_q, z_s, sd_s, settings.q_scale, settings.s_scale)
     wide = _component_logdensity(
         z_q, z_s, sd_s, settings.wide * settings.q_scale, settings.wide * settings.s_scale
@@ -84,24 +103,51 @@ def _step_randomness(rng_key, dim: int, sd_s, settings: IMHSettings, shift=0.0):
     return proposal, jax.random.uniform(key_accept)
 
 
-def sample_chain(rng_key, logdensity_fn, z0, settings: IMHSettings = DEFAULT, sd_s=0.0, shift=0.0):
+def _chain_randomness(rng_key, n_steps: int, dim: int, sd_s, settings: IMHSettings, shift=0.0):
+    """Every step's proposal (dim, n_steps) and acceptance uniform, in two bulk draws."""
+    key_n, key_u = jax.random.split(rng_key)
+    uniforms = _uniform(key_u, (3, n_steps))
+    normals = jax.random.normal(key_n, (dim - 1, n_steps))
+    return proposal_from_noise(normals, uniforms[:2], sd_s, settings, shift), uniforms[2]
+
+
+def sample_chain(
+    rng_key,
+    logdensity_fn,
+    z0,
+    settings: IMHSettings = DEFAULT,
+    sd_s=0.0,
+    shift=0.0,
+    batched: bool = False,
+    step_keys: bool = False,
+):
     """One chain; ``sd_s`` is the standardisation's sd of log sigma (see module doc),
     ``shift`` the slope of the pose's mean in ``z_s`` (the proposal's mean is ``shift z_s``).
 
     Because an independence proposal does not depend on the state, every
     step's proposal and its importance weight ``log pi(z) - log q(z)`` are
     computed at once, vectorised, and only the accept/reject recursion on
-    those scalars runs sequentially. With the same keys this is the chain
-    ``blackjax.irmh`` produces step by step (``tests/test_samplers.py``),
-    several times faster.
+    those scalars runs sequentially.
+
+    ``batched``: ``logdensity_fn`` takes every proposal at once, components
+    first (dim, n_steps) -> (n_steps,), so each operation runs over all steps
+    (several times faster than vmapping a function of one point). The
+    randomness is drawn in bulk; with ``step_keys`` it is drawn step by step
+    as ``blackjax.irmh`` draws it, and the chain is the one ``blackjax.irmh``
+    produces with the same keys (``tests/test_samplers.py``).
     """
     dim = z0.shape[-1]
     n_steps = settings.n_warmup + settings.n_draws * settings.thin
-    keys = jax.random.split(rng_key, n_steps)
-    proposals, uniforms = jax.vmap(lambda k: _step_randomness(k, dim, sd_s, settings, shift))(keys)
-    log_weight = jax.vmap(logdensity_fn)(proposals) - jax.vmap(
-        lambda z: proposal_logdensity(z, sd_s, settings, shift)
-    )(proposals)
+    if step_keys:
+        keys = jax.random.split(rng_key, n_steps)
+        proposals, uniforms = jax.vmap(lambda k: _step_randomness(k, dim, sd_s, settings, shift))(
+            keys
+        )
+        proposals = proposals.T
+    else:
+        proposals, uniforms = _chain_randomness(rng_key, n_steps, dim, sd_s, settings, shift)
+    density = logdensity_fn(proposals) if batched else jax.vmap(logdensity_fn, 1)(proposals)
+    log_weight = density - proposal_logdensity(proposals, sd_s, settings, shift)
     start_weight = logdensity_fn(z0) - proposal_logdensity(z0, sd_s, settings, shift)
 
     def step(carry, inputs):
@@ -119,7 +165,7 @@ def sample_chain(rng_key, logdensity_fn, z0, settings: IMHSettings = DEFAULT, sd
         step, (jnp.array(-1), start_weight), (log_weight, uniforms, steps)
     )
     kept = index[settings.n_warmup :: settings.thin]
-    positions = jnp.where((kept >= 0)[:, None], proposals[jnp.maximum(kept, 0)], z0)
+    positions = jnp.where((kept >= 0)[:, None], proposals.T[jnp.maximum(kept, 0)], z0)
     return positions, {"acceptance_rate": jnp.mean(accepted[settings.n_warmup :])}
 
 
