@@ -179,3 +179,14 @@ def test_z_scores_and_folded_sort_with_ties():
         diagnostics._z_from_sorted(index, folded_ordered),
         diagnostics._z_from_ranks(stats.rankdata(folded, axis=-1), block.shape),
     )
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+@pytest.mark.parametrize("first_lags", [2, 12, 10_000])
+def test_summary_does_not_depend_on_the_lags_summed_directly(monkeypatch, first_lags):
+    # series cut within a few lags and series that need the FFT, in one block
+    rng = np.random.default_rng(12)
+    batch = np.stack([ar1_chains(rng, 4, 400, phi) for phi in (0.0, 0.3, 0.9, 0.97)])
+    batch = np.concatenate([batch[:, None], imh_batch(rng, 4, n_draw=400)[:, :1]], axis=1)
+    monkeypatch.setattr(diagnostics, "FIRST_LAGS", first_lags)
+    assert_same(diagnostics.summary(batch), _baseline().baseline_summary(batch))

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import functools
 import os
-import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -26,6 +25,9 @@ from scipy import fft, special
 # Neither changes a number (tested): every row is computed alone.
 BLOCK_ROWS = 16
 MAX_THREADS = 8
+# summary() sums this many autocovariance lags directly before it falls back
+# on the FFT for a series whose Geyer sequence runs longer (same numbers)
+FIRST_LAGS = 12
 
 
 def split_chains(draws: np.ndarray) -> np.ndarray:
@@ -106,6 +108,17 @@ def _ess(draws: np.ndarray) -> np.ndarray:
 
 
 def _ess_from_acov(draws: np.ndarray, acov: np.ndarray) -> np.ndarray:
+    return _ess_and_cut(draws, acov)[0]
+
+
+def _ess_and_cut(draws: np.ndarray, acov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """ESS from the autocovariances of the first ``acov.shape[-1]`` lags, and where
+    Geyer's sequence was cut within them.
+
+    With every lag the ESS is ArviZ's. With fewer, it is the same number
+    wherever the cut is found among them (the sequence after the cut is never
+    used); elsewhere (``cut`` False) it needs more lags.
+    """
     n_chain, n_draw = draws.shape[-2:]
     mean_var = acov[..., 0].mean(axis=-1) * n_draw / (n_draw - 1.0)
     var_plus = mean_var * (n_draw - 1.0) / n_draw
@@ -114,7 +127,7 @@ def _ess_from_acov(draws: np.ndarray, acov: np.ndarray) -> np.ndarray:
     with np.errstate(invalid="ignore", divide="ignore"):
         rho = 1.0 - (mean_var[..., None] - acov.mean(axis=-2)) / var_plus[..., None]
     rho[..., 0] = 1.0
-    n_pairs = (n_draw - 2) // 2
+    n_pairs = min((n_draw - 2) // 2, acov.shape[-1] // 2)
     even, odd = rho[..., 0 : 2 * n_pairs : 2], rho[..., 1 : 2 * n_pairs : 2]
     pair = even + odd
     # Initial positive sequence: keep pairs until the first non-positive one
@@ -137,7 +150,17 @@ def _ess_from_acov(draws: np.ndarray, acov: np.ndarray) -> np.ndarray:
     ess = nominal / tau
     spread = draws.max(axis=(-2, -1)) - draws.min(axis=(-2, -1))
     ess = np.where(spread < np.finfo(float).resolution, nominal, ess)
-    return np.where(np.isnan(rho).any(axis=-1), np.nan, ess)
+    return np.where(np.isnan(rho).any(axis=-1), np.nan, ess), found
+
+
+def _acov_first_lags(centred: np.ndarray, n_lags: int) -> np.ndarray:
+    """Autocovariances at lags ``0 .. n_lags - 1`` of centred series, by direct sums
+    (as the FFT gives them, to rounding; cheaper for a few lags)."""
+    n = centred.shape[-1]
+    acov = np.empty(centred.shape[:-1] + (n_lags,))
+    for lag in range(n_lags):
+        acov[..., lag] = np.einsum("...t,...t->...", centred[..., : n - lag], centred[..., lag:])
+    return acov / n
 
 
 def ess_bulk(draws: np.ndarray) -> np.ndarray:
@@ -233,18 +256,6 @@ def _argsort_folded(
     return folded_index, folded_ordered
 
 
-_scratches = threading.local()
-
-
-def _scratch(name: str, shape: tuple[int, ...], dtype) -> np.ndarray:
-    """A buffer kept per thread for the next block of the same shape (zeros when new)."""
-    buffers = _scratches.__dict__.setdefault("buffers", {})
-    buffer = buffers.get(name)
-    if buffer is None or buffer.shape != shape or buffer.dtype != dtype:
-        buffer = buffers[name] = np.zeros(shape, dtype)
-    return buffer
-
-
 def _summary_rows(draws: np.ndarray, prob: tuple[float, ...]):
     """``summary`` of a C-contiguous block of shape (rows, chains, draws)."""
     split = split_chains(draws)
@@ -266,21 +277,14 @@ def _summary_rows(draws: np.ndarray, prob: tuple[float, ...]):
     for i, p in enumerate(prob, start=1):
         quantile = _quantile_sorted(ordered_full, p)
         stacked[i] = split_chains(draws <= quantile[:, None, None])
-    n = split.shape[-1]
-    size = fft.next_fast_len(2 * n)
-    padded = _scratch("padded", stacked.shape[:-1] + (size,), float)
-    np.subtract(stacked, stacked.mean(axis=-1, keepdims=True), out=padded[..., :n])
-    spectrum = fft.rfft(padded, axis=-1, workers=1)
-    # |spectrum|^2 as _acov_from_spectrum has it, written as the complex
-    # array irfft would make of it (``power + 0j``)
-    real, imag = spectrum.real, spectrum.imag
-    square = _scratch("square", real.shape, float)
-    np.multiply(imag, imag, out=square)
-    np.multiply(real, real, out=real)
-    real += square
-    imag[...] = 0.0
-    acov = fft.irfft(spectrum, n=size, axis=-1, workers=1)[..., :n] / n
-    ess = _ess_from_acov(stacked, acov)
+    # Geyer's sequence is cut within a few lags for these chains: sum those
+    # lags directly, and only the series that need more go through the FFT
+    centred = stacked - stacked.mean(axis=-1, keepdims=True)
+    n_lags = min(FIRST_LAGS, centred.shape[-1])
+    ess, cut = _ess_and_cut(stacked, _acov_first_lags(centred, n_lags))
+    longer = np.nonzero(~cut)
+    if n_lags < centred.shape[-1] and longer[0].size:
+        ess[longer] = _ess_from_acov(stacked[longer], _autocovariance(centred[longer], workers=1))
     return rhat_value, ess[0], ess[1:].min(axis=0)
 
 
@@ -291,15 +295,12 @@ def _summary(draws: np.ndarray, prob: tuple[float, ...], block_rows: int, n_thre
     n_rows = int(np.prod(lead, dtype=np.int64))
     out = np.empty((3, n_rows))
     block_rows = max(1, int(block_rows))
+    # rows as one C-contiguous (rows, chains, draws) array: each block a view
+    rows = np.ascontiguousarray(draws).reshape((n_rows,) + draws.shape[-2:])
 
     def run_block(start: int) -> None:
         stop = min(start + block_rows, n_rows)
-        if lead:  # the block's rows, gathered (a copy, C-contiguous)
-            block = draws[np.unravel_index(np.arange(start, stop), lead)]
-        else:
-            block = draws[None]
-        block = np.ascontiguousarray(block)
-        for i, value in enumerate(_summary_rows(block, tuple(prob))):
+        for i, value in enumerate(_summary_rows(rows[start:stop], tuple(prob))):
             out[i, start:stop] = value
 
     starts = range(0, n_rows, block_rows)

@@ -126,7 +126,13 @@ class Posterior:
 
     @cached_property
     def _diagnostics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return diagnostics.summary(np.moveaxis(self._all_draws, -1, 1))
+        # (n, p + 1, chains, draws), filled in one pass: rows of one pose and
+        # quantity contiguous, as summary() works on them
+        n, n_chains, n_draws, p = self.draws.shape
+        rows = np.empty((n, p + 1, n_chains, n_draws))
+        rows[:, :p] = np.moveaxis(self.draws, -1, 1)
+        rows[:, p] = self.sigma_draws
+        return diagnostics.summary(rows)
 
     @property
     def rhat(self) -> np.ndarray:
