@@ -33,6 +33,7 @@ def test_bench_writes_every_method_with_the_contract_columns(tmp_path, capsys):
     assert list(table.method) == [
         "ls",
         "ls-bfgs",
+        "ls-bfgs-from-truth",
         "soderkvist",
         "halvorsen",
         "bayes",
@@ -41,6 +42,7 @@ def test_bench_writes_every_method_with_the_contract_columns(tmp_path, capsys):
     ]
     assert table.set_index("method").loc["ls-bfgs", "n"] == 4
     assert table.set_index("method").loc["ls-bfgs", "ratio_to_ls_bfgs"] == 1.0
+    assert table.set_index("method").loc["ls-bfgs-from-truth", "n"] == 4
     assert table.loc[table.method.str.startswith("bayes"), "rhat_max"].notna().all()
     assert "ls-bfgs" in capsys.readouterr().out
 

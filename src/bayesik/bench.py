@@ -8,7 +8,10 @@ parameters and the share of poses meeting R-hat <= 1.01 and bulk ESS >= 1000.
 
 Slow references run on the first ``subset`` poses (stated in the ``n``
 column): ``ls-bfgs`` (the paper's LS, its time is the baseline of the ratio),
-``bayes-nuts`` and ``bayes-metropolis-paper``.
+``ls-bfgs-from-truth`` (the same, started at the true pose as the paper's
+was: a timing reference only, an oracle no estimate here uses; the column
+``ratio_to_ls_bfgs_from_truth`` divides by it), ``bayes-nuts`` and
+``bayes-metropolis-paper``.
 """
 
 from __future__ import annotations
@@ -22,10 +25,11 @@ import pandas as pd
 
 from bayesik import ls
 from bayesik.models import model_by_name
+from bayesik.oracle import OracleStart, from_truth
 from bayesik.simulate import simulate
 
 BENCH_COLUMNS = ["model", "method", "per_pose_s", "compile_s", "ess_bulk_min", "rhat_max", "n"]
-EXTRA_COLUMNS = ["share_ok", "repeats", "ratio_to_ls_bfgs"]
+EXTRA_COLUMNS = ["share_ok", "repeats", "ratio_to_ls_bfgs", "ratio_to_ls_bfgs_from_truth"]
 
 
 @dataclass(frozen=True)
@@ -41,8 +45,8 @@ class BenchRow:
     repeats: int
 
 
-def _time_ls(method, obs, repeats):
-    times = [ls.estimate(method, obs).duration_per_pose_s for _ in range(repeats)]
+def _time_ls(method, obs, repeats, **options):
+    times = [ls.estimate(method, obs, **options).duration_per_pose_s for _ in range(repeats)]
     return statistics.median(times)
 
 
@@ -81,8 +85,9 @@ def run_bench(
     if repeats < 1 or n < 1 or subset < 1:
         raise ValueError("n, repeats and subset must be positive")
     model = model_by_name(model_name)
-    _, obs = simulate(model, "code-2021", n, seed=seed)
+    truth, obs = simulate(model, "code-2021", n, seed=seed)
     small = obs.subset(slice(0, min(subset, n)))
+    truth_start = from_truth(truth.subset(slice(0, small.n_poses)), OracleStart)
     say = progress or (lambda message: None)
     rows = []
     for method in ls.METHODS[model.kind]:
@@ -94,6 +99,22 @@ def run_bench(
                 model_name, method, per_pose, 0.0, np.nan, np.nan, target.n_poses, np.nan, repeats
             )
         )
+        if method == "ls-bfgs":
+            say(f"{model_name}: ls-bfgs from the truth on {small.n_poses} poses")
+            per_pose = _time_ls(method, small, repeats, init=truth_start)
+            rows.append(
+                BenchRow(
+                    model_name,
+                    "ls-bfgs-from-truth",
+                    per_pose,
+                    0.0,
+                    np.nan,
+                    np.nan,
+                    small.n_poses,
+                    np.nan,
+                    repeats,
+                )
+            )
     for sampler, method, target in (
         ("default", "bayes", obs),
         ("nuts", "bayes-nuts", small),
@@ -109,13 +130,16 @@ def run_bench(
     table = pd.DataFrame([vars(row) for row in rows])
     baseline = table.loc[table.method == "ls-bfgs", "per_pose_s"].iloc[0]
     table["ratio_to_ls_bfgs"] = table.per_pose_s / baseline
+    from_truth_s = table.loc[table.method == "ls-bfgs-from-truth", "per_pose_s"].iloc[0]
+    table["ratio_to_ls_bfgs_from_truth"] = table.per_pose_s / from_truth_s
     return table[BENCH_COLUMNS + EXTRA_COLUMNS]
 
 
 def format_bench(table: pd.DataFrame) -> str:
     """The table as text: per-pose times, ratios to ``ls-bfgs`` and diagnostics."""
     lines = [
-        f"{'model':<9}{'method':<24}{'per pose':>12}{'/ ls-bfgs':>11}{'compile':>9}"
+        f"{'model':<9}{'method':<24}{'per pose':>12}{'/ ls-bfgs':>11}{'/ truth st':>11}"
+        f"{'compile':>9}"
         f"{'ESS min':>9}{'R-hat max':>10}{'ok':>7}{'n':>6}"
     ]
     for row in table.itertuples():
@@ -133,6 +157,7 @@ def format_bench(table: pd.DataFrame) -> str:
             diagnostics = f"{'':9}{'':10}{'':7}"
         lines.append(
             f"{row.model:<9}{row.method:<24}{per_pose:>12}{row.ratio_to_ls_bfgs:>11.4f}"
+            f"{row.ratio_to_ls_bfgs_from_truth:>11.4f}"
             f"{row.compile_s:>8.1f}s{diagnostics}{row.n:>6}"
         )
     return "\n".join(lines)
