@@ -35,7 +35,10 @@ def add_bench_command(subparsers) -> None:
         "--subset",
         type=_positive_int,
         default=100,
-        help="poses for the slow references: ls-bfgs, bayes-nuts, bayes-metropolis-paper",
+        help=(
+            "poses for the slow references: ls-bfgs, ls-bfgs-from-truth, bayes-nuts, "
+            "bayes-metropolis-paper"
+        ),
     )
     bench.add_argument("--seed", type=int, default=0)
     bench.add_argument("--quiet", action="store_true", help="no progress messages")
