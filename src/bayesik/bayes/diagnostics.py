@@ -269,9 +269,7 @@ def _summary_rows(draws: np.ndarray, prob: tuple[float, ...]):
     # the same whether or not the chains are split when the draw count is even
     full = draws.reshape(draws.shape[0], -1)
     ordered_full = ordered if full.shape[-1] == pooled.shape[-1] else np.sort(full, axis=-1)
-    # bulk ESS and every tail ESS in one pass: stacked, with the chains
-    # centred into a zero-padded buffer for the FFT (what ``rfft(..., n=)``
-    # does inside, at the cost of a copy)
+    # bulk ESS and every tail ESS in one pass, stacked
     stacked = np.empty((1 + len(prob),) + split.shape)
     stacked[0] = z_bulk
     for i, p in enumerate(prob, start=1):
@@ -329,7 +327,8 @@ def summary(draws: np.ndarray, prob: tuple[float, float] = (0.05, 0.95)):
     Equal to :func:`rhat`, :func:`ess_bulk` and :func:`ess_tail` (tested), in
     one sort of the pooled draws (and a linear merge for the folded ones)
     instead of five sorts; the bulk z-scores serve both the bulk R-hat and
-    the bulk ESS, and the three ESS share one FFT pass. Computed in
+    the bulk ESS, and the three ESS share one pass over their first lags
+    (the FFT only for series that need more, see ``FIRST_LAGS``). Computed in
     cache-sized blocks of rows on a few threads: the numbers do not depend on
     either (tested).
 
