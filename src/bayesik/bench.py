@@ -90,31 +90,20 @@ def run_bench(
     truth_start = from_truth(truth.subset(slice(0, small.n_poses)), OracleStart)
     say = progress or (lambda message: None)
     rows = []
+    # (row name, LS method, poses, options): ls-bfgs-from-truth follows ls-bfgs
+    ls_runs = []
     for method in ls.METHODS[model.kind]:
-        target = small if method == "ls-bfgs" else obs
-        say(f"{model_name}: {method} on {target.n_poses} poses")
-        per_pose = _time_ls(method, target, repeats)
+        ls_runs.append((method, method, small if method == "ls-bfgs" else obs, {}))
+        if method == "ls-bfgs":
+            ls_runs.append(("ls-bfgs-from-truth", method, small, {"init": truth_start}))
+    for name, method, target, options in ls_runs:
+        say(f"{model_name}: {name} on {target.n_poses} poses")
+        per_pose = _time_ls(method, target, repeats, **options)
         rows.append(
             BenchRow(
-                model_name, method, per_pose, 0.0, np.nan, np.nan, target.n_poses, np.nan, repeats
+                model_name, name, per_pose, 0.0, np.nan, np.nan, target.n_poses, np.nan, repeats
             )
         )
-        if method == "ls-bfgs":
-            say(f"{model_name}: ls-bfgs from the truth on {small.n_poses} poses")
-            per_pose = _time_ls(method, small, repeats, init=truth_start)
-            rows.append(
-                BenchRow(
-                    model_name,
-                    "ls-bfgs-from-truth",
-                    per_pose,
-                    0.0,
-                    np.nan,
-                    np.nan,
-                    small.n_poses,
-                    np.nan,
-                    repeats,
-                )
-            )
     for sampler, method, target in (
         ("default", "bayes", obs),
         ("nuts", "bayes-nuts", small),
