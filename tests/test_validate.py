@@ -167,23 +167,33 @@ def test_sbc_can_fail_when_the_prior_is_not_the_one_fitted():
 # ---------------------------------------------------------------- 3. reference sampler
 
 
+def test_quantile_standard_errors_are_calibrated_on_independent_draws():
+    # 2000 independent samples of the size a posterior has (4 chains x 600) from
+    # a t5 and a lognormal: z = (sample quantile - true quantile) / its SE must
+    # be ~N(0, 1) in the tails too. Under N(0, 1), P(|z| > 4) is 6e-5; ArviZ's
+    # mcse(method="quantile") gives 0.0015-0.004 on such draws (its slope over
+    # ~21 order statistics is noisy), which is what this SE is built to avoid.
+    rng = np.random.default_rng(0)
+    n = 2000
+    draws = stats.t(5).rvs(size=(n, 4, 600, 1), random_state=rng)
+    sigma = stats.lognorm(0.5).rvs(size=(n, 4, 600), random_state=rng)
+    out = reference.summaries(draws, sigma)
+    z = []
+    for p in reference.QUANTILES:
+        value, mcse = out[f"q{p}"]
+        truth = np.array([stats.t(5).ppf(p), stats.lognorm(0.5).ppf(p)])
+        z.append((value - truth) / mcse)
+    z = np.concatenate(z).ravel()  # 20 000 z's
+    # the RMS of 20 000 z's has SE ~0.005 if calibrated; the wide slope is
+    # slightly conservative in the tails (0.91-1.01 measured per quantile)
+    assert 0.9 < np.sqrt(np.mean(z**2)) < 1.05
+    # 99% of Poisson(1.2) counts (20 000 x 6e-5) are <= 4; allow the t-like excess a
+    # noisy SE has by nature (ArviZ's gives 18 here, this one 5): at most 10
+    assert np.sum(np.abs(z) > 4) <= 10
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "model_name",
-    [
-        "chain1",
-        "chain2",
-        "chain3",
-        pytest.param(
-            "rotation",
-            # the lower tail of dphi (heavier than the IMH proposal's, from the
-            # CoR Jacobian) has more Monte Carlo error than its MCSE says: over
-            # validation seeds 0-9, the RMS z of dphi's 2.5% quantile is 1.2-1.4
-            # and seeds 0 and 2 exceed the family-wise bound (4.34, 4.33 > 4.26)
-            marks=pytest.mark.xfail(strict=True, reason="IMH dphi lower-tail MCSE optimistic"),
-        ),
-    ],
-)
+@pytest.mark.parametrize("model_name", ["chain1", "chain2", "chain3", "rotation"])
 def test_default_sampler_agrees_with_long_nuts(model_name):
     table = reference.compare_samplers(model_name, n_poses=20, seed=0)
     assert table.drop_duplicates("pose")["reference_converged"].all()

@@ -4,8 +4,8 @@ On the same poses, the default sampler's posterior summaries are compared with
 a NUTS run four times as long (16 chains of 1000 draws after 1000 warm-up
 steps): each summary's difference over its Monte Carlo standard error,
 ``z = (default - reference) / sqrt(mcse_default^2 + mcse_reference^2)``, is
-approximately standard normal when both are right. Standard errors come from
-ArviZ (``mcse`` of the mean and of quantiles, from bulk and tail ESS).
+approximately standard normal when both are right. The mean's standard error
+is ArviZ's ``mcse``; the quantiles' are below.
 
 Compared: the posterior mean, and the 2.5, 25, 50, 75 and 97.5% quantiles of
 every parameter and sigma. A standard deviation is reported but not judged:
@@ -13,6 +13,18 @@ with 4 markers a chain1 or rotation posterior is close to a Student-t with 5
 degrees of freedom, whose sample sd has a heavy-tailed error (its fourth
 moment barely exists), so its ESS-based standard error is not trustworthy.
 Quantiles carry the same information about spread and keep honest errors.
+
+A quantile's standard error is ``sqrt(p (1 - p) / ESS_p) dQ/dp``, with ArviZ's
+quantile ESS and the slope of the sample quantile function taken over
+``p +- 3 sqrt(p (1 - p) / ESS_p)`` (:func:`quantile_mcse`). ArviZ's own
+``mcse(method="quantile")`` takes that slope over +-1 such widths, about 21 of
+2400 draws at a 2.5% quantile. Its error is then noisy enough that, even for
+independent draws, ``|z| > 4`` happens 30-60 times as often as for a normal
+(measured: ``P(|z| > 4)`` 0.0015-0.004 over normal, t5, t3 and lognormal
+draws), and over the hundreds of comparisons here that alone fails a
+family-wise bound. The wider slope keeps ``P(|z| > 4)`` at or below 0.001,
+with an RMS z of 0.91-1.01, on the same draws (``tests/test_validate.py``
+checks it).
 """
 
 from __future__ import annotations
@@ -28,6 +40,9 @@ from bayesik.simulate import simulate
 from bayesik.validate.stats import check_seed
 
 QUANTILES = (0.025, 0.25, 0.5, 0.75, 0.975)
+QUANTILE_SLOPE_WIDTH = 3.0
+"""Half-width of the quantile function's slope in :func:`quantile_mcse`, in
+standard errors of the probability ``sqrt(p (1 - p) / ESS_p)``."""
 REFERENCE_CHAINS = 16
 """Chains of the long NUTS run (each 1000 warm-up + 1000 draws)."""
 
@@ -54,13 +69,41 @@ def summaries(draws: np.ndarray, sigma_draws: np.ndarray) -> dict:
     values = data["x"].values
     flat = values.reshape(-1, *values.shape[2:])
     out = {"mean": (flat.mean(axis=0), az.mcse(data, method="mean")["x"].values)}
+    ordered = np.sort(flat, axis=0)
     for p in QUANTILES:
-        out[f"q{p}"] = (
-            np.quantile(flat, p, axis=0),
-            az.mcse(data, method="quantile", prob=p)["x"].values,
-        )
+        ess = az.ess(data, method="quantile", prob=p)["x"].values
+        out[f"q{p}"] = (np.quantile(flat, p, axis=0), quantile_mcse(ordered, p, ess))
     out["sd"] = (flat.std(axis=0, ddof=1), az.mcse(data, method="sd")["x"].values)
     return out
+
+
+def _sorted_quantile(ordered: np.ndarray, prob: np.ndarray) -> np.ndarray:
+    """``np.quantile`` (linear) of draws sorted along axis 0, a probability per column."""
+    position = (len(ordered) - 1) * prob
+    low = np.floor(position).astype(int)
+    high = np.minimum(low + 1, len(ordered) - 1)
+    below = np.take_along_axis(ordered, low[None], axis=0)[0]
+    above = np.take_along_axis(ordered, high[None], axis=0)[0]
+    return below + (position - low) * (above - below)
+
+
+def quantile_mcse(
+    ordered: np.ndarray, prob: float, ess: np.ndarray, width: float = QUANTILE_SLOPE_WIDTH
+) -> np.ndarray:
+    """Monte Carlo SE of the ``prob`` sample quantile: ``sqrt(p (1 - p) / ess) dQ/dp``.
+
+    ``ordered`` (draws, ...) sorted along axis 0 (chains pooled), ``ess`` the
+    quantile ESS of each column. ``dQ/dp`` is the secant of the sample quantile
+    function over ``p +- width`` standard errors of ``p`` (clipped to the
+    sample), wide enough to be stable in the tails (see the module doc).
+    """
+    ess = np.asarray(ess, dtype=float)
+    half = width * np.sqrt(prob * (1 - prob) / ess)
+    n = len(ordered)
+    low = np.maximum(prob - half, 0.5 / n)
+    high = np.minimum(prob + half, 1 - 0.5 / n)
+    slope = (_sorted_quantile(ordered, high) - _sorted_quantile(ordered, low)) / (high - low)
+    return np.sqrt(prob * (1 - prob) / ess) * slope
 
 
 def compare_samplers(

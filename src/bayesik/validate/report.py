@@ -430,7 +430,10 @@ def report_markdown(tables: dict, verdicts: pd.DataFrame, config: dict) -> str:
         "## 3. Reference sampler",
         "",
         f"{config['sizes']['reference_poses']} poses per model (code-2021). z = (default − NUTS) "
-        f"/ √(MCSE² + MCSE²), MCSE from ArviZ; NUTS: {config['sizes']['reference_chains']} chains "
+        "/ √(MCSE² + MCSE²): the mean's MCSE from ArviZ, a quantile's from ArviZ's quantile ESS "
+        "and the slope of the quantile function over ±3 SE of p "
+        "(`bayesik.validate.reference.quantile_mcse`); "
+        f"NUTS: {config['sizes']['reference_chains']} chains "
         "× (1000 warm-up + 1000 draws). "
         "Standard deviations are shown but not judged (heavy-tailed posteriors: an sd's MCSE is "
         "unreliable; the quantiles carry the spread).",
