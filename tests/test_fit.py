@@ -130,6 +130,30 @@ def test_draws_do_not_depend_on_the_batch():
     assert not np.array_equal(whole.draws, fit_posterior(obs, seed=6).draws)
 
 
+def test_diagnostics_found_as_the_draws_arrive_equal_the_lazy_ones():
+    # fit_posterior computes each chunk's diagnostics while the next samples;
+    # a copy of the posterior (no cache) computes them from all the draws
+    import dataclasses
+
+    truth, rotations = simulate(RotationModel(), "code-2021", 20, seed=14)
+    truth, chains = simulate(paper_chain(2), "code-2021", 20, seed=15)
+    markers = np.array(chains.markers_m)
+    markers[4, 4:] = np.nan  # the distal plate is gone: NaN draws, NaN diagnostics
+    chains = ChainObservation(chains.model, markers)
+    for obs in (rotations, chains):
+        post = fit_posterior(obs, seed=2, fallback=False)
+        fresh = dataclasses.replace(post)
+        assert "_diagnostics" in post.__dict__ and "_diagnostics" not in fresh.__dict__
+        for ours, theirs in zip(
+            (post.rhat, post.ess_bulk, post.ess_tail),
+            (fresh.rhat, fresh.ess_bulk, fresh.ess_tail),
+            strict=True,
+        ):
+            np.testing.assert_array_equal(ours, theirs)
+        assert np.isfinite(post.rhat[[0, 5]]).all()
+    assert np.isnan(post.rhat[4]).all()
+
+
 def test_results_and_export():
     truth, obs = simulate(paper_chain(1), "code-2021", 3, seed=10)
     post = fit_posterior(obs, seed=0)

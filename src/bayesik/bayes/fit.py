@@ -68,6 +68,10 @@ FALLBACK_NUTS = nuts.NUTSSettings(n_warmup=500, n_draws=imh.DEFAULT.n_draws)
 """The last resampling: NUTS, adapted in the standardised coordinates (where
 500 warm-up steps suffice) and drawing as many draws as the default sampler."""
 
+PIPELINE_CHUNKS = 4
+"""A batch runs in about this many compiled calls (at most ``chunk_size`` poses
+each), so that the diagnostics of one overlap the sampling of the next."""
+
 RESAMPLE_BATCH = {"imh-extended": 32, "nuts-fallback": 8}
 """Resampled poses run in batches of exactly this size (padded), so each model
 compiles one program per resampler, whatever the number of failed poses."""
@@ -289,9 +293,9 @@ def to_translation_coordinates(standard: Standardisation) -> Standardisation:
 
 def _to_params(theta: np.ndarray, cor_params: bool, anchor=None) -> np.ndarray:
     """Sampler coordinates (n, ..., p + 1) to parameters: the CoR ``a + (I - R)^-1 u`` if asked."""
+    theta = np.array(theta)  # a copy, writable
     if not cor_params:
         return theta
-    theta = np.array(theta)
     anchor = np.asarray(anchor).reshape((len(theta),) + (1,) * (theta.ndim - 2) + (2,))
     theta[..., :2] = anchor + kinematics.cor_from_translation(theta[..., :2], theta[..., 2])
     return theta
@@ -343,14 +347,25 @@ def _run_sampler(
     use_likelihood=True,
     cor_params=False,
     batch_size=None,
+    finish=None,
 ):
+    """Every pose's draws, in chunks of compiled calls; returns ``(draws, stats,
+    duration_s, compile_s)``.
+
+    ``finish(theta, index)``, if given, turns a chunk's draws (poses ``index``)
+    into what is returned for them. The compiled calls run asynchronously, so
+    the next chunk is dispatched first: ``finish`` (e.g. the diagnostics) runs
+    on this thread while the sampler runs on the cores it leaves free.
+    """
     kind = obs.model.kind
     lengths = tuple(obs.model.lengths_m) if kind == "chain" else ()
     program = _program(kind, lengths, sampler, n_chains, use_likelihood, cor_params)
     n = obs.n_poses
     # batch sizes are powers of two (padded) or ``batch_size``, so few programs
-    # are compiled; a pose's draws do not depend on the batch it runs in (tested)
-    size = batch_size or min(chunk_size, max(8, 1 << (n - 1).bit_length()))
+    # are compiled; a pose's draws do not depend on the batch it runs in
+    # (tested). About PIPELINE_CHUNKS chunks, so that ``finish`` overlaps sampling.
+    target = -(-n // PIPELINE_CHUNKS) if finish is not None else n
+    size = batch_size or min(chunk_size, max(8, 1 << (target - 1).bit_length()))
     draw_parts, stat_parts = [], []
     compile_s = 0.0
     chunks = range(0, n, size)
@@ -358,10 +373,18 @@ def _run_sampler(
         from tqdm.auto import tqdm
 
         chunks = tqdm(chunks, desc=f"B-IK {sampler}", unit="chunk", leave=False)
+
+    def collect(pending) -> None:
+        draws, chain_stats, index = pending
+        count = index.stop - index.start
+        theta = np.asarray(draws)[:count]  # waits for the chunk
+        draw_parts.append(theta if finish is None else finish(theta, index))
+        stat_parts.append({k: np.asarray(v)[:count] for k, v in chain_stats.items()})
+
+    pending = None
     start = time.perf_counter()
     for lo in chunks:
         index = slice(lo, min(lo + size, n))
-        count = index.stop - index.start
         args = _pad(
             (
                 np.asarray(keys)[index],
@@ -378,9 +401,11 @@ def _run_sampler(
         )
         executable, seconds = _compiled(program, args)
         compile_s += seconds
-        draws, chain_stats = executable(*args)
-        draw_parts.append(np.asarray(draws)[:count])
-        stat_parts.append({k: np.asarray(v)[:count] for k, v in chain_stats.items()})
+        dispatched = (*executable(*args), index)  # returns at once; the work runs behind
+        if pending is not None:
+            collect(pending)
+        pending = dispatched
+    collect(pending)
     duration = time.perf_counter() - start - compile_s
     stats_all = {k: np.concatenate([part[k] for part in stat_parts]) for k in stat_parts[0]}
     return np.concatenate(draw_parts), stats_all, duration, compile_s
@@ -491,7 +516,19 @@ def fit_posterior(
     if pose_ids.shape != (obs.n_poses,):
         raise ValueError(f"pose_ids must have shape ({obs.n_poses},), got {pose_ids.shape}")
     keys = pose_keys(seed, pose_ids)
-    theta, chain_stats, duration, compile_s = _run_sampler(
+    p = obs.model.n_params
+    found = np.empty((3, obs.n_poses, p + 1))  # R-hat, bulk ESS, tail ESS
+
+    def finish(theta, index):
+        # a chunk's draws as parameters and sigma, and their diagnostics,
+        # computed while the next chunk samples
+        draws = _to_params(theta, cor_params, standard.anchor[index])
+        draws[~standard.ok[index]] = np.nan
+        draws[..., p] = np.exp(draws[..., p])
+        found[:, index] = diagnostics.summary(np.moveaxis(draws, -1, 1))
+        return draws
+
+    draws, chain_stats, duration, compile_s = _run_sampler(
         obs,
         stats,
         prior_rows,
@@ -504,10 +541,8 @@ def fit_posterior(
         progress,
         use_likelihood,
         cor_params,
+        finish=finish,
     )
-    draws = _to_params(theta, cor_params, standard.anchor)
-    draws[~standard.ok] = np.nan
-    p = obs.model.n_params
     chain_stats["extended"] = np.zeros(obs.n_poses, dtype=bool)
     chain_stats["fallback"] = np.zeros(obs.n_poses, dtype=bool)
     chain_stats["identifiable"] = standard.ok
@@ -517,11 +552,14 @@ def fit_posterior(
         param_names,
         angle_mask,
         draws[..., :p],
-        np.exp(draws[..., p]),
+        draws[..., p],
         duration,
         compile_s,
         chain_stats,
     )
+    # the cached diagnostics, as the property would compute them (the same
+    # rows: each row's numbers do not depend on the block it is in, tested)
+    posterior.__dict__["_diagnostics"] = tuple(found)
     if fallback and use_likelihood and sampler == "default" and name != "nuts":
         inputs = (obs, stats, prior_rows, standard, n_coords, keys, n_chains, chunk_size, progress)
         posterior = _fall_back(posterior, inputs, cor_params)

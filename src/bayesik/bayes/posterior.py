@@ -49,7 +49,8 @@ class Posterior:
     sigma_draws : ndarray, shape (n_poses, n_chains, n_draws)
         Marker noise sd draws (m).
     duration_s : float
-        Wall time of the batch's sampling, compile time excluded (s).
+        Wall time of the batch's sampling and of its diagnostics (computed as
+        the draws arrive, while the sampler goes on), compile time excluded (s).
     compile_s : float
         Compile (JIT) time spent for this batch (s); 0 when cached.
     sample_stats : dict of str to ndarray
