@@ -1,12 +1,13 @@
-"""``diagnostics.summary`` against the implementation it replaced, in one run.
+"""``diagnostics.summary`` (compiled pass) against its NumPy pass and the implementation
+the NumPy pass replaced, in one run.
 
 Draws shaped like a study's (1000 poses, 6 parameters, 4 chains, 600 draws,
 float64), made like independence-Metropolis chains: i.i.d. normal proposals,
 60% of them rejected (the chain repeats its draw, so ranks have many ties),
 handed over as ``Posterior`` does (``np.moveaxis`` of (poses, chains, draws,
 parameters), not C-contiguous). Prints the median wall time of each over
-``--repeats`` runs (old and new alternate), their ratio and the largest
-relative difference of the results.
+``--repeats`` runs (alternating), their ratios to the compiled pass and the
+largest relative difference of the results.
 
 Run: ``python benchmarks/bench_diagnostics.py [--repeats 3] [--threads N] [--block-rows N]``
 """
@@ -185,33 +186,41 @@ def main(argv=None):
     draws = imh_draws(n_pose=args.poses)
     print(f"draws {draws.shape} float64, block_rows {args.block_rows}, threads {threads}")
 
-    def new():
-        return diagnostics._summary(draws, (0.05, 0.95), args.block_rows, threads)
+    def compiled():
+        return diagnostics._summary(draws, (0.05, 0.95), args.block_rows, threads, compiled=True)
+
+    def numpy_pass():
+        return diagnostics._summary(draws, (0.05, 0.95), args.block_rows, threads, compiled=False)
 
     def old():
         return baseline_summary(draws)
 
-    times = {"old": [], "new": []}
+    compiled()  # compiles the kernel or loads it from Numba's cache, untimed
+    runs = {"old": old, "numpy": numpy_pass, "compiled": compiled}
+    times = {name: [] for name in runs}
     results = {}
     for _ in range(args.repeats):
-        for name, fn in (("old", old), ("new", new)):
+        for name, fn in runs.items():  # alternating, so drifts hit all alike
             start = time.perf_counter()
             results[name] = fn()
             times[name].append(time.perf_counter() - start)
-    for name in ("old", "new"):
-        runs = ", ".join(f"{t:.3f}" for t in times[name])
-        print(f"{name}: median {np.median(times[name]):.3f} s  ({runs})")
-    print(f"ratio old/new: {np.median(times['old']) / np.median(times['new']):.2f}x")
-    with np.errstate(invalid="ignore", divide="ignore"):
-        worst = max(
-            float(np.nanmax(np.abs(a / b - 1.0), initial=0.0))
-            for a, b in zip(results["old"], results["new"], strict=True)
+    for name in runs:
+        values = ", ".join(f"{t:.3f}" for t in times[name])
+        print(f"{name}: median {np.median(times[name]):.3f} s  ({values})")
+    for name in ("old", "numpy"):
+        ratio = np.median(times[name]) / np.median(times["compiled"])
+        print(f"ratio {name}/compiled: {ratio:.2f}x")
+    for name in ("old", "numpy"):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            worst = max(
+                float(np.nanmax(np.abs(a / b - 1.0), initial=0.0))
+                for a, b in zip(results[name], results["compiled"], strict=True)
+            )
+        same = all(
+            np.array_equal(a, b, equal_nan=True)
+            for a, b in zip(results[name], results["compiled"], strict=True)
         )
-    same = all(
-        np.array_equal(a, b, equal_nan=True)
-        for a, b in zip(results["old"], results["new"], strict=True)
-    )
-    print(f"results: bit-identical {same}, largest relative difference {worst:.1e}")
+        print(f"{name} vs compiled: bit-identical {same}, largest relative difference {worst:.1e}")
 
 
 if __name__ == "__main__":

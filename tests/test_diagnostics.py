@@ -110,6 +110,23 @@ def awkward_batch():
     return batch
 
 
+def baseline_summary(batch):
+    """The unblocked implementation's numbers, but NaN for a row holding a NaN
+    (summary() then gives NaN, as ArviZ does; the old one ranked the NaNs)."""
+    has_nan = np.isnan(batch).any(axis=(-2, -1))
+    return tuple(np.where(has_nan, np.nan, value) for value in _baseline().baseline_summary(batch))
+
+
+def test_a_row_holding_a_nan_gets_nan_as_in_arviz():
+    rng = np.random.default_rng(14)
+    chains = ar1_chains(rng, 4, 200, 0.3)
+    chains[1, 5] = np.nan
+    assert np.isnan(az.rhat(chains, method="rank")) and np.isnan(az.ess(chains, method="bulk"))
+    for compiled in (True, False):
+        result = diagnostics._summary(chains[None], (0.05, 0.95), 16, 1, compiled=compiled)
+        assert np.isnan(np.concatenate(result)).all()
+
+
 def assert_same(actual, expected, rtol=1e-12):
     for a, e in zip(actual, expected, strict=True):
         assert a.shape == np.shape(e)
@@ -119,17 +136,16 @@ def assert_same(actual, expected, rtol=1e-12):
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 @pytest.mark.parametrize("n_draw", [200, 201])
 def test_summary_equals_the_unblocked_implementation(n_draw):
-    baseline = _baseline()
     rng = np.random.default_rng(n_draw)
     batch = imh_batch(rng, 11, n_draw=n_draw)
-    assert_same(diagnostics.summary(batch), baseline.baseline_summary(batch))
+    assert_same(diagnostics.summary(batch), baseline_summary(batch))
     batch = awkward_batch()
-    assert_same(diagnostics.summary(batch), baseline.baseline_summary(batch))
+    assert_same(diagnostics.summary(batch), baseline_summary(batch))
     # as Posterior passes them: a moved axis, not C-contiguous
     stored = np.ascontiguousarray(np.moveaxis(imh_batch(rng, 5, n_draw=n_draw), 1, -1))
     draws = np.moveaxis(stored, -1, 1)
     assert not draws.flags.c_contiguous
-    assert_same(diagnostics.summary(draws), baseline.baseline_summary(draws))
+    assert_same(diagnostics.summary(draws), baseline_summary(draws))
 
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
@@ -189,4 +205,26 @@ def test_summary_does_not_depend_on_the_lags_summed_directly(monkeypatch, first_
     batch = np.stack([ar1_chains(rng, 4, 400, phi) for phi in (0.0, 0.3, 0.9, 0.97)])
     batch = np.concatenate([batch[:, None], imh_batch(rng, 4, n_draw=400)[:, :1]], axis=1)
     monkeypatch.setattr(diagnostics, "FIRST_LAGS", first_lags)
-    assert_same(diagnostics.summary(batch), _baseline().baseline_summary(batch))
+    numpy_pass = diagnostics._summary(batch, (0.05, 0.95), 16, 1, compiled=False)
+    assert_same(numpy_pass, baseline_summary(batch))
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_the_compiled_pass_equals_the_numpy_pass():
+    # ties, NaNs, infinities, stuck chains, and AR(1) series whose Geyer
+    # sequence runs for many lags (phi 0.97), in blocks that mix them
+    rng = np.random.default_rng(13)
+    ar1 = np.stack([ar1_chains(rng, 4, 400, phi) for phi in (0.0, 0.5, 0.9, 0.97)])
+    batches = [
+        awkward_batch(),
+        imh_batch(rng, 20, n_draw=600, accept=0.8),
+        np.concatenate([ar1[:, None], imh_batch(rng, 4, n_draw=400)[:, :1]], axis=1),
+        imh_batch(rng, 3, n_chain=2, n_draw=8),  # the fewest draws it takes
+    ]
+    for batch in batches:
+        prob = (0.05, 0.95)
+        compiled = diagnostics._summary(batch, prob, 7, 2, compiled=True)
+        assert_same(compiled, diagnostics._summary(batch, prob, 7, 1, compiled=False))
+        assert_same(compiled, diagnostics.summary(batch), rtol=0)  # the default
+    with pytest.raises(ValueError, match="even number of draws"):
+        diagnostics._summary(imh_batch(rng, 2, n_draw=201), (0.05, 0.95), 16, 1, compiled=True)

@@ -286,8 +286,39 @@ def _summary_rows(draws: np.ndarray, prob: tuple[float, ...]):
     return rhat_value, ess[0], ess[1:].min(axis=0)
 
 
-def _summary(draws: np.ndarray, prob: tuple[float, ...], block_rows: int, n_threads: int):
-    """``summary`` in blocks of ``block_rows`` rows, on ``n_threads`` threads."""
+def _summary_rows_compiled(draws: np.ndarray, prob: tuple[float, ...], out: np.ndarray) -> None:
+    """``_summary_rows`` into ``out`` (3, rows): NumPy's sort, then one compiled
+    pass per row (:mod:`bayesik.bayes._summary_kernel`). A row holding a NaN
+    gets NaN (as in ArviZ), one holding an infinity goes through ``_summary_rows``."""
+    from bayesik.bayes import _summary_kernel
+
+    n_row, n_chains, n_draws = draws.shape
+    pooled = draws.reshape(n_row, -1)
+    orders = np.argsort(pooled, axis=-1)
+    finite = np.empty(n_row, dtype=bool)
+    table = _z_of_rank_keys(pooled.shape[-1])
+    _summary_kernel.summary_rows(
+        pooled, orders, 2 * n_chains, np.asarray(prob, dtype=float), table, out, finite
+    )
+    if not finite.all():
+        rows = np.flatnonzero(~finite & ~np.isnan(pooled).any(axis=-1))  # infinities
+        if rows.size:
+            for i, value in enumerate(_summary_rows(draws[rows], prob)):
+                out[i, rows] = value
+
+
+def _summary(
+    draws: np.ndarray,
+    prob: tuple[float, ...],
+    block_rows: int,
+    n_threads: int,
+    compiled: bool | None = None,
+):
+    """``summary`` in blocks of ``block_rows`` rows, on ``n_threads`` threads.
+
+    ``compiled``: use the compiled pass (default where it applies: an even
+    number of draws per chain, at least 8), else the NumPy one.
+    """
     draws = np.asarray(draws, dtype=float)
     lead = draws.shape[:-2]
     n_rows = int(np.prod(lead, dtype=np.int64))
@@ -295,11 +326,21 @@ def _summary(draws: np.ndarray, prob: tuple[float, ...], block_rows: int, n_thre
     block_rows = max(1, int(block_rows))
     # rows as one C-contiguous (rows, chains, draws) array: each block a view
     rows = np.ascontiguousarray(draws).reshape((n_rows,) + draws.shape[-2:])
+    n_draws = draws.shape[-1]
+    if compiled is None:
+        compiled = n_draws % 2 == 0 and n_draws >= 8
+    if compiled and (n_draws % 2 or n_draws < 8):
+        raise ValueError("the compiled pass needs an even number of draws per chain, at least 8")
 
     def run_block(start: int) -> None:
         stop = min(start + block_rows, n_rows)
+        if compiled:
+            _summary_rows_compiled(rows[start:stop], tuple(prob), out[:, start:stop])
+            return
         for i, value in enumerate(_summary_rows(rows[start:stop], tuple(prob))):
             out[i, start:stop] = value
+        # a row holding a NaN has no diagnostics (as in ArviZ)
+        out[:, start:stop][:, np.isnan(rows[start:stop]).any(axis=(-2, -1))] = np.nan
 
     starts = range(0, n_rows, block_rows)
     n_threads = max(1, min(int(n_threads), len(starts)))
@@ -324,13 +365,19 @@ def _default_threads() -> int:
 def summary(draws: np.ndarray, prob: tuple[float, float] = (0.05, 0.95)):
     """R-hat, bulk ESS and tail ESS at once, sharing the sorts they need.
 
-    Equal to :func:`rhat`, :func:`ess_bulk` and :func:`ess_tail` (tested), in
-    one sort of the pooled draws (and a linear merge for the folded ones)
-    instead of five sorts; the bulk z-scores serve both the bulk R-hat and
-    the bulk ESS, and the three ESS share one pass over their first lags
-    (the FFT only for series that need more, see ``FIRST_LAGS``). Computed in
-    cache-sized blocks of rows on a few threads: the numbers do not depend on
-    either (tested).
+    Equal to :func:`rhat`, :func:`ess_bulk` and :func:`ess_tail` (tested) to
+    rounding, in one sort of the pooled draws per row (NumPy's) and then, where
+    each chain has an even number of draws (at least 8), one compiled pass per
+    row (:mod:`bayesik.bayes._summary_kernel`): the ranks and folded ranks,
+    both R-hats and the three ESS, about three times as fast as the NumPy pass
+    it replaced (``benchmarks/bench_diagnostics.py``), which is kept for odd
+    draw counts: one sort and a linear merge for the folded draws, the bulk
+    z-scores shared by R-hat and ESS, the three ESS sharing a pass over their
+    first lags (the FFT only for series that need more, see ``FIRST_LAGS``).
+    Computed in cache-sized blocks of rows on a few threads (the compiled pass
+    holds no GIL): the numbers do not depend on either (tested).
+
+    A row (pose and quantity) holding a NaN gets NaN for all three, as in ArviZ.
 
     Returns
     -------

@@ -1,0 +1,217 @@
+"""The per-row work of :func:`bayesik.bayes.diagnostics.summary` in one compiled pass.
+
+Given each row's sort order (NumPy's argsort, the fastest sort at hand), one
+Numba loop per row does what the NumPy version does in some thirty array
+passes: the tie-averaged ranks and their z-scores, the folded ranks by a
+linear merge, split R-hat of both, the tail quantiles' indicators and the
+three ESS with Geyer's initial monotone sequence, its lags summed as needed.
+It holds no GIL, so blocks of rows run on several threads at once.
+
+The chains are split as contiguous halves of each chain, pooled in the order
+``chain 0 first half, chain 0 second half, chain 1 first half, ...`` (a
+reshape of the row); R-hat and ESS do not depend on the order of the split
+chains, so the numbers are those of the NumPy version to rounding (tested).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# NumPy's float semantics (x / 0 is inf or NaN, as in the NumPy version);
+# sums may be reassociated (vectorised), which changes only their rounding
+_jit = njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc"})
+
+
+@_jit
+def _rhat(z, n_split, half):
+    # split R-hat of series z (n_split * half,), chains contiguous
+    means = np.empty(n_split)
+    within = 0.0
+    for s in range(n_split):
+        m = 0.0
+        for i in range(s * half, (s + 1) * half):
+            m += z[i]
+        m /= half
+        means[s] = m
+        v = 0.0
+        for i in range(s * half, (s + 1) * half):
+            v += (z[i] - m) ** 2
+        within += v / (half - 1)
+    within /= n_split
+    grand = 0.0
+    for s in range(n_split):
+        grand += means[s]
+    grand /= n_split
+    between = 0.0
+    for s in range(n_split):
+        between += (means[s] - grand) ** 2
+    between = half * between / (n_split - 1)
+    if within == 0.0:
+        return np.nan if between == 0.0 else np.inf
+    return math.sqrt((between / within + half - 1) / half)
+
+
+@_jit
+def _acov_mean(centred, n_split, half, lag):
+    # autocovariance at ``lag``, averaged over the split chains
+    total = 0.0
+    for s in range(n_split):
+        base = s * half
+        acc = 0.0
+        for i in range(half - lag):
+            acc += centred[base + i] * centred[base + i + lag]
+        total += acc / half
+    return total / n_split
+
+
+@_jit
+def _ess(z, centred, n_split, half):
+    """Geyer's initial monotone sequence ESS of series z, as ``diagnostics._ess``."""
+    nominal = n_split * half
+    lo, hi = z[0], z[0]
+    for i in range(nominal):
+        lo = min(lo, z[i])
+        hi = max(hi, z[i])
+    means = np.empty(n_split)
+    for s in range(n_split):
+        m = 0.0
+        for i in range(s * half, (s + 1) * half):
+            m += z[i]
+        m /= half
+        means[s] = m
+        for i in range(s * half, (s + 1) * half):
+            centred[i] = z[i] - m
+    acov0 = _acov_mean(centred, n_split, half, 0)
+    mean_var = acov0 * half / (half - 1.0)
+    var_plus = mean_var * (half - 1.0) / half
+    if n_split > 1:
+        grand = 0.0
+        for s in range(n_split):
+            grand += means[s]
+        grand /= n_split
+        v = 0.0
+        for s in range(n_split):
+            v += (means[s] - grand) ** 2
+        var_plus += v / (n_split - 1)
+    # Geyer's initial positive sequence, pairs of lags computed as needed: keep
+    # pairs (made monotone by a running minimum) up to the first non-positive
+    # one, then add that pair's even lag if positive; when none is, the last
+    # pair's even lag is added as it is (ArviZ's loop bound)
+    n_pairs = (half - 2) // 2
+    total = 0.0
+    running = np.inf
+    found = False
+    ending_even = 0.0
+    for k in range(n_pairs):
+        even = 1.0
+        if k > 0:
+            even = 1.0 - (mean_var - _acov_mean(centred, n_split, half, 2 * k)) / var_plus
+        odd = 1.0 - (mean_var - _acov_mean(centred, n_split, half, 2 * k + 1)) / var_plus
+        if math.isnan(even) or math.isnan(odd):
+            return np.nan
+        pair = even + odd
+        if k > 0 and pair <= 0:
+            found, ending_even = True, even
+            break
+        if k == n_pairs - 1:
+            ending_even = even
+            break
+        running = min(running, pair)
+        total += running
+    extra = max(ending_even, 0.0) if found else ending_even
+    tau = -1.0 + 2.0 * total + extra
+    tau = max(tau, 1.0 / math.log10(nominal))
+    if hi - lo < np.finfo(np.float64).resolution:
+        return float(nominal)
+    return nominal / tau
+
+
+@_jit
+def _z_by_rank(ordered, order, table, first, out):
+    """``out[order[k]]`` = the z-score of the average rank of ``ordered[k]``
+    (values in sorted order; ties share their mean rank).
+
+    Branch-free: each position's first and last tie, by a forward and a
+    backward running select, then the look-up of their sum in ``table``.
+    """
+    n = len(order)
+    first[0] = 0
+    for k in range(1, n):
+        first[k] = first[k - 1] if ordered[k] == ordered[k - 1] else k
+    last = n - 1
+    out[order[n - 1]] = table[first[n - 1] + last]
+    for k in range(n - 2, -1, -1):
+        last = last if ordered[k] == ordered[k + 1] else k
+        out[order[k]] = table[first[k] + last]
+
+
+@_jit
+def _quantile(ordered, prob):
+    """``np.quantile(method="linear")`` of values in sorted order."""
+    position = (len(ordered) - 1) * prob
+    below = int(math.floor(position))
+    above = min(below + 1, len(ordered) - 1)
+    low = ordered[below]
+    return low + (position - below) * (ordered[above] - low)
+
+
+@_jit
+def summary_rows(pooled, orders, n_split, probs, table, out, finite):
+    """Rows ``pooled`` (rows, n), each its chains' draws end to end, sorted by
+    ``orders``; ``n_split`` split chains of ``n // n_split`` draws each.
+
+    Fills ``out`` (3, rows) with R-hat, bulk ESS and the smallest tail ESS
+    of ``probs``, and ``finite`` (rows,): False for a row holding a NaN or an
+    infinity, left for the caller to compute.
+    """
+    n_rows, n = pooled.shape
+    half = n // n_split
+    z_bulk = np.empty(n)
+    z_folded = np.empty(n)
+    folded_order = np.empty(n, dtype=np.int64)
+    folded = np.empty(n)
+    ordered = np.empty(n)
+    first = np.empty(n, dtype=np.int64)
+    series = np.empty(n)
+    centred = np.empty(n)
+    mid = n // 2
+    for r in range(n_rows):
+        values = pooled[r]
+        order = orders[r]
+        if not (math.isfinite(values[order[0]]) and math.isfinite(values[order[n - 1]])):
+            # a NaN (sorted last) or an infinity: left to the caller
+            out[0, r] = np.nan
+            out[1, r] = np.nan
+            out[2, r] = np.nan
+            finite[r] = False
+            continue
+        finite[r] = True
+        for k in range(n):
+            ordered[k] = values[order[k]]
+        _z_by_rank(ordered, order, table, first, z_bulk)
+        median = _quantile(ordered, 0.5)
+        # the folded values |x - median| in the sorted order fall to the
+        # median and rise after it: merge those two sorted runs
+        a, b = mid - 1, mid
+        for k in range(n):
+            fa = abs(ordered[max(a, 0)] - median) if a >= 0 else np.inf
+            fb = abs(ordered[min(b, n - 1)] - median) if b < n else np.inf
+            take_a = fa <= fb  # selects, not branches: the merge is unpredictable
+            folded[k] = fa if take_a else fb
+            folded_order[k] = order[max(a, 0)] if take_a else order[min(b, n - 1)]
+            a -= take_a
+            b += 1 - take_a
+        _z_by_rank(folded, folded_order, table, first, z_folded)
+        out[0, r] = max(_rhat(z_bulk, n_split, half), _rhat(z_folded, n_split, half))
+        out[1, r] = _ess(z_bulk, centred, n_split, half)
+        tail = np.inf
+        for p in probs:
+            q = _quantile(ordered, p)
+            for i in range(n):
+                series[i] = 1.0 if values[i] <= q else 0.0
+            ess = _ess(series, centred, n_split, half)
+            tail = ess if math.isnan(ess) or ess < tail else tail
+        out[2, r] = tail
