@@ -180,6 +180,20 @@ def test_an_unidentifiable_pose_gets_nan_not_a_crash():
     post = fit_posterior(ChainObservation(obs.model, markers), seed=0)
     assert np.isnan(post.mean[1]).all() and not post.sample_stats["identifiable"][1]
     assert np.isfinite(post.mean[[0, 2]]).all()
+    # a rotation frame with no markers: NaN from every LS method and from B-IK
+    # (the SVD start once failed for the whole batch, and ls kept its start)
+    import dataclasses
+
+    truth, obs = simulate(RotationModel(), "code-2021", 3, seed=11)
+    before = np.array(obs.markers_before_m)
+    before[1] = np.nan
+    obs = dataclasses.replace(obs, markers_before_m=before)
+    for method in ls.METHODS["rotation"]:
+        result = ls.estimate(method, obs)
+        assert np.isnan(result.q[1]).all() and np.isfinite(result.q[[0, 2]]).all(), method
+        assert not result.converged[1], method
+    post = fit_posterior(obs, seed=0)
+    assert np.isnan(post.mean[1]).all() and np.isfinite(post.mean[[0, 2]]).all()
 
 
 def test_fallback_keeps_diagnostics_equal_to_a_fresh_computation():

@@ -80,10 +80,12 @@ def soderkvist_transform(obs: RotationObservation) -> tuple[np.ndarray, np.ndarr
     bc = before - before_mean[:, None]
     ac = after - after_mean[:, None]
     cross_cov = np.einsum("nk,nki,nkj->nij", weight, ac, bc)
-    u, _, vt = np.linalg.svd(cross_cov)
+    # a pose with too few markers has no fit: NaN, not an SVD error for the batch
+    ok = np.isfinite(cross_cov).all(axis=(-2, -1))
+    u, _, vt = np.linalg.svd(np.where(ok[:, None, None], cross_cov, np.eye(2)))
     reflect = np.ones(u.shape[:-1])
     reflect[:, -1] = np.sign(np.linalg.det(u @ vt))
-    rotation = (u * reflect[:, None, :]) @ vt
+    rotation = np.where(ok[:, None, None], (u * reflect[:, None, :]) @ vt, np.nan)
     translation = after_mean - np.einsum("nij,nj->ni", rotation, before_mean)
     return rotation, translation
 
@@ -186,6 +188,10 @@ def fit_rotation_ls(obs: RotationObservation, init="soderkvist") -> LSResult:
     q0 = np.where(np.isfinite(q0), q0, 0.0)
     q, rss, jtj, converged, n_iter = levenberg_marquardt(residual_and_jacobian, q0)
     q[:, 2] = wrap_angle(q[:, 2])
+    # fewer than 2 markers seen in both frames: no fit (not the start it kept)
+    fitted = n_coords >= 4
+    q[~fitted], rss = np.nan, np.where(fitted, rss, np.nan)
+    converged = converged & fitted
     sigma_hat, cov = laplace_covariance(jtj, rss, n_coords - 3)
     return _result("ls", obs, q, rss, start_time, sigma_hat, cov, converged, n_iter)
 
