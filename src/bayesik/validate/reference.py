@@ -57,6 +57,20 @@ def _dataset(draws: np.ndarray, sigma_draws: np.ndarray):
     return az, az.convert_to_dataset(np.moveaxis(draws, (1, 2), (0, 1)))
 
 
+def _mcse_sd(az, data) -> np.ndarray:
+    """ArviZ's MCSE of the sd, with ArviZ's Numba path off: with Numba installed
+    (bayesik's diagnostics use it) ArviZ 0.2x takes that path, whose
+    ``float()`` of a 1-element array NumPy 2 refuses (TypeError) for data with
+    more dimensions than chain and draw. The NumPy path gives the same numbers."""
+    was_on = az.Numba.numba_flag
+    az.Numba.disable_numba()
+    try:
+        return az.mcse(data, method="sd")["x"].values
+    finally:
+        if was_on:
+            az.Numba.enable_numba()
+
+
 def summaries(draws: np.ndarray, sigma_draws: np.ndarray) -> dict:
     """Each summary and its Monte Carlo standard error, arrays of shape (n, p + 1).
 
@@ -73,7 +87,7 @@ def summaries(draws: np.ndarray, sigma_draws: np.ndarray) -> dict:
     for p in QUANTILES:
         ess = az.ess(data, method="quantile", prob=p)["x"].values
         out[f"q{p}"] = (np.quantile(flat, p, axis=0), quantile_mcse(ordered, p, ess))
-    out["sd"] = (flat.std(axis=0, ddof=1), az.mcse(data, method="sd")["x"].values)
+    out["sd"] = (flat.std(axis=0, ddof=1), _mcse_sd(az, data))
     return out
 
 
