@@ -210,7 +210,9 @@ def _program(
 ):
     """The jitted program for one model shape and sampler: (keys, data) -> (draws, stats).
 
-    The draws are of ``theta = mu + L z`` (pose in sampler coordinates, log sigma).
+    The draws are of ``theta = mu + L z`` (pose in sampler coordinates, log
+    sigma), the rotation's translation coordinates turned back into the CoR
+    when the prior is on it (``cor_params``).
 
     Rotations are always sampled in translation coordinates ``(u, dphi)``,
     where the likelihood is Gaussian in ``u`` given the angle: the image of the
@@ -257,7 +259,11 @@ def _program(
         z, chain_stats = jax.vmap(
             lambda k: module.sample_chain(k, logdensity, z0, settings, **extra)
         )(keys)
-        return mu + z @ chol.T, chain_stats
+        theta = mu + z @ chol.T
+        if cor_params:  # the draws as parameters: the CoR a + (I - R)^-1 u
+            offset = kinematics.cor_from_translation(theta[..., :2], theta[..., 2], xp=jnp)
+            theta = theta.at[..., :2].set(anchor + offset)
+        return theta, chain_stats
 
     return jax.jit(jax.vmap(one_pose))
 
@@ -289,16 +295,6 @@ def to_translation_coordinates(standard: Standardisation) -> Standardisation:
     moved_direction = np.linalg.solve(chol_u, (jac @ chol @ direction[..., None]))[..., 0]
     shift = moved_direction[:, :-1] / moved_direction[:, -1:]
     return standard._replace(mu=moved, chol=chol_u, anchor=anchor, shift=shift)
-
-
-def _to_params(theta: np.ndarray, cor_params: bool, anchor=None) -> np.ndarray:
-    """Sampler coordinates (n, ..., p + 1) to parameters: the CoR ``a + (I - R)^-1 u`` if asked."""
-    theta = np.array(theta)  # a copy, writable
-    if not cor_params:
-        return theta
-    anchor = np.asarray(anchor).reshape((len(theta),) + (1,) * (theta.ndim - 2) + (2,))
-    theta[..., :2] = anchor + kinematics.cor_from_translation(theta[..., :2], theta[..., 2])
-    return theta
 
 
 _COMPILED: dict = {}
@@ -522,7 +518,7 @@ def fit_posterior(
     def finish(theta, index):
         # a chunk's draws as parameters and sigma, and their diagnostics,
         # computed while the next chunk samples
-        draws = _to_params(theta, cor_params, standard.anchor[index])
+        draws = np.array(theta)  # writable
         draws[~standard.ok[index]] = np.nan
         draws[..., p] = np.exp(draws[..., p])
         found[:, index] = diagnostics.summary(np.moveaxis(draws, -1, 1))
@@ -603,7 +599,6 @@ def _resample(posterior, failed, sampler, inputs, cor_params) -> Posterior:
         cor_params,
         RESAMPLE_BATCH[sampler],
     )
-    theta = _to_params(theta, cor_params, sub_standard.anchor)
     p = obs.model.n_params
     n_draws = posterior.draws.shape[2]
     if theta.shape[2] < n_draws:
@@ -632,7 +627,8 @@ def _resample(posterior, failed, sampler, inputs, cor_params) -> Posterior:
     )
     # the diagnostics of the poses kept are known already: recompute only the
     # replaced ones (the cached property is filled in, as it would fill itself)
-    replaced = diagnostics.summary(np.moveaxis(result._all_draws[index], -1, 1))
+    rows = np.concatenate([draws[index], sigma[index][..., None]], axis=-1)
+    replaced = diagnostics.summary(np.moveaxis(rows, -1, 1))
     kept = tuple(np.array(value) for value in posterior._diagnostics)
     for whole, part in zip(kept, replaced, strict=True):
         whole[index] = part
