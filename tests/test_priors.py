@@ -142,3 +142,42 @@ def test_sampling_each_prior_alone_reproduces_its_moments():
         se = sd / np.sqrt(post.ess_bulk[:, :3])
         assert np.all(np.abs(draws.mean(axis=1) - mean) < 5 * se), name
         assert np.all(np.abs(draws.std(axis=1) / sd - 1) < 0.1), name
+
+
+PRIOR_CASES = [
+    "vague",
+    "paper-uniform",
+    "ls-normal",
+    "oracle",
+    Custom({"phi1": StudentT(0.3, 0.2, 4.0), "rx": Normal(0.0, 0.05)}),
+]
+
+
+@pytest.mark.parametrize("prior", PRIOR_CASES, ids=lambda p: p if isinstance(p, str) else "custom")
+def test_leaving_out_the_unused_prior_terms_changes_no_value(prior):
+    from bayesik.bayes.priors import PRIOR_PARTS, prior_parts
+
+    truth, obs = simulate(paper_chain(2), "code-2021", 3, seed=2)
+    centre = ls.estimate("ls", obs)
+    prior = prior_by_name(prior) if isinstance(prior, str) else prior
+    rows = prior.arrays(
+        obs.model.angle_mask,
+        centre,
+        centre,
+        from_truth(truth, OracleNoise),
+        from_truth(truth, OraclePose),
+    )
+    parts = prior_parts(rows)
+    assert set(parts) < set(PRIOR_PARTS)  # every case leaves something out
+    rng = np.random.default_rng(3)
+    for i in range(3):
+        row = jax.tree.map(lambda x, i=i: jnp.asarray(x[i]), rows)
+        # points around the centre, some outside a uniform's support
+        q = centre.q[i][:, None] + rng.normal(scale=0.2, size=(4, 500))
+        log_sigma = rng.uniform(-9, -4, size=500)
+        whole = log_prior(jnp.asarray(q), jnp.asarray(log_sigma), row)
+        kept = log_prior(jnp.asarray(q), jnp.asarray(log_sigma), row, parts)
+        np.testing.assert_array_equal(np.asarray(kept), np.asarray(whole))
+        assert np.isfinite(np.asarray(whole)).any()
+    with pytest.raises(ValueError, match="family"):
+        log_prior(jnp.asarray(q), jnp.asarray(log_sigma), row, ("joint",))

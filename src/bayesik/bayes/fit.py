@@ -45,7 +45,15 @@ import numpy as np  # noqa: E402
 from bayesik import kinematics, ls  # noqa: E402
 from bayesik.bayes import diagnostics, likelihood  # noqa: E402
 from bayesik.bayes.posterior import ESS_MIN, RHAT_MAX, Posterior  # noqa: E402
-from bayesik.bayes.priors import NORMAL, STUDENT_T, PriorArrays, log_prior, prior_by_name  # noqa: E402
+from bayesik.bayes.priors import (  # noqa: E402
+    NORMAL,
+    PRIOR_PARTS,
+    STUDENT_T,
+    PriorArrays,
+    log_prior,
+    prior_by_name,
+    prior_parts,
+)
 from bayesik.bayes.samplers import imh, metropolis, nuts  # noqa: E402
 from bayesik.ls.result import LSResult  # noqa: E402
 from bayesik.observation import ChainObservation, RotationObservation  # noqa: E402
@@ -207,8 +215,12 @@ def _program(
     n_chains: int,
     use_likelihood: bool,
     cor_params: bool = False,
+    prior_terms: tuple = PRIOR_PARTS,
 ):
     """The jitted program for one model shape and sampler: (keys, data) -> (draws, stats).
+
+    ``prior_terms``: the prior's terms the poses use (:func:`~bayesik.bayes.priors.prior_parts`);
+    the log density computes only those.
 
     The draws are of ``theta = mu + L z`` (pose in sampler coordinates, log
     sigma), the rotation's translation coordinates turned back into the CoR
@@ -226,16 +238,18 @@ def _program(
     def log_prior_and_rss(u, log_sigma, stats_row, prior_row, anchor):
         # u (p, ...): components first, further axes are batch axes
         if kind == "chain":
-            return log_prior(u, log_sigma, prior_row), likelihood.chain_rss(u, stats_row, lengths)
+            lp = log_prior(u, log_sigma, prior_row, prior_terms)
+            return lp, likelihood.chain_rss(u, stats_row, lengths)
         angle = u[2]
         image = u[:2] + jnp.moveaxis(kinematics.translation_from_cor(anchor, angle, xp=jnp), -1, 0)
         rss = likelihood.rotation_rss_translation(jnp.concatenate([image, u[2:]]), stats_row)
         if not cor_params:
-            return log_prior(u, log_sigma, prior_row), rss
+            return log_prior(u, log_sigma, prior_row, prior_terms), rss
         offset = kinematics.cor_from_translation(jnp.moveaxis(u[:2], 0, -1), angle, xp=jnp)
         cor = jnp.moveaxis(anchor + offset, -1, 0)
         log_jacobian = -jnp.log(4 * jnp.sin(0.5 * angle) ** 2)
-        lp = log_prior(jnp.concatenate([cor, u[2:]]), log_sigma, prior_row) + log_jacobian
+        lp = log_prior(jnp.concatenate([cor, u[2:]]), log_sigma, prior_row, prior_terms)
+        lp = lp + log_jacobian
         return lp, rss
 
     def one_pose(key, stats_row, prior_row, mu, chol, n_coords, anchor, coupling, shift):
@@ -355,7 +369,8 @@ def _run_sampler(
     """
     kind = obs.model.kind
     lengths = tuple(obs.model.lengths_m) if kind == "chain" else ()
-    program = _program(kind, lengths, sampler, n_chains, use_likelihood, cor_params)
+    terms = prior_parts(prior_rows)
+    program = _program(kind, lengths, sampler, n_chains, use_likelihood, cor_params, terms)
     n = obs.n_poses
     # batch sizes are powers of two (padded) or ``batch_size``, so few programs
     # are compiled; a pose's draws do not depend on the batch it runs in
