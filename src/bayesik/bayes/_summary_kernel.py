@@ -55,20 +55,42 @@ def _rhat(z, n_split, half):
 
 
 @_jit
-def _acov_mean(centred, n_split, half, lag):
-    # autocovariance at ``lag``, averaged over the split chains
-    total = 0.0
+def _acov_block(centred, n_split, half, first, acov):
+    """Autocovariances at lags ``first .. first + 3`` (those below ``half``),
+    averaged over the split chains, into ``acov``: four lags per pass."""
+    a0 = a1 = a2 = a3 = 0.0
+    bulk = max(half - first - 3, 0)  # where all four lags are in the chain
     for s in range(n_split):
         base = s * half
-        acc = 0.0
-        for i in range(half - lag):
-            acc += centred[base + i] * centred[base + i + lag]
-        total += acc / half
-    return total / n_split
+        b0 = b1 = b2 = b3 = 0.0
+        for i in range(bulk):
+            x = centred[base + i]
+            j = base + i + first
+            b0 += x * centred[j]
+            b1 += x * centred[j + 1]
+            b2 += x * centred[j + 2]
+            b3 += x * centred[j + 3]
+        for i in range(bulk, half - first):
+            x = centred[base + i]
+            j = base + i + first
+            b0 += x * centred[j]
+            if i + first + 1 < half:
+                b1 += x * centred[j + 1]
+            if i + first + 2 < half:
+                b2 += x * centred[j + 2]
+            if i + first + 3 < half:
+                b3 += x * centred[j + 3]
+        a0 += b0 / half
+        a1 += b1 / half
+        a2 += b2 / half
+        a3 += b3 / half
+    for k, value in enumerate((a0, a1, a2, a3)):
+        if first + k < half:
+            acov[first + k] = value / n_split
 
 
 @_jit
-def _ess(z, centred, n_split, half):
+def _ess(z, centred, acov, n_split, half):
     """Geyer's initial monotone sequence ESS of series z, as ``diagnostics._ess``."""
     nominal = n_split * half
     lo, hi = z[0], z[0]
@@ -84,8 +106,9 @@ def _ess(z, centred, n_split, half):
         means[s] = m
         for i in range(s * half, (s + 1) * half):
             centred[i] = z[i] - m
-    acov0 = _acov_mean(centred, n_split, half, 0)
-    mean_var = acov0 * half / (half - 1.0)
+    _acov_block(centred, n_split, half, 0, acov)
+    filled = 4  # lags in acov so far
+    mean_var = acov[0] * half / (half - 1.0)
     var_plus = mean_var * (half - 1.0) / half
     if n_split > 1:
         grand = 0.0
@@ -106,10 +129,11 @@ def _ess(z, centred, n_split, half):
     found = False
     ending_even = 0.0
     for k in range(n_pairs):
-        even = 1.0
-        if k > 0:
-            even = 1.0 - (mean_var - _acov_mean(centred, n_split, half, 2 * k)) / var_plus
-        odd = 1.0 - (mean_var - _acov_mean(centred, n_split, half, 2 * k + 1)) / var_plus
+        while filled <= 2 * k + 1:
+            _acov_block(centred, n_split, half, filled, acov)
+            filled += 4
+        even = 1.0 if k == 0 else 1.0 - (mean_var - acov[2 * k]) / var_plus
+        odd = 1.0 - (mean_var - acov[2 * k + 1]) / var_plus
         if math.isnan(even) or math.isnan(odd):
             return np.nan
         pair = even + odd
@@ -177,6 +201,7 @@ def summary_rows(pooled, orders, n_split, probs, table, out, finite):
     first = np.empty(n, dtype=np.int64)
     series = np.empty(n)
     centred = np.empty(n)
+    acov = np.empty(half)
     mid = n // 2
     for r in range(n_rows):
         values = pooled[r]
@@ -206,12 +231,12 @@ def summary_rows(pooled, orders, n_split, probs, table, out, finite):
             b += 1 - take_a
         _z_by_rank(folded, folded_order, table, first, z_folded)
         out[0, r] = max(_rhat(z_bulk, n_split, half), _rhat(z_folded, n_split, half))
-        out[1, r] = _ess(z_bulk, centred, n_split, half)
+        out[1, r] = _ess(z_bulk, centred, acov, n_split, half)
         tail = np.inf
         for p in probs:
             q = _quantile(ordered, p)
             for i in range(n):
                 series[i] = 1.0 if values[i] <= q else 0.0
-            ess = _ess(series, centred, n_split, half)
+            ess = _ess(series, centred, acov, n_split, half)
             tail = ess if math.isnan(ess) or ess < tail else tail
         out[2, r] = tail

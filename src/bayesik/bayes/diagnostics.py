@@ -369,7 +369,7 @@ def summary(draws: np.ndarray, prob: tuple[float, float] = (0.05, 0.95)):
     rounding, in one sort of the pooled draws per row (NumPy's) and then, where
     each chain has an even number of draws (at least 8), one compiled pass per
     row (:mod:`bayesik.bayes._summary_kernel`): the ranks and folded ranks,
-    both R-hats and the three ESS, about three times as fast as the NumPy pass
+    both R-hats and the three ESS, 3-4 times as fast as the NumPy pass
     it replaced (``benchmarks/bench_diagnostics.py``), which is kept for odd
     draw counts: one sort and a linear merge for the folded draws, the bulk
     z-scores shared by R-hat and ESS, the three ESS sharing a pass over their
