@@ -104,11 +104,22 @@ def _step_randomness(rng_key, dim: int, sd_s, settings: IMHSettings, shift=0.0):
 
 
 def _chain_randomness(rng_key, n_steps: int, dim: int, sd_s, settings: IMHSettings, shift=0.0):
-    """Every step's proposal (dim, n_steps) and acceptance uniform, in two bulk draws."""
-    key_n, key_u = jax.random.split(rng_key)
-    uniforms = _uniform(key_u, (3, n_steps))
-    normals = jax.random.normal(key_n, (dim - 1, n_steps))
-    return proposal_from_noise(normals, uniforms[:2], sd_s, settings, shift), uniforms[2]
+    """Every step's proposal (dim, n_steps) and acceptance uniform, in three bulk draws.
+
+    The logistic's uniform is drawn in double precision (its tails come from
+    the uniform's smallest values); the normals, the mixture's choice and the
+    acceptance uniform in single precision, then widened: half the random
+    words, which are most of the chain's cost (threefry). Their grid (2^-24)
+    moves an acceptance probability or a normal quantile by at most ~6e-8, and
+    cuts the normals' tails at ~5.7 sd (a mass of ~1e-8), far below the
+    Monte Carlo error of any summary.
+    """
+    key_n, key_u, key_s = jax.random.split(rng_key, 3)
+    single = jax.random.uniform(key_u, (2, n_steps), dtype=jnp.float32).astype(float)
+    single = single + 2.0**-25  # on (0, 1): the midpoints of the grid
+    normals = jax.random.normal(key_n, (dim - 1, n_steps), dtype=jnp.float32).astype(float)
+    uniforms = jnp.stack([_uniform(key_s, (n_steps,)), single[0]])
+    return proposal_from_noise(normals, uniforms, sd_s, settings, shift), single[1]
 
 
 def sample_chain(
