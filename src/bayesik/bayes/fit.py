@@ -80,9 +80,10 @@ PIPELINE_CHUNKS = 4
 """A batch runs in about this many compiled calls (at most ``chunk_size`` poses
 each), so that the diagnostics of one overlap the sampling of the next."""
 
-RESAMPLE_BATCH = {"imh-extended": 32, "nuts-fallback": 8}
+RESAMPLE_BATCH = {"imh-extended": 8, "nuts-fallback": 8}
 """Resampled poses run in batches of exactly this size (padded), so each model
-compiles one program per resampler, whatever the number of failed poses."""
+compiles one program per resampler, whatever the number of failed poses. Small,
+as a few poses in a thousand fail: each padded slot costs a pose's sampling."""
 
 
 class Standardisation(NamedTuple):
