@@ -26,29 +26,44 @@ _jit = njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc"})
 
 
 @_jit
-def _rhat(z, n_split, half):
-    # split R-hat of series z (n_split * half,), chains contiguous
-    means = np.empty(n_split)
-    within = 0.0
+def _centre(z, n_split, half, means, centred):
+    """Each split chain's mean into ``means``, and its draws less that mean into
+    ``centred`` (series of ``n_split * half`` draws, chains contiguous)."""
     for s in range(n_split):
         m = 0.0
         for i in range(s * half, (s + 1) * half):
             m += z[i]
         m /= half
         means[s] = m
+        for i in range(s * half, (s + 1) * half):
+            centred[i] = z[i] - m
+
+
+@_jit
+def _variance(values):
+    """Sample variance (ddof 1)."""
+    mean = 0.0
+    for v in values:
+        mean += v
+    mean /= len(values)
+    total = 0.0
+    for v in values:
+        total += (v - mean) ** 2
+    return total / (len(values) - 1)
+
+
+@_jit
+def _rhat(z, n_split, half, means, centred):
+    """Split R-hat of series z (``means`` and ``centred`` are scratch)."""
+    _centre(z, n_split, half, means, centred)
+    within = 0.0
+    for s in range(n_split):
         v = 0.0
         for i in range(s * half, (s + 1) * half):
-            v += (z[i] - m) ** 2
+            v += centred[i] ** 2
         within += v / (half - 1)
     within /= n_split
-    grand = 0.0
-    for s in range(n_split):
-        grand += means[s]
-    grand /= n_split
-    between = 0.0
-    for s in range(n_split):
-        between += (means[s] - grand) ** 2
-    between = half * between / (n_split - 1)
+    between = half * _variance(means)
     if within == 0.0:
         return np.nan if between == 0.0 else np.inf
     return math.sqrt((between / within + half - 1) / half)
@@ -90,35 +105,20 @@ def _acov_block(centred, n_split, half, first, acov):
 
 
 @_jit
-def _ess(z, centred, acov, n_split, half):
+def _ess(z, centred, means, acov, n_split, half):
     """Geyer's initial monotone sequence ESS of series z, as ``diagnostics._ess``."""
     nominal = n_split * half
     lo, hi = z[0], z[0]
     for i in range(nominal):
         lo = min(lo, z[i])
         hi = max(hi, z[i])
-    means = np.empty(n_split)
-    for s in range(n_split):
-        m = 0.0
-        for i in range(s * half, (s + 1) * half):
-            m += z[i]
-        m /= half
-        means[s] = m
-        for i in range(s * half, (s + 1) * half):
-            centred[i] = z[i] - m
+    _centre(z, n_split, half, means, centred)
     _acov_block(centred, n_split, half, 0, acov)
     filled = 4  # lags in acov so far
     mean_var = acov[0] * half / (half - 1.0)
     var_plus = mean_var * (half - 1.0) / half
     if n_split > 1:
-        grand = 0.0
-        for s in range(n_split):
-            grand += means[s]
-        grand /= n_split
-        v = 0.0
-        for s in range(n_split):
-            v += (means[s] - grand) ** 2
-        var_plus += v / (n_split - 1)
+        var_plus += _variance(means)
     # Geyer's initial positive sequence, pairs of lags computed as needed: keep
     # pairs (made monotone by a running minimum) up to the first non-positive
     # one, then add that pair's even lag if positive; when none is, the last
@@ -202,6 +202,7 @@ def summary_rows(pooled, orders, n_split, probs, table, out, finite):
     series = np.empty(n)
     centred = np.empty(n)
     acov = np.empty(half)
+    means = np.empty(n_split)
     mid = n // 2
     for r in range(n_rows):
         values = pooled[r]
@@ -230,13 +231,16 @@ def summary_rows(pooled, orders, n_split, probs, table, out, finite):
             a -= take_a
             b += 1 - take_a
         _z_by_rank(folded, folded_order, table, first, z_folded)
-        out[0, r] = max(_rhat(z_bulk, n_split, half), _rhat(z_folded, n_split, half))
-        out[1, r] = _ess(z_bulk, centred, acov, n_split, half)
+        out[0, r] = max(
+            _rhat(z_bulk, n_split, half, means, centred),
+            _rhat(z_folded, n_split, half, means, centred),
+        )
+        out[1, r] = _ess(z_bulk, centred, means, acov, n_split, half)
         tail = np.inf
         for p in probs:
             q = _quantile(ordered, p)
             for i in range(n):
                 series[i] = 1.0 if values[i] <= q else 0.0
-            ess = _ess(series, centred, acov, n_split, half)
+            ess = _ess(series, centred, means, acov, n_split, half)
             tail = ess if math.isnan(ess) or ess < tail else tail
         out[2, r] = tail
