@@ -223,9 +223,10 @@ def _program(
     ``prior_terms``: the prior's terms the poses use (:func:`~bayesik.bayes.priors.prior_parts`);
     the log density computes only those.
 
-    The draws are of ``theta = mu + L z`` (pose in sampler coordinates, log
-    sigma), the rotation's translation coordinates turned back into the CoR
-    when the prior is on it (``cor_params``).
+    The draws, (n_poses, p + 1, n_chains, n_draws) (the layout the diagnostics
+    read), are of ``theta = mu + L z`` (pose in sampler coordinates, then
+    sigma, not its log), the rotation's translation coordinates turned back
+    into the CoR when the prior is on it (``cor_params``).
 
     Rotations are always sampled in translation coordinates ``(u, dphi)``,
     where the likelihood is Gaussian in ``u`` given the angle: the image of the
@@ -256,29 +257,43 @@ def _program(
     def one_pose(key, stats_row, prior_row, mu, chol, n_coords, anchor, coupling, shift):
         p = mu.shape[-1] - 1
 
+        def to_theta(z):
+            # z (p + 1,) or points components first (p + 1, m)
+            return mu.reshape(mu.shape + (1,) * (z.ndim - 1)) + jnp.tensordot(chol, z, axes=1)
+
         def logdensity(z):
             # z (p + 1,) or, for IMH, every proposal at once (p + 1, n_steps)
-            theta = mu.reshape(mu.shape + (1,) * (z.ndim - 1)) + jnp.tensordot(chol, z, axes=1)
+            theta = to_theta(z)
             lp, rss = log_prior_and_rss(theta[:p], theta[p], stats_row, prior_row, anchor)
             if not use_likelihood:
                 return lp
             return lp + likelihood.gaussian_loglik(rss, theta[p], n_coords)
 
+        def to_params(z):
+            # points (p + 1, ...) -> the parameters and sigma, components first
+            theta = to_theta(z)
+            pose = theta[:p]
+            if cor_params:  # the CoR a + (I - R)^-1 u
+                offset = kinematics.cor_from_translation(
+                    jnp.moveaxis(pose[:2], 0, -1), pose[2], xp=jnp
+                )
+                cor = jnp.moveaxis(anchor + offset, -1, 0)
+                pose = jnp.concatenate([cor, pose[2:]])
+            return jnp.concatenate([pose, jnp.exp(theta[p:])])
+
         keys = jax.random.split(key, n_chains)
         z0 = jnp.zeros(p + 1)
-        extra = (
-            {"sd_s": coupling * chol[p, p], "shift": shift, "batched": True}
-            if module is imh
-            else {}
-        )
-        z, chain_stats = jax.vmap(
-            lambda k: module.sample_chain(k, logdensity, z0, settings, **extra)
-        )(keys)
-        theta = mu + z @ chol.T
-        if cor_params:  # the draws as parameters: the CoR a + (I - R)^-1 u
-            offset = kinematics.cor_from_translation(theta[..., :2], theta[..., 2], xp=jnp)
-            theta = theta.at[..., :2].set(anchor + offset)
-        return theta, chain_stats
+        if module is imh:
+            extra = {"sd_s": coupling * chol[p, p], "shift": shift, "batched": True}
+            # (p + 1, n_chains, n_draws): gathered from the proposals' parameters
+            return jax.vmap(
+                lambda k: module.sample_chain(
+                    k, logdensity, z0, settings, output_fn=to_params, **extra
+                ),
+                out_axes=(1, 0),
+            )(keys)
+        z, chain_stats = jax.vmap(lambda k: module.sample_chain(k, logdensity, z0, settings))(keys)
+        return to_params(jnp.moveaxis(z, -1, 0)), chain_stats
 
     return jax.jit(jax.vmap(one_pose))
 
@@ -532,13 +547,14 @@ def fit_posterior(
     found = np.empty((3, obs.n_poses, p + 1))  # R-hat, bulk ESS, tail ESS
 
     def finish(theta, index):
-        # a chunk's draws as parameters and sigma, and their diagnostics,
+        # a chunk's draws (poses, p + 1, chains, draws) and their diagnostics,
         # computed while the next chunk samples
-        draws = np.array(theta)  # writable
-        draws[~standard.ok[index]] = np.nan
-        draws[..., p] = np.exp(draws[..., p])
-        found[:, index] = diagnostics.summary(np.moveaxis(draws, -1, 1))
-        return draws
+        unusable = ~standard.ok[index]
+        if unusable.any():
+            theta = np.array(theta)  # writable
+            theta[unusable] = np.nan
+        found[:, index] = diagnostics.summary(theta)
+        return theta
 
     draws, chain_stats, duration, compile_s = _run_sampler(
         obs,
@@ -563,8 +579,8 @@ def fit_posterior(
         prior.name,
         param_names,
         angle_mask,
-        draws[..., :p],
-        draws[..., p],
+        np.moveaxis(draws[:, :p], 1, -1),
+        draws[:, p],
         duration,
         compile_s,
         chain_stats,
@@ -617,12 +633,14 @@ def _resample(posterior, failed, sampler, inputs, cor_params) -> Posterior:
     )
     p = obs.model.n_params
     n_draws = posterior.draws.shape[2]
-    if theta.shape[2] < n_draws:
+    if theta.shape[-1] < n_draws:
         raise RuntimeError(f"the {sampler} resampling drew fewer draws than the default sampler")
-    draws = np.array(posterior.draws)
-    sigma = np.array(posterior.sigma_draws)
-    draws[index] = theta[:, :, -n_draws:, :p]
-    sigma[index] = np.exp(theta[:, :, -n_draws:, p])
+    rows = theta[..., -n_draws:]  # (poses, p + 1, chains, draws)
+    # every pose's draws in the same layout, components first
+    full = np.concatenate(
+        [np.moveaxis(posterior.draws, -1, 1), posterior.sigma_draws[:, None]], axis=1
+    )
+    full[index] = rows
     stats_out = dict(posterior.sample_stats)
     for key, value in new_stats.items():
         merged = np.zeros((obs.n_poses,) + value.shape[1:])
@@ -635,16 +653,15 @@ def _resample(posterior, failed, sampler, inputs, cor_params) -> Posterior:
         posterior.prior,
         posterior.param_names,
         posterior.angle_mask,
-        draws,
-        sigma,
+        np.moveaxis(full[:, :p], 1, -1),
+        full[:, p],
         posterior.duration_s + duration,
         posterior.compile_s + compile_s,
         stats_out,
     )
     # the diagnostics of the poses kept are known already: recompute only the
     # replaced ones (the cached property is filled in, as it would fill itself)
-    rows = np.concatenate([draws[index], sigma[index][..., None]], axis=-1)
-    replaced = diagnostics.summary(np.moveaxis(rows, -1, 1))
+    replaced = diagnostics.summary(rows)
     kept = tuple(np.array(value) for value in posterior._diagnostics)
     for whole, part in zip(kept, replaced, strict=True):
         whole[index] = part

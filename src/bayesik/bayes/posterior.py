@@ -45,7 +45,9 @@ class Posterior:
     angle_mask : ndarray of bool, shape (p,)
     draws : ndarray, shape (n_poses, n_chains, n_draws, p)
         Pose draws (m, rad); angles contiguous (unwrapped about a reference),
-        so summaries need no circular statistics.
+        so summaries need no circular statistics. :func:`~bayesik.bayes.fit_posterior`
+        gives a view of draws stored components first, (n_poses,
+        p, n_chains, n_draws), the layout its diagnostics and quantiles read.
     sigma_draws : ndarray, shape (n_poses, n_chains, n_draws)
         Marker noise sd draws (m).
     duration_s : float
@@ -109,8 +111,7 @@ class Posterior:
         if not 0 < level < 1:
             raise ValueError(f"level must be in (0, 1), got {level}")
         tail = (1 - level) / 2
-        flat = self.draws.reshape(self.n_poses, -1, len(self.param_names))
-        low, high = np.quantile(flat, [tail, 1 - tail], axis=1)
+        low, high = np.quantile(self._rows(self.draws), [tail, 1 - tail], axis=-1)
         shift = np.where(self.angle_mask, self.mean - self.draws.mean(axis=(1, 2)), 0.0)
         return low + shift, high + shift
 
@@ -122,8 +123,13 @@ class Posterior:
     def sigma_interval(self, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
         tail = (1 - level) / 2
         flat = self.sigma_draws.reshape(self.n_poses, -1)
-        low, high = np.quantile(flat, [tail, 1 - tail], axis=1)
+        low, high = np.quantile(flat, [tail, 1 - tail], axis=-1)
         return low, high
+
+    def _rows(self, draws: np.ndarray) -> np.ndarray:
+        """``draws`` (n, chains, draws, p) as (n, p, chains * draws): a view when
+        they are stored components first, as :func:`~bayesik.bayes.fit_posterior` stores them."""
+        return np.moveaxis(draws, -1, 1).reshape(self.n_poses, draws.shape[-1], -1)
 
     @cached_property
     def _diagnostics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -131,6 +131,7 @@ def sample_chain(
     shift=0.0,
     batched: bool = False,
     step_keys: bool = False,
+    output_fn=None,
 ):
     """One chain; ``sd_s`` is the standardisation's sd of log sigma (see module doc),
     ``shift`` the slope of the pose's mean in ``z_s`` (the proposal's mean is ``shift z_s``).
@@ -146,6 +147,11 @@ def sample_chain(
     randomness is drawn in bulk; with ``step_keys`` it is drawn step by step
     as ``blackjax.irmh`` draws it, and the chain is the one ``blackjax.irmh``
     produces with the same keys (``tests/test_samplers.py``).
+
+    Returns the draws (n_draws, dim); with ``output_fn`` (batched too), which
+    maps points (dim, m) to what is kept of them (k, m), e.g. the parameters,
+    the draws are ``output_fn`` of the chain's positions, components first
+    (k, n_draws): computed once per proposal, then gathered, with no transposes.
     """
     dim = z0.shape[-1]
     n_steps = settings.n_warmup + settings.n_draws * settings.thin
@@ -176,8 +182,13 @@ def sample_chain(
         step, (jnp.array(-1), start_weight), (log_weight, uniforms, steps)
     )
     kept = index[settings.n_warmup :: settings.thin]
+    stats = {"acceptance_rate": jnp.mean(accepted[settings.n_warmup :])}
+    if output_fn is not None:
+        # before the first acceptance the chain sits at z0
+        values, start = output_fn(proposals), output_fn(z0[:, None])
+        return jnp.where(kept >= 0, jnp.take(values, jnp.maximum(kept, 0), axis=1), start), stats
     positions = jnp.where((kept >= 0)[:, None], proposals.T[jnp.maximum(kept, 0)], z0)
-    return positions, {"acceptance_rate": jnp.mean(accepted[settings.n_warmup :])}
+    return positions, stats
 
 
 def sample_chain_blackjax(
