@@ -43,3 +43,23 @@ def test_imh_samples_a_standard_normal():
     assert np.all(np.abs(draws.mean(axis=0)) < 4 / np.sqrt(16000))
     assert np.all(np.abs(draws.var(axis=0) - 1) < 4 * np.sqrt(2 / 16000))
     assert float(stats["acceptance_rate"]) > 0.8
+
+
+def test_imh_output_fn_gives_the_chain_mapped_components_first():
+    settings = imh.IMHSettings(n_warmup=0, n_draws=300)
+    z0 = jnp.zeros(3)
+
+    def batched(z):  # (3, n) -> (n,): narrower than the proposal, its mode at z0,
+        # so the chain sits at z0 for its first steps (the start's output is used)
+        return -2.0 * jnp.sum(z**2, axis=0) - 0.02 * z[2] ** 4
+
+    def output_fn(z):  # (3, m) -> (2, m)
+        return jnp.stack([jnp.exp(z[0]), z[1] + z[2]])
+
+    key = jax.random.PRNGKey(5)
+    plain, _ = imh.sample_chain(key, batched, z0, settings, 0.2, batched=True)
+    mapped, _ = imh.sample_chain(key, batched, z0, settings, 0.2, batched=True, output_fn=output_fn)
+    plain = np.asarray(plain)
+    assert np.all(plain[0] == 0.0)
+    assert mapped.shape == (2, 300)
+    np.testing.assert_allclose(np.asarray(mapped), np.asarray(output_fn(plain.T)), rtol=1e-15)
