@@ -145,3 +145,34 @@ def test_readme_first_command_is_the_default_reproduction():
     ]
     assert commands[0].endswith("bayesik reproduce --out results")
     assert "pytest" in commands[1]
+
+
+@pytest.mark.parametrize(
+    "module, function, argv, message",
+    [
+        ("bayesik.cli", "_study", ["study", "--model", "chain1"], "rerun with --resume"),
+        ("bayesik.cli", "_reproduce", ["reproduce"], "rerun with --resume"),
+        (
+            "bayesik.cli_fit",
+            "run_fit",
+            ["fit", "--model", "m.toml", "--markers", "d.csv"],
+            "nothing was written",
+        ),
+        ("bayesik.cli_bench", "_run", ["bench", "--model", "chain1"], None),
+    ],
+)
+def test_ctrl_c_exits_130_saying_what_is_left(module, function, argv, message, tmp_path, capsys):
+    import importlib
+
+    def interrupted(args):
+        raise KeyboardInterrupt
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(importlib.import_module(module), function, interrupted)
+        code, _, err = run(argv + ["--out", str(tmp_path / "out")], capsys)
+    assert code == 130
+    assert err.startswith("interrupted")
+    if message is None:
+        assert err.strip() == "interrupted"  # no --resume to point to
+    else:
+        assert message in err

@@ -142,9 +142,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+INTERRUPTED = {
+    "study": "interrupted; rerun with --resume to continue where it stopped",
+    "reproduce": "interrupted; rerun with --resume to continue where it stopped",
+    "fit": "interrupted; nothing was written (fit writes its outputs all at once, at the end)",
+}
+"""What Ctrl-C leaves behind, by command (others: just ``interrupted``)."""
+
+
 def main(argv: list[str] | None = None) -> int:
     from bayesik.study.files import StudyInputError
 
+    args = None
     try:
         args = build_parser().parse_args(argv)
         return args.run(args)
@@ -155,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bayesik: {str(problem).splitlines()[0]}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("interrupted; rerun with --resume to continue where it stopped", file=sys.stderr)
+        print(INTERRUPTED.get(getattr(args, "command", None), "interrupted"), file=sys.stderr)
         return 130
 
 
