@@ -190,6 +190,40 @@ def test_plot_functions_take_a_table_and_return_their_axes():
     plt.close("all")
 
 
+@pytest.mark.parametrize(
+    "config, model, methods, label",
+    [
+        ("truth-blind", "rotation", ["ls", "bayes"], "$r_x$ error (mm)"),
+        ("published-2019", "chain1", ["ls", "bayes"], "$r_x$ error (mm)"),
+        ("published-2019", "rotation", ["soderkvist", "bayes"], "$d_x$ error (mm)"),
+        (
+            "corrigendum-2021",
+            "rotation",
+            ["halvorsen", "bayes"],
+            "$d_x$ (Halvorsen: $r_x$) error (mm)",
+        ),
+        ("corrigendum-2021", "rotation", ["halvorsen"], "$r_x$ error (mm)"),
+    ],
+)
+def test_labels_say_d_where_a_rotation_reports_the_translation(config, model, methods, label):
+    table = pd.DataFrame(
+        {
+            "config": config,
+            "model": model,
+            "param": "rx",
+            "method": np.repeat(methods, 2),
+            "unit": "mm",
+            "bin_left": [-1.0, 0.0] * len(methods),
+            "bin_right": [0.0, 1.0] * len(methods),
+            "count": [1, 5] * len(methods),
+        }
+    )
+    fig, ax = plt.subplots()
+    figures.plot_error_histogram(table, ax=ax)
+    assert ax.get_xlabel() == label
+    plt.close(fig)
+
+
 def synthetic_reproduction(out, n=60, seed=0, leak=True):
     """Tidy files shaped like a reproduction's: LS errors ~ N(0, sigma), B-IK close to LS,
     and (``leak``) the published-2019 B-IK close to the truth."""

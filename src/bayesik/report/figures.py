@@ -34,6 +34,37 @@ PARAM_LABEL = {
     "dphi": r"$\Delta\phi$",
 }
 
+TRANSLATION_LABEL = {"rx": "$d_x$", "ry": "$d_y$"}
+"""What a rotation's ``rx, ry`` hold under a configuration reporting the translation d."""
+
+
+def param_label(param: str, table: pd.DataFrame | None = None) -> str:
+    """The axis label of ``param`` in ``table``'s rows (one config and model).
+
+    A rotation's ``rx, ry`` are the CoR, except under a configuration that has
+    ls, ls-bfgs, Söderkvist and B-IK report the translation d of ``x -> R x + d``
+    (:attr:`~bayesik.study.configs.StudyConfig.rotation_parameters`); Halvorsen
+    still gives the CoR, and the label says so when its rows are in ``table``.
+    """
+    from bayesik.study.configs import CONFIGS
+
+    label = PARAM_LABEL.get(param, "$\\sigma$" if param == "sigma" else param)
+    if table is None or param not in TRANSLATION_LABEL or not len(table):
+        return label
+    if not {"config", "model", "method"} <= set(table.columns):
+        return label
+    config = CONFIGS.get(table["config"].iloc[0])
+    if table["model"].iloc[0] != "rotation" or config is None:
+        return label
+    if config.rotation_parameters != "translation":
+        return label
+    methods = set(table["method"])
+    if methods == {"halvorsen"}:
+        return label
+    translation = TRANSLATION_LABEL[param]
+    return f"{translation} (Halvorsen: {label})" if "halvorsen" in methods else translation
+
+
 MODEL_LABEL = {
     "chain1": "1-link posture",
     "chain2": "2-link posture",
@@ -79,7 +110,7 @@ def plot_error_histogram(table: pd.DataFrame, ax=None):
             rows["count"].to_numpy(), edges, label=style["label"], color=style.get("color"), lw=1.5
         )
     param, unit = table["param"].iloc[0], table["unit"].iloc[0]
-    ax.set_xlabel(f"{PARAM_LABEL.get(param, param)} error ({unit})")
+    ax.set_xlabel(f"{param_label(param, table)} error ({unit})")
     ax.set_ylabel("simulations")
     ax.axvline(0, color="0.5", lw=0.8, ls=":")
     return ax
@@ -117,7 +148,7 @@ def plot_error_vs_sigma(table: pd.DataFrame, ax=None, offset_mm: float = 0.02):
     param, unit = table["param"].iloc[0], table["unit"].iloc[0]
     ax.set_xticks(sorted(set(table["sigma_centre_mm"])))
     ax.set_xlabel("marker noise SD $\\sigma$ (mm)")
-    ax.set_ylabel(f"|{PARAM_LABEL.get(param, param)} error| ({unit})")
+    ax.set_ylabel(f"|{param_label(param, table)} error| ({unit})")
     ax.set_ylim(bottom=0)
     return ax
 
@@ -151,7 +182,7 @@ def plot_coverage(table: pd.DataFrame, ax=None, level_pct: float = 95.0):
         )
     ax.axhline(level_pct, color="0.4", lw=1, ls="--", label=f"nominal {level_pct:g}%")
     ax.set_xticks(range(len(params)))
-    ax.set_xticklabels([PARAM_LABEL.get(p, "$\\sigma$" if p == "sigma" else p) for p in params])
+    ax.set_xticklabels([param_label(p, table[table["param"] == p]) for p in params])
     ax.set_xlim(-0.5, len(params) - 0.5)
     ax.set_xlabel("parameter")
     ax.set_ylabel("coverage of the 95% interval (%)")
