@@ -228,3 +228,13 @@ def test_the_compiled_pass_equals_the_numpy_pass():
         assert_same(compiled, diagnostics.summary(batch), rtol=0)  # the default
     with pytest.raises(ValueError, match="even number of draws"):
         diagnostics._summary(imh_batch(rng, 2, n_draw=201), (0.05, 0.95), 16, 1, compiled=True)
+
+
+@pytest.mark.parametrize("prob", [(), (0.05, 1.5), (0.0, 0.95), (float("nan"),)])
+@pytest.mark.parametrize("compiled", [True, False])
+def test_tail_probabilities_outside_0_1_or_none_are_refused(prob, compiled):
+    draws = np.random.default_rng(0).normal(size=(2, 4, 100))
+    with pytest.raises(ValueError, match="prob must hold"):
+        diagnostics._summary(draws, prob, 8, 1, compiled=compiled)
+    with pytest.raises(ValueError, match="prob must hold"):
+        diagnostics.ess_tail(draws, prob)

@@ -307,6 +307,14 @@ def _summary_rows_compiled(draws: np.ndarray, prob: tuple[float, ...], out: np.n
                 out[i, rows] = value
 
 
+def _tail_probabilities(prob) -> tuple[float, ...]:
+    """``prob`` as a tuple, checked: the tail ESS is the least ESS over these quantiles."""
+    prob = tuple(float(p) for p in np.atleast_1d(prob))
+    if not prob or not all(0 < p < 1 for p in prob):
+        raise ValueError(f"prob must hold at least one probability in (0, 1), got {prob}")
+    return prob
+
+
 def _summary(
     draws: np.ndarray,
     prob: tuple[float, ...],
@@ -319,6 +327,7 @@ def _summary(
     ``compiled``: use the compiled pass (default where it applies: an even
     number of draws per chain, at least 8), else the NumPy one.
     """
+    prob = _tail_probabilities(prob)
     draws = np.asarray(draws, dtype=float)
     lead = draws.shape[:-2]
     n_rows = int(np.prod(lead, dtype=np.int64))
@@ -388,6 +397,7 @@ def summary(draws: np.ndarray, prob: tuple[float, float] = (0.05, 0.95)):
 
 def ess_tail(draws: np.ndarray, prob: tuple[float, float] = (0.05, 0.95)) -> np.ndarray:
     """Tail effective sample size: the smaller ESS of the 5% and 95% quantile indicators."""
+    prob = _tail_probabilities(prob)
     draws = np.asarray(draws, dtype=float)
     pooled = draws.reshape(draws.shape[:-2] + (-1,))
     result = None
