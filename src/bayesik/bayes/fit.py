@@ -44,6 +44,7 @@ import numpy as np  # noqa: E402
 
 from bayesik import kinematics, ls  # noqa: E402
 from bayesik.bayes import diagnostics, likelihood  # noqa: E402
+from bayesik.bayes._broadcast import along  # noqa: E402
 from bayesik.bayes.posterior import ESS_MIN, RHAT_MAX, Posterior  # noqa: E402
 from bayesik.bayes.priors import (  # noqa: E402
     NORMAL,
@@ -259,7 +260,7 @@ def _program(
 
         def to_theta(z):
             # z (p + 1,) or points components first (p + 1, m)
-            return mu.reshape(mu.shape + (1,) * (z.ndim - 1)) + jnp.tensordot(chol, z, axes=1)
+            return along(mu, z) + jnp.tensordot(chol, z, axes=1)
 
         def logdensity(z):
             # z (p + 1,) or, for IMH, every proposal at once (p + 1, n_steps)

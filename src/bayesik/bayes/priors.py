@@ -36,6 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy import special as jspecial
 
+from bayesik.bayes._broadcast import along
 from bayesik.ls.result import LSResult
 from bayesik.oracle import OracleNoise
 
@@ -97,21 +98,18 @@ def log_prior(q, log_sigma, row: PriorArrays, parts: tuple[str, ...] = PRIOR_PAR
     leaving out the unused ones changes no value (tested).
     """
 
-    def along(value):  # a per-parameter row field, broadcast against q
-        return value.reshape(value.shape + (1,) * (q.ndim - 1))
-
     is_normal = row.family == NORMAL
     is_t = row.family == STUDENT_T
     is_uniform = ~(is_normal | is_t)
     scale = jnp.where(is_uniform, 1.0, row.b)
-    z = (q - along(jnp.where(is_uniform, 0.0, row.a))) / along(scale)
+    z = (q - along(jnp.where(is_uniform, 0.0, row.a), q)) / along(scale, q)
     nu = jnp.where(is_t, row.c, 1.0)
     # each family's density, its constants per parameter (not per point); the
     # last family present is the default of the selection below
     terms = []
     if "normal" in parts:
         normal_const = -jnp.log(scale) - 0.5 * jnp.log(2 * jnp.pi)
-        terms.append((is_normal, along(normal_const) - 0.5 * z**2))
+        terms.append((is_normal, along(normal_const, q) - 0.5 * z**2))
     if "t" in parts:
         t_const = (
             jspecial.gammaln((nu + 1) / 2)
@@ -119,23 +117,23 @@ def log_prior(q, log_sigma, row: PriorArrays, parts: tuple[str, ...] = PRIOR_PAR
             - 0.5 * jnp.log(nu * jnp.pi)
             - jnp.log(scale)
         )
-        student = along(t_const) - along((nu + 1) / 2) * jnp.log1p(z**2 / along(nu))
+        student = along(t_const, q) - along((nu + 1) / 2, q) * jnp.log1p(z**2 / along(nu, q))
         terms.append((is_t, student))
     if "uniform" in parts:
         low = jnp.where(is_uniform, row.a, 0.0)
         high = jnp.where(is_uniform, row.b, 1.0)
-        inside = (q >= along(low)) & (q <= along(high))
-        terms.append((is_uniform, jnp.where(inside, along(-jnp.log(high - low)), -jnp.inf)))
+        inside = (q >= along(low, q)) & (q <= along(high, q))
+        terms.append((is_uniform, jnp.where(inside, along(-jnp.log(high - low), q), -jnp.inf)))
     if not terms:
         raise ValueError(f"parts must name a family of {PRIOR_PARTS[:3]}, got {parts}")
     per_param = terms[-1][1]
     for is_family, density in reversed(terms[:-1]):
-        per_param = jnp.where(along(is_family), density, per_param)
+        per_param = jnp.where(along(is_family, q), density, per_param)
     in_range = (log_sigma >= row.log_sigma_low) & (log_sigma <= row.log_sigma_high)
     noise = jnp.where(in_range, row.log_sigma_slope * log_sigma, -jnp.inf)
     total = jnp.sum(per_param, axis=0) + noise
     if "joint" in parts:
-        offset = q - along(row.joint_mean)
+        offset = q - along(row.joint_mean, q)
         total = total - 0.5 * jnp.einsum("i...,ij,j...->...", offset, row.joint_precision, offset)
     return total
 

@@ -27,6 +27,8 @@ import blackjax
 import jax
 import jax.numpy as jnp
 
+from bayesik.bayes._broadcast import along
+
 
 class IMHSettings(NamedTuple):
     """``n_warmup`` steps discarded, then ``n_draws * thin`` steps of which every
@@ -46,19 +48,13 @@ class IMHSettings(NamedTuple):
     thin: int = 1
 
 
-def _along(value, like):
-    """``value`` (k,) or scalar, shaped to broadcast against ``like`` (k, ...)."""
-    value = jnp.asarray(value)
-    return value.reshape(value.shape + (1,) * (like.ndim - 1)) if value.ndim else value
-
-
 def proposal_from_noise(normals, uniforms, sd_s, settings: IMHSettings, shift=0.0):
     """Proposals from their randomness: ``normals`` (dim - 1, ...) standard normal,
     ``uniforms`` (2, ...) on (0, 1); returns (dim, ...), components first."""
     widen = jnp.where(uniforms[1] < settings.wide_weight, settings.wide, 1.0)
     z_s = widen * settings.s_scale * jnp.log(uniforms[0] / (1 - uniforms[0]))
     width = widen * settings.q_scale * jnp.exp(sd_s * z_s)
-    z_q = _along(shift, normals) * z_s + width * normals
+    z_q = along(shift, normals) * z_s + width * normals
     return jnp.concatenate([z_q, z_s[None]], axis=0)
 
 
@@ -83,7 +79,7 @@ def _component_logdensity(z_q, z_s, sd_s, q_scale, s_scale):
 def proposal_logdensity(z, sd_s, settings: IMHSettings, shift=0.0):
     """Log density of the proposal mixture at ``z`` (dim, ...), up to a constant."""
     z_s = z[-1]
-    z_q = z[:-1] - _along(shift, z[:-1]) * z_s
+    z_q = z[:-1] - along(shift, z[:-1]) * z_s
     main = _component_logdensity(z_q, z_s, sd_s, settings.q_scale, settings.s_scale)
     wide = _component_logdensity(
         z_q, z_s, sd_s, settings.wide * settings.q_scale, settings.wide * settings.s_scale
