@@ -10,6 +10,8 @@ from bayesik.models import RotationModel, paper_chain
 from bayesik.observation import ChainObservation, RotationObservation
 from bayesik.simulate import simulate
 
+pytestmark = pytest.mark.usefixtures("x64")  # these tests call JAX directly
+
 
 def chain_rss_batch(q, obs):
     stats = likelihood.chain_plate_stats(obs)

@@ -13,6 +13,8 @@ from bayesik.models import paper_chain
 from bayesik.oracle import OracleNoise, OraclePose, from_truth
 from bayesik.simulate import simulate
 
+pytestmark = pytest.mark.usefixtures("x64")  # these tests call JAX directly
+
 
 def one_param_row(family, a, b, c=0.0):
     return PriorArrays(

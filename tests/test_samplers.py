@@ -7,6 +7,8 @@ import pytest
 
 from bayesik.bayes.samplers import imh
 
+pytestmark = pytest.mark.usefixtures("x64")  # these tests call JAX directly
+
 
 def banana(z):
     # a skewed, heavier-tailed target near N(0, I), as posteriors are

@@ -17,13 +17,16 @@
 Every pose's random key is ``fold_in(PRNGKey(seed), pose_id)``, so its draws
 do not depend on the batch it was fitted in.
 
-Importing this module enables 64-bit floats in JAX, and a persistent
-compilation cache in ``~/.cache/bayesik/jax`` (``BAYESIK_JAX_CACHE`` names
-another folder, or ``off``).
+JAX runs in 64-bit floats inside :func:`fit_posterior` (``jax.enable_x64``,
+scoped to the call: the process's own setting is left as it is). Importing
+this module turns on a persistent compilation cache in ``~/.cache/bayesik/jax``
+(``BAYESIK_JAX_CACHE`` names another folder, or ``off``), unless JAX already
+has one (``JAX_COMPILATION_CACHE_DIR``).
 """
 
 from __future__ import annotations
 
+import functools
 import os
 import pathlib
 import time
@@ -32,9 +35,8 @@ from typing import NamedTuple
 
 import jax
 
-jax.config.update("jax_enable_x64", True)
 _CACHE = os.environ.get("BAYESIK_JAX_CACHE", str(pathlib.Path.home() / ".cache/bayesik/jax"))
-if _CACHE.lower() not in ("", "0", "off", "none"):
+if _CACHE.lower() not in ("", "0", "off", "none") and not jax.config.jax_compilation_cache_dir:
     # compiled samplers persist across runs (set BAYESIK_JAX_CACHE=off to disable)
     jax.config.update("jax_compilation_cache_dir", _CACHE)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
@@ -439,6 +441,18 @@ def _run_sampler(
     return np.concatenate(draw_parts), stats_all, duration, compile_s
 
 
+def _in_double_precision(function):
+    """``function`` run with JAX's 64-bit floats on, for that call (and thread) only."""
+
+    @functools.wraps(function)
+    def run(*args, **kwargs):
+        with jax.enable_x64(True):
+            return function(*args, **kwargs)
+
+    return run
+
+
+@_in_double_precision
 def fit_posterior(
     obs: ChainObservation | RotationObservation,
     prior="vague",
