@@ -1,6 +1,7 @@
 """B-IK: seeded recovery, sampler agreement, the circle, truth-blindness, determinism."""
 
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -216,9 +217,10 @@ def test_fallback_keeps_diagnostics_equal_to_a_fresh_computation():
 
     truth, obs = simulate(RotationModel(), "code-2021", 16, seed=13)
     saved = fit_module.FALLBACK_ESS
-    # ESS 2200 sends every pose through the longer IMH chain (whose ESS is
-    # ~2050-2500 here) and some, not all, on to NUTS
-    fit_module.FALLBACK_ESS = 2200
+    # ESS 1800 sends every pose through the longer IMH chain (whose ESS, of
+    # 2000 draws thinned from four times as many, is ~1700-2000 here) and
+    # some, not all, on to NUTS (9 of 16)
+    fit_module.FALLBACK_ESS = 1800
     try:
         post = fit_posterior(obs, seed=1)
     finally:
@@ -298,3 +300,35 @@ def test_rotation_posterior_matches_quadrature_in_cor_space(case):
     z_sd = (post.sd[0] - sd) / (sd * np.sqrt(8 / (4 * ess)))
     assert np.all(np.abs(z_mean) < 5), z_mean
     assert np.all(np.abs(z_sd) < 5), z_sd
+
+
+def test_the_gamma_noise_proposal_is_used_where_the_likelihood_shapes_the_posterior():
+    from bayesik.bayes import fit, likelihood, prior_by_name
+    from bayesik.bayes.priors import LSNormal
+
+    truth, obs = simulate(paper_chain(2), "code-2021", 8, seed=4)
+    laplace = ls.estimate("ls", obs)
+    stats = likelihood.chain_plate_stats(obs)
+    n_coords = stats.n_coords.astype(float)
+
+    def shape(prior, sigma_true=None):
+        # the standardisation's noise shape, and k = dof / 2 with the prior's slope in dof
+        noise = None
+        if sigma_true is not None:
+            noise = from_truth(replace(truth, sigma_m=sigma_true), OracleNoise)
+        prior = prior_by_name(prior) if isinstance(prior, str) else prior
+        rows = prior.arrays(obs.model.angle_mask, laplace, laplace, noise)
+        k = (n_coords - obs.model.n_params - rows.log_sigma_slope) / 2
+        return fit.standardise(laplace, rows, n_coords).noise_shape, k
+
+    # a flat pose prior: the likelihood alone, sigma^-2 ~ Gamma(dof / 2) for a linear model
+    np.testing.assert_array_equal(*shape("vague"))
+    # ... and so with the paper's noise prior about the true sigma, which holds sigma-hat
+    np.testing.assert_array_equal(*shape("paper-uniform", truth.sigma_m))
+    # a wide Gaussian pose prior (the 2021 code's for chains) leaves the likelihood in charge
+    np.testing.assert_array_equal(*shape("ls-normal"))
+    # a tight one adds precision that does not scale with sigma: the logistic
+    tight = LSNormal(position_sd_m=1e-4, angle_sd_rad=1e-3)
+    assert np.all(shape(tight)[0] == 0)
+    # a noise prior that excludes sigma-hat (the true sigma taken 100 times too large)
+    assert np.all(shape("paper-uniform", 100 * truth.sigma_m)[0] == 0)

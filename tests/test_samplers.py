@@ -15,18 +15,20 @@ def banana(z):
     return -0.5 * jnp.sum(z**2) - 0.3 * z[0] * z[1] ** 2 / (1 + z[1] ** 2) - 0.02 * z[2] ** 4
 
 
-@pytest.mark.parametrize("thin", [1, 3])
-def test_vectorised_imh_is_the_blackjax_chain(thin):
+@pytest.mark.parametrize("thin, noise_shape", [(1, 0.0), (3, 0.0), (1, 1.5)])
+def test_vectorised_imh_is_the_blackjax_chain(thin, noise_shape):
     settings = imh.IMHSettings(n_warmup=20, n_draws=2000 // thin, thin=thin)
     key = jax.random.PRNGKey(3)
     z0 = jnp.zeros(4)
     # a proposal whose mean moves with z_s, as under a Gaussian prior
     shift = jnp.array([0.3, -0.2, 0.1])
     ours, our_stats = jax.jit(
-        lambda k: imh.sample_chain(k, banana, z0, settings, 0.2, shift, step_keys=True)
+        lambda k: imh.sample_chain(
+            k, banana, z0, settings, 0.2, shift, step_keys=True, noise_shape=noise_shape
+        )
     )(key)
     theirs, their_stats = jax.jit(
-        lambda k: imh.sample_chain_blackjax(k, banana, z0, settings, 0.2, shift)
+        lambda k: imh.sample_chain_blackjax(k, banana, z0, settings, 0.2, shift, noise_shape)
     )(key)
     # same keys, same proposals, same accept rule: the same chain (a rounding
     # difference in the acceptance ratio could flip a borderline step; none may)
@@ -65,3 +67,51 @@ def test_imh_output_fn_gives_the_chain_mapped_components_first():
     assert np.all(plain[0] == 0.0)
     assert mapped.shape == (2, 300)
     np.testing.assert_allclose(np.asarray(mapped), np.asarray(output_fn(plain.T)), rtol=1e-15)
+
+
+@pytest.mark.parametrize("k", [0.5, 1.5, 8.0])
+def test_the_gamma_component_density_is_that_of_its_draws(k):
+    # z_s = -3 sqrt(k) log(a), a = 1 - 1/(9k) + Z / (3 sqrt(k)): P(z_s <= t) = 1 - Phi(Z(t))
+    from scipy import integrate, stats
+
+    root = 3 * np.sqrt(k)
+
+    def density(z):
+        return float(np.exp(imh._gamma_logdensity(jnp.asarray(z), k)))
+
+    def cdf(t):
+        return stats.norm.sf((np.exp(-t / root) - 1 + 1 / (9 * k)) * root)
+
+    mass = integrate.quad(density, -np.inf, np.inf, epsabs=1e-12)[0]
+    assert mass == pytest.approx(cdf(np.inf), abs=1e-9)  # a <= 0 carries the rest
+    for t in (-3.0, -1.0, 0.0, 0.5, 2.0, 6.0):
+        assert integrate.quad(density, -np.inf, t, epsabs=1e-12)[0] == pytest.approx(
+            cdf(t), abs=1e-9
+        )
+    # the draws, from uniforms, follow the same law
+    uniform = np.random.default_rng(1).uniform(size=200_000)
+    draws = np.asarray(imh._log_sigma_from_uniform(jnp.asarray(uniform), k, 0.7))
+    valid = draws[np.isfinite(draws)]
+    assert 1 - len(valid) / len(draws) == pytest.approx(1 - cdf(np.inf), abs=3e-3)
+    assert stats.kstest(valid, lambda t: cdf(t) / cdf(np.inf)).pvalue > 1e-3
+
+
+@pytest.mark.parametrize("k", [1.0, 2.5, 8.0])
+def test_the_gamma_component_is_near_the_gamma_and_heavier_in_both_tails(k):
+    # exactly: sigma^-2 ~ Gamma(k) gives z_s = sqrt(k) log(k / G), G ~ Gamma(k, 1)
+    from scipy import integrate, special
+
+    def exact_log(z):
+        log_g = np.log(k) - z / np.sqrt(k)
+        return k * log_g - np.exp(log_g) - special.gammaln(k) - 0.5 * np.log(k)
+
+    def ours_log(z):
+        return float(imh._gamma_logdensity(jnp.asarray(z), k))
+
+    gap = integrate.quad(lambda z: abs(np.exp(ours_log(z)) - np.exp(exact_log(z))), -30, 30)[0]
+    # total variation distance, measured: 0.019, 0.0062, 0.0017 for k = 1, 2.5, 8
+    # (0.04 at k = 0.5, where fit_posterior keeps the logistic); Wilson and
+    # Hilferty's error falls like 1/k
+    assert 0.5 * gap < 0.025 / k
+    for z in (-12.0, 12.0):  # far tails: the proposal's density is the larger
+        assert ours_log(z * np.sqrt(k)) > exact_log(z * np.sqrt(k))

@@ -75,6 +75,17 @@ EXTENDED_IMH = imh.IMHSettings(n_warmup=4 * imh.DEFAULT.n_warmup, thin=4)
 """The first resampling of a pose that failed: the same IMH chain four times as
 long, thinned to the same number of draws (cheap: no gradient, no tree)."""
 
+FLAT_PRIOR_DRAWS = 500
+"""Draws per chain of the default sampler when the pose prior is flat (uniform
+families only, no joint factor). There the likelihood shapes the posterior,
+the IMH proposal's log-gamma noise component fits it (acceptance ~0.94,
+bulk ESS ~0.84 per draw against ~0.65 with the logistic), and 500 draws per
+chain reach bulk ESS >= 1000 in as many poses as 600 did with the logistic
+(``benchmarks/``). Under other priors the chain keeps ``imh.DEFAULT.n_draws``."""
+
+FLAT_PRIOR_SAMPLERS = ("imh", "imh-extended", "nuts-fallback")
+"""The default sampler and its resamplings: they draw as many draws as each other."""
+
 FALLBACK_NUTS = nuts.NUTSSettings(n_warmup=500, n_draws=imh.DEFAULT.n_draws)
 """The last resampling: NUTS, adapted in the standardised coordinates (where
 500 warm-up steps suffice) and drawing as many draws as the default sampler."""
@@ -99,7 +110,11 @@ class Standardisation(NamedTuple):
     Gaussian prior adds precision that does not scale with sigma (the IMH
     proposal copies it). ``shift`` (n, d - 1): ``d z_q / d z_s``, how the
     posterior mean of the pose moves with sigma in standardised units (0 unless
-    a Gaussian prior pulls it away from the LS estimate).
+    a Gaussian prior pulls it away from the LS estimate). ``noise_shape`` (n,):
+    ``k = dof / 2`` where the marginal of log sigma has the shape of
+    ``sigma^-2 ~ Gamma(k)`` (the likelihood alone sets it: coupling 1, its mode
+    inside the noise prior; and dof >= 2), which the IMH proposal then copies;
+    0 elsewhere.
     """
 
     mu: np.ndarray
@@ -108,6 +123,7 @@ class Standardisation(NamedTuple):
     anchor: np.ndarray
     coupling: np.ndarray
     shift: np.ndarray
+    noise_shape: np.ndarray
 
     def subset(self, index) -> Standardisation:
         return Standardisation(*(field[index] for field in self))
@@ -135,8 +151,10 @@ def standardise(laplace: LSResult, prior: PriorArrays, n_coords: np.ndarray) -> 
     rss = np.where(np.isfinite(laplace.rss) & (laplace.rss > 0), laplace.rss, 1e-12)
     low, high = prior.log_sigma_low, prior.log_sigma_high
     s_margin = 0.01 * (high - low)
-    mu_s = np.clip(0.5 * np.log(rss / dof), low + s_margin, high - s_margin)
+    mode_s = 0.5 * np.log(rss / dof)
+    mu_s = np.clip(mode_s, low + s_margin, high - s_margin)
     sd_s = 1 / np.sqrt(2 * dof)
+    gamma_shaped = mu_s == mode_s
     # a noise prior that excludes the mode (e.g. one built around the true
     # sigma, which sigma-hat misses with few markers): the marginal of log
     # sigma then decays from the bound like exp(-g |s - bound|), g its slope there
@@ -148,6 +166,7 @@ def standardise(laplace: LSResult, prior: PriorArrays, n_coords: np.ndarray) -> 
         scale = np.minimum(1 / np.where(cut, slope, 1.0), 0.25 * (high - low))
         mu_s = np.where(cut, bound + inward * scale, mu_s)
         sd_s = np.where(cut, scale, sd_s)
+        gamma_shaped &= ~cut
     # the likelihood's precision at sigma = exp(mu_s), plus the prior's
     with np.errstate(invalid="ignore", divide="ignore"):
         rescale = np.where(ok, laplace.sigma_hat_m**2 * np.exp(-2 * mu_s), 1.0)
@@ -176,7 +195,12 @@ def standardise(laplace: LSResult, prior: PriorArrays, n_coords: np.ndarray) -> 
     chol[:, :p, :p] = chol_q
     chol[:, p, p] = sd_s
     anchor = np.zeros((n, 2))  # set for rotations by to_translation_coordinates
-    return Standardisation(mu, chol, ok & (n_coords > p), anchor, np.clip(coupling, 0, 1), shift)
+    coupling = np.clip(coupling, 0, 1)
+    # the gamma component where it fits: the likelihood alone sets the spread,
+    # and dof >= 2 (below, the Wilson-Hilferty cube strays from the gamma)
+    likelihood_shaped = gamma_shaped & (coupling > 0.99) & ok & (dof >= 2)
+    noise_shape = np.where(likelihood_shaped, 0.5 * dof, 0.0)
+    return Standardisation(mu, chol, ok & (n_coords > p), anchor, coupling, shift, noise_shape)
 
 
 def _settings(sampler: str, kind: str):
@@ -208,7 +232,9 @@ def prior_standardisation(prior: PriorArrays) -> Standardisation:
     # no likelihood: the pose's spread does not depend on sigma, nor its mean
     n = len(mu)
     ok = np.ones(n, dtype=bool)
-    return Standardisation(mu, chol, ok, np.zeros((n, 2)), np.zeros(n), np.zeros(centre.shape))
+    return Standardisation(
+        mu, chol, ok, np.zeros((n, 2)), np.zeros(n), np.zeros(centre.shape), np.zeros(n)
+    )
 
 
 @lru_cache(maxsize=32)
@@ -224,7 +250,9 @@ def _program(
     """The jitted program for one model shape and sampler: (keys, data) -> (draws, stats).
 
     ``prior_terms``: the prior's terms the poses use (:func:`~bayesik.bayes.priors.prior_parts`);
-    the log density computes only those.
+    the log density computes only those, and the default sampler and its
+    resamplings draw :data:`FLAT_PRIOR_DRAWS` per chain when they are the
+    uniform family alone.
 
     The draws, (n_poses, p + 1, n_chains, n_draws) (the layout the diagnostics
     read), are of ``theta = mu + L z`` (pose in sampler coordinates, then
@@ -238,6 +266,8 @@ def _program(
     target carries the Jacobian ``|dr/du| = 1 / (4 sin^2(dphi / 2))``.
     """
     module, settings = _settings(sampler, kind)
+    if sampler in FLAT_PRIOR_SAMPLERS and use_likelihood and prior_terms == ("uniform",):
+        settings = settings._replace(n_draws=FLAT_PRIOR_DRAWS)
     lengths = jnp.asarray(lengths_m)
 
     def log_prior_and_rss(u, log_sigma, stats_row, prior_row, anchor):
@@ -257,7 +287,9 @@ def _program(
         lp = lp + log_jacobian
         return lp, rss
 
-    def one_pose(key, stats_row, prior_row, mu, chol, n_coords, anchor, coupling, shift):
+    def one_pose(
+        key, stats_row, prior_row, mu, chol, n_coords, anchor, coupling, shift, noise_shape
+    ):
         p = mu.shape[-1] - 1
 
         def to_theta(z):
@@ -287,7 +319,12 @@ def _program(
         keys = jax.random.split(key, n_chains)
         z0 = jnp.zeros(p + 1)
         if module is imh:
-            extra = {"sd_s": coupling * chol[p, p], "shift": shift, "batched": True}
+            extra = {
+                "sd_s": coupling * chol[p, p],
+                "shift": shift,
+                "noise_shape": noise_shape,
+                "batched": True,
+            }
             # (p + 1, n_chains, n_draws): gathered from the proposals' parameters
             return jax.vmap(
                 lambda k: module.sample_chain(
@@ -426,6 +463,7 @@ def _run_sampler(
                 standard.anchor[index],
                 standard.coupling[index],
                 standard.shift[index],
+                standard.noise_shape[index],
             ),
             size,
         )

@@ -5,11 +5,24 @@ the posterior of ``z = (z_q, z_s)`` is close to this: ``z_s`` (log sigma)
 roughly standard, and, given sigma, ``z_q ~ N(0, (sigma / sigma_0)^2 I)``
 with ``sigma / sigma_0 = exp(sd_s z_s)``. The proposal copies that structure:
 
-    z_s ~ Logistic(0, s_scale)                   (exponential tails, heavier
-                                                  than the posterior's)
+    z_s ~ Logistic(0, s_scale), or, for a pose with noise shape k > 0,
+          log sigma under sigma^-2 ~ Gamma(k)    (see below)
     z_q | z_s ~ N(0, (q_scale exp(sd_s z_s))^2 I)
 
-so its marginal in ``z_q`` has the Student-t-like tails of the posterior,
+mixed with a component ``wide`` times wider (logistic in ``z_s``). Where the
+likelihood alone sets the spread (a flat pose prior), the posterior of a
+linear model is exactly ``sigma^-2 ~ Gamma(k)``, ``k = dof / 2``, and the
+pose Gaussian given sigma: the proposal draws ``sigma^-2`` by Wilson and
+Hilferty's cube of a normal, ``k (1 - 1/(9k) + Z / (3 sqrt k))^3``, whose
+density is exact (a normal through a monotone map) and whose tails in log
+sigma are heavier than the gamma's on both sides for any ``k > 1/3``; a
+pose's only departures from the proposal are then the kinematics' curvature.
+That raises the acceptance from ~0.83 to ~0.94 and the ESS per draw from
+~0.65 to ~0.84 (1000 simulated poses, truth-blind design). Elsewhere (a
+Gaussian prior on the pose, a noise prior that excludes the mode) the
+logistic stays: it is symmetric and heavier-tailed than any of these.
+
+Its marginal in ``z_q`` has the Student-t-like tails of the posterior,
 acceptance is high, and each step costs one log-density evaluation, a few
 random numbers and no gradient. As the proposal does not depend on the
 state, a chain's proposals, random numbers and log densities are computed
@@ -48,11 +61,29 @@ class IMHSettings(NamedTuple):
     thin: int = 1
 
 
-def proposal_from_noise(normals, uniforms, sd_s, settings: IMHSettings, shift=0.0):
+def _log_sigma_from_uniform(uniform, noise_shape, s_scale):
+    """``z_s`` of the main component from its uniform: logistic, or where ``noise_shape``
+    k > 0, log sigma under the Wilson-Hilferty form of ``sigma^-2 ~ Gamma(k)``."""
+    logistic = s_scale * jnp.log(uniform / (1 - uniform))
+    k = jnp.where(noise_shape > 0, noise_shape, 1.0)
+    root = 3 * jnp.sqrt(k)
+    cube_root = 1 - 1 / (9 * k) + jax.scipy.special.ndtri(uniform) / root
+    # cube_root <= 0 has no sigma: NaN, rejected (probability 0.4% at k = 1, the
+    # least k fit_posterior uses it with, 3e-6 at k = 2.5)
+    gamma = -root * jnp.log(jnp.where(cube_root > 0, cube_root, jnp.nan))
+    return jnp.where(noise_shape > 0, gamma, logistic)
+
+
+def proposal_from_noise(normals, uniforms, sd_s, settings: IMHSettings, shift=0.0, noise_shape=0.0):
     """Proposals from their randomness: ``normals`` (dim - 1, ...) standard normal,
     ``uniforms`` (2, ...) on (0, 1); returns (dim, ...), components first."""
-    widen = jnp.where(uniforms[1] < settings.wide_weight, settings.wide, 1.0)
-    z_s = widen * settings.s_scale * jnp.log(uniforms[0] / (1 - uniforms[0]))
+    wide = uniforms[1] < settings.wide_weight
+    widen = jnp.where(wide, settings.wide, 1.0)
+    z_s = jnp.where(
+        wide,
+        settings.wide * settings.s_scale * jnp.log(uniforms[0] / (1 - uniforms[0])),
+        _log_sigma_from_uniform(uniforms[0], noise_shape, settings.s_scale),
+    )
     width = widen * settings.q_scale * jnp.exp(sd_s * z_s)
     z_q = along(shift, normals) * z_s + width * normals
     return jnp.concatenate([z_q, z_s[None]], axis=0)
@@ -62,27 +93,43 @@ def _uniform(key, shape):
     return jax.random.uniform(key, shape, minval=1e-12, maxval=1 - 1e-12)
 
 
-def proposal_draw(rng_key, dim: int, sd_s, settings: IMHSettings, shift=0.0):
+def proposal_draw(rng_key, dim: int, sd_s, settings: IMHSettings, shift=0.0, noise_shape=0.0):
     key_u, key_n = jax.random.split(rng_key)
     normals, uniforms = jax.random.normal(key_n, (dim - 1,)), _uniform(key_u, (2,))
-    return proposal_from_noise(normals, uniforms, sd_s, settings, shift)
+    return proposal_from_noise(normals, uniforms, sd_s, settings, shift, noise_shape)
 
 
-def _component_logdensity(z_q, z_s, sd_s, q_scale, s_scale):
+def _logistic_logdensity(z_s, s_scale):
     x = z_s / s_scale
-    logistic = -x - 2 * jnp.log1p(jnp.exp(-x)) - jnp.log(s_scale)
+    return -x - 2 * jnp.log1p(jnp.exp(-x)) - jnp.log(s_scale)
+
+
+def _gamma_logdensity(z_s, noise_shape):
+    # z_s = -3 sqrt(k) log(a), a = 1 - 1/(9k) + Z / (3 sqrt(k)), Z standard normal
+    k = jnp.where(noise_shape > 0, noise_shape, 1.0)
+    root = 3 * jnp.sqrt(k)
+    cube_root = jnp.exp(-z_s / root)
+    normal = (cube_root - 1 + 1 / (9 * k)) * root
+    return -0.5 * normal**2 - 0.5 * jnp.log(2 * jnp.pi) - z_s / root
+
+
+def _pose_logdensity(z_q, z_s, sd_s, q_scale):
     log_width = jnp.log(q_scale) + sd_s * z_s
-    normal = -z_q.shape[0] * log_width - 0.5 * jnp.sum(z_q**2, axis=0) * jnp.exp(-2 * log_width)
-    return logistic + normal
+    return -z_q.shape[0] * log_width - 0.5 * jnp.sum(z_q**2, axis=0) * jnp.exp(-2 * log_width)
 
 
-def proposal_logdensity(z, sd_s, settings: IMHSettings, shift=0.0):
+def proposal_logdensity(z, sd_s, settings: IMHSettings, shift=0.0, noise_shape=0.0):
     """Log density of the proposal mixture at ``z`` (dim, ...), up to a constant."""
     z_s = z[-1]
     z_q = z[:-1] - along(shift, z[:-1]) * z_s
-    main = _component_logdensity(z_q, z_s, sd_s, settings.q_scale, settings.s_scale)
-    wide = _component_logdensity(
-        z_q, z_s, sd_s, settings.wide * settings.q_scale, settings.wide * settings.s_scale
+    main_s = jnp.where(
+        noise_shape > 0,
+        _gamma_logdensity(z_s, noise_shape),
+        _logistic_logdensity(z_s, settings.s_scale),
+    )
+    main = main_s + _pose_logdensity(z_q, z_s, sd_s, settings.q_scale)
+    wide = _logistic_logdensity(z_s, settings.wide * settings.s_scale) + _pose_logdensity(
+        z_q, z_s, sd_s, settings.wide * settings.q_scale
     )
     return jnp.logaddexp(
         jnp.log1p(-settings.wide_weight) + main, jnp.log(settings.wide_weight) + wide
@@ -92,14 +139,16 @@ def proposal_logdensity(z, sd_s, settings: IMHSettings, shift=0.0):
 DEFAULT = IMHSettings()
 
 
-def _step_randomness(rng_key, dim: int, sd_s, settings: IMHSettings, shift=0.0):
+def _step_randomness(rng_key, dim: int, sd_s, settings: IMHSettings, shift=0.0, noise_shape=0.0):
     """The proposal and acceptance uniform of one step, drawn as ``blackjax.irmh`` draws them."""
     key_proposal, key_accept = jax.random.split(rng_key)
-    proposal = proposal_draw(key_proposal, dim, sd_s, settings, shift)
+    proposal = proposal_draw(key_proposal, dim, sd_s, settings, shift, noise_shape)
     return proposal, jax.random.uniform(key_accept)
 
 
-def _chain_randomness(rng_key, n_steps: int, dim: int, sd_s, settings: IMHSettings, shift=0.0):
+def _chain_randomness(
+    rng_key, n_steps: int, dim: int, sd_s, settings: IMHSettings, shift=0.0, noise_shape=0.0
+):
     """Every step's proposal (dim, n_steps) and acceptance uniform, in three bulk draws.
 
     The logistic's uniform is drawn in double precision (its tails come from
@@ -115,7 +164,7 @@ def _chain_randomness(rng_key, n_steps: int, dim: int, sd_s, settings: IMHSettin
     single = single + 2.0**-25  # on (0, 1): the midpoints of the grid
     normals = jax.random.normal(key_n, (dim - 1, n_steps), dtype=jnp.float32).astype(float)
     uniforms = jnp.stack([_uniform(key_s, (n_steps,)), single[0]])
-    return proposal_from_noise(normals, uniforms, sd_s, settings, shift), single[1]
+    return proposal_from_noise(normals, uniforms, sd_s, settings, shift, noise_shape), single[1]
 
 
 def sample_chain(
@@ -128,9 +177,11 @@ def sample_chain(
     batched: bool = False,
     step_keys: bool = False,
     output_fn=None,
+    noise_shape=0.0,
 ):
     """One chain; ``sd_s`` is the standardisation's sd of log sigma (see module doc),
-    ``shift`` the slope of the pose's mean in ``z_s`` (the proposal's mean is ``shift z_s``).
+    ``shift`` the slope of the pose's mean in ``z_s`` (the proposal's mean is ``shift z_s``),
+    ``noise_shape`` the k of the gamma component in ``z_s`` (0: the logistic).
 
     Because an independence proposal does not depend on the state, every
     step's proposal and its importance weight ``log pi(z) - log q(z)`` are
@@ -153,15 +204,17 @@ def sample_chain(
     n_steps = settings.n_warmup + settings.n_draws * settings.thin
     if step_keys:
         keys = jax.random.split(rng_key, n_steps)
-        proposals, uniforms = jax.vmap(lambda k: _step_randomness(k, dim, sd_s, settings, shift))(
-            keys
-        )
+        proposals, uniforms = jax.vmap(
+            lambda k: _step_randomness(k, dim, sd_s, settings, shift, noise_shape)
+        )(keys)
         proposals = proposals.T
     else:
-        proposals, uniforms = _chain_randomness(rng_key, n_steps, dim, sd_s, settings, shift)
+        proposals, uniforms = _chain_randomness(
+            rng_key, n_steps, dim, sd_s, settings, shift, noise_shape
+        )
     density = logdensity_fn(proposals) if batched else jax.vmap(logdensity_fn, 1)(proposals)
-    log_weight = density - proposal_logdensity(proposals, sd_s, settings, shift)
-    start_weight = logdensity_fn(z0) - proposal_logdensity(z0, sd_s, settings, shift)
+    log_weight = density - proposal_logdensity(proposals, sd_s, settings, shift, noise_shape)
+    start_weight = logdensity_fn(z0) - proposal_logdensity(z0, sd_s, settings, shift, noise_shape)
 
     def step(carry, inputs):
         index, weight = carry
@@ -188,16 +241,24 @@ def sample_chain(
 
 
 def sample_chain_blackjax(
-    rng_key, logdensity_fn, z0, settings: IMHSettings = DEFAULT, sd_s=0.0, shift=0.0
+    rng_key,
+    logdensity_fn,
+    z0,
+    settings: IMHSettings = DEFAULT,
+    sd_s=0.0,
+    shift=0.0,
+    noise_shape=0.0,
 ):
     """The same chain with ``blackjax.irmh``, step by step (the reference for tests)."""
     dim = z0.shape[-1]
     algorithm = blackjax.irmh(
         logdensity_fn,
-        lambda key: proposal_draw(key, dim, sd_s, settings, shift),
+        lambda key: proposal_draw(key, dim, sd_s, settings, shift, noise_shape),
         # blackjax passes (from_state, to_state); an independent proposal's
         # density depends on the destination only
-        lambda from_state, to_state: proposal_logdensity(to_state.position, sd_s, settings, shift),
+        lambda from_state, to_state: proposal_logdensity(
+            to_state.position, sd_s, settings, shift, noise_shape
+        ),
     )
 
     def step(state, key):
