@@ -200,13 +200,37 @@ def test_default_sampler_agrees_with_long_nuts(model_name):
     judged = table[table["judged"]]
     # z = difference / combined Monte Carlo SE is ~N(0, 1) for each of the
     # 20 poses x (p + 1) x 6 summaries; family-wise 99% (Bonferroni): |z| below
-    # ~3.9 for 480-720 comparisons
-    z_max = two_sided_z(bonferroni_level(0.99, len(judged)))
-    worst = judged.loc[judged["z"].abs().idxmax()]
-    assert abs(worst["z"]) <= z_max, worst.to_dict()
+    # ~4.3 for 480-720 comparisons. The z's tails are heavier than a normal's
+    # (see bayesik.validate.reference), so a comparison over the bound is made
+    # again with fresh seeds, and fails only if it is over again
+    over, rerun = reference.confirmed_exceedances(table, seed=0)
+    assert over.empty, over.to_dict("records")
+    assert len(rerun) == len(reference.exceedances(table))
     # and the standard errors are honest: the RMS of the z-scores is ~1
     # (below 1.5: the SE of an RMS of >= 480 correlated z's is ~0.1)
     assert np.sqrt(np.mean(judged["z"] ** 2)) < 1.5
+
+
+def test_the_reference_check_confirms_a_biased_sampler_and_not_a_fluke(monkeypatch):
+    # a sampler whose rx draws sit 0.5 posterior sd too high: over the bound
+    # in the first run and again in the rerun (an honest one: the long-NUTS test)
+    import dataclasses
+
+    honest = reference.fit_posterior
+
+    def biased(obs, sampler="default", **options):
+        posterior = honest(obs, sampler=sampler, **options)
+        if sampler != "default":
+            return posterior
+        draws = posterior.draws.copy()
+        draws[..., 0] += 0.5 * posterior.draws[..., 0].std(axis=(1, 2))[:, None, None]
+        return dataclasses.replace(posterior, draws=draws)
+
+    monkeypatch.setattr(reference, "fit_posterior", biased)
+    table = reference.compare_samplers("chain1", n_poses=4, seed=3, reference_chains=4)
+    over, rerun = reference.confirmed_exceedances(table, seed=3, reference_chains=4)
+    assert len(over) > 0 and set(over["param"]) == {"rx"}
+    assert len(rerun) == len(reference.exceedances(table))
 
 
 @pytest.mark.slow

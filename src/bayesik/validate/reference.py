@@ -25,6 +25,19 @@ draws), and over the hundreds of comparisons here that alone fails a
 family-wise bound. The wider slope keeps ``P(|z| > 4)`` at or below 0.001,
 with an RMS z of 0.91-1.01, on the same draws (``tests/test_validate.py``
 checks it).
+
+Even so, the tails of these z's are heavier than a normal's (for independent
+draws ``P(|z| > 4)`` is ~2e-4, about 4 times a normal's: an SE estimated from
+the few draws near a tail quantile errs with the quantile itself), so a single
+run's largest |z| over hundreds of comparisons exceeds the normal family-wise
+bound more often than its nominal 1%: 2 of 40 seed-runs of the four models
+(chain1 seed 5 at 4.39 against 4.26; chain3 seed 0 at 5.19 against 4.35; a
+40-seed study of that chain3 pose put the default sampler's estimate 0.5 SE
+from long NUTS, its spread across seeds equal to its reported SE). Hence
+:func:`confirmed_exceedances`: a comparison over the bound is run again, on
+the same poses with fresh seeds for both samplers, and counts as a
+disagreement only if it is over the bound again. A sampler that is wrong
+there repeats; a Monte Carlo fluke, at ``P ~ 1e-4`` per comparison, does not.
 """
 
 from __future__ import annotations
@@ -37,7 +50,7 @@ import pandas as pd
 from bayesik.bayes import fit_posterior
 from bayesik.models import MODEL_NAMES, model_by_name
 from bayesik.simulate import simulate
-from bayesik.validate.stats import check_seed
+from bayesik.validate.stats import bonferroni_level, check_seed, two_sided_z
 
 QUANTILES = (0.025, 0.25, 0.5, 0.75, 0.975)
 QUANTILE_SLOPE_WIDTH = 3.0
@@ -126,8 +139,12 @@ def compare_samplers(
     seed: int = 0,
     sampler: str = "default",
     reference_chains: int = REFERENCE_CHAINS,
+    replicate: int = 0,
 ) -> pd.DataFrame:
     """The default sampler against long NUTS runs on ``n_poses`` poses of the code-2021 design.
+
+    ``replicate`` > 0 runs both samplers again on the same poses with fresh
+    seeds (:func:`confirmed_exceedances`).
 
     Returns
     -------
@@ -142,12 +159,13 @@ def compare_samplers(
     truth, obs = simulate(
         model, "code-2021", n_poses, seed=check_seed(seed, "reference", index), stream=0
     )
-    ours = fit_posterior(obs, sampler=sampler, seed=check_seed(seed, "reference", index, 1))
+    purpose = 1 + 2 * replicate  # replicate 0: the sampler seeds 1 and 2
+    ours = fit_posterior(obs, sampler=sampler, seed=check_seed(seed, "reference", index, purpose))
     reference = fit_posterior(
         obs,
         sampler="nuts",
         n_chains=reference_chains,
-        seed=check_seed(seed, "reference", index, 2),
+        seed=check_seed(seed, "reference", index, purpose + 1),
     )
     # put the reference's angle draws on our branch (both are contiguous)
     gap = ours.draws.mean(axis=(1, 2)) - reference.draws.mean(axis=(1, 2))
@@ -178,9 +196,51 @@ def compare_samplers(
                         "converged": bool(ours_ok[i]),
                         "reference_converged": bool(reference_ok[i]),
                         "fallback": bool(ours.sample_stats["fallback"][i]),
+                        "replicate": replicate,
                     }
                 )
     return pd.DataFrame(rows)
+
+
+def exceedances(table: pd.DataFrame, level: float = 0.99) -> pd.DataFrame:
+    """The judged rows of one model's :func:`compare_samplers` table over the
+    family-wise ``level`` bound on |z| (Bonferroni over its judged rows)."""
+    judged = table[table["judged"]]
+    z_max = two_sided_z(bonferroni_level(level, len(judged)))
+    return judged[judged["z"].abs() > z_max]
+
+
+def confirmed_exceedances(
+    table: pd.DataFrame,
+    seed: int = 0,
+    reference_chains: int = REFERENCE_CHAINS,
+    level: float = 0.99,
+    sampler: str = "default",
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """``(over, rerun)`` for one model's :func:`compare_samplers` table (``seed``,
+    ``reference_chains`` and ``sampler`` as it was made with).
+
+    ``rerun`` holds the same comparisons as the table's exceedances
+    (:func:`exceedances`), made again on the same poses with fresh seeds for
+    both samplers (``replicate=1``; empty when nothing exceeded), and ``over``
+    those of them over the same bound again: the disagreements.
+    """
+    first = exceedances(table, level)
+    if first.empty:
+        return first, first
+    judged = int(table["judged"].sum())
+    z_max = two_sided_z(bonferroni_level(level, judged))
+    again = compare_samplers(
+        table["model"].iloc[0],
+        n_poses=int(table["pose"].max()) + 1,
+        seed=seed,
+        sampler=sampler,
+        reference_chains=reference_chains,
+        replicate=1,
+    )
+    keys = ["pose", "param", "stat"]
+    rerun = again.merge(first[keys], on=keys)
+    return rerun[rerun["z"].abs() > z_max], rerun
 
 
 def agreement_summary(table: pd.DataFrame, z_max: float) -> pd.DataFrame:

@@ -93,6 +93,17 @@ def compute(sizes: Sizes, seed: int = 0, progress: bool = False, log=print) -> d
         ],
         ignore_index=True,
     )
+    # each comparison over its bound is made again with fresh seeds (it fails
+    # the check only if it is over again; see bayesik.validate.reference)
+    reruns = [
+        reference.confirmed_exceedances(
+            rows, seed, reference_chains=sizes.reference_chains, level=FAMILY_LEVEL
+        )[1]
+        for _, rows in tables["reference"].groupby("model", sort=False)
+    ]
+    tables["reference_rerun"] = pd.concat(
+        [tables["reference"].iloc[:0], *reruns], ignore_index=True
+    )
     tables["invariance"] = timed(
         "rotation invariance", lambda: rotation.invariance_table(sizes.invariance_sims, seed)
     )
@@ -176,16 +187,19 @@ def judge(tables: dict) -> pd.DataFrame:
         m: two_sided_z(bonferroni_level(FAMILY_LEVEL, len(g)))
         for m, g in ref_judged.groupby("model")
     }
-    over = ref_judged[ref_judged["z"].abs() > ref_judged["model"].map(z_max)]
+    first = ref_judged[ref_judged["z"].abs() > ref_judged["model"].map(z_max)]
+    rerun = tables.get("reference_rerun", ref.iloc[:0])
+    over = rerun[rerun["z"].abs() > rerun["model"].map(z_max)]
     rows.append(
         (
             "3. default sampler vs long NUTS",
             "|z| ≤ z_max (family-wise 99% per model: "
             + ", ".join(f"{m} {z:.2f}" for m, z in z_max.items())
-            + ") on means and 2.5–97.5% quantiles",
+            + ") on means and 2.5–97.5% quantiles; one over it is made again "
+            "with fresh seeds and fails if over again",
             f"max |z| {ref_judged['z'].abs().max():.2f}, "
             f"RMS z {np.sqrt((ref_judged['z'] ** 2).mean()):.2f}; "
-            f"{len(over)} over",
+            f"{len(first)} over, {len(over)} over again",
             bool(len(over) == 0),
         )
     )
@@ -536,6 +550,7 @@ TABLE_FILES = (
     "sbc",
     "sbc_ranks",
     "reference",
+    "reference_rerun",
     "invariance",
     "dphi",
     "priors_tell",
