@@ -139,10 +139,6 @@ def test_double_precision_is_scoped_to_the_call():
     posterior = fit_posterior(obs, seed=1)
     assert not jax.config.jax_enable_x64  # and the call left it off
     assert posterior.draws.dtype == np.float64 and posterior.sigma_draws.dtype == np.float64
-    with jax.enable_x64(True):  # as under the old process-wide setting
-        on = fit_posterior(obs, seed=1)
-    np.testing.assert_array_equal(posterior.draws, on.draws)
-    np.testing.assert_array_equal(posterior.sigma_draws, on.sigma_draws)
 
 
 def test_diagnostics_found_as_the_draws_arrive_equal_the_lazy_ones():

@@ -81,7 +81,10 @@ families only, no joint factor). There the likelihood shapes the posterior,
 the IMH proposal's log-gamma noise component fits it (acceptance ~0.94,
 bulk ESS ~0.84 per draw against ~0.65 with the logistic), and 500 draws per
 chain reach bulk ESS >= 1000 in as many poses as 600 did with the logistic
-(``benchmarks/``). Under other priors the chain keeps ``imh.DEFAULT.n_draws``."""
+(``benchmarks/``). Under other priors the chain keeps ``imh.DEFAULT.n_draws``.
+The few flat-prior poses where the logistic stays (dof < 2, or a noise prior
+that excludes sigma-hat) draw 500 too, at the logistic's ~0.65 ESS per draw;
+the fallback resamples those that fall below :data:`FALLBACK_ESS`."""
 
 FLAT_PRIOR_SAMPLERS = ("imh", "imh-extended", "nuts-fallback")
 """The default sampler and its resamplings: they draw as many draws as each other."""
@@ -246,13 +249,14 @@ def _program(
     use_likelihood: bool,
     cor_params: bool = False,
     prior_terms: tuple = PRIOR_PARTS,
+    n_draws: int | None = None,
 ):
     """The jitted program for one model shape and sampler: (keys, data) -> (draws, stats).
 
     ``prior_terms``: the prior's terms the poses use (:func:`~bayesik.bayes.priors.prior_parts`);
-    the log density computes only those, and the default sampler and its
-    resamplings draw :data:`FLAT_PRIOR_DRAWS` per chain when they are the
-    uniform family alone.
+    the log density computes only those. ``n_draws``: the draws per chain of
+    the default sampler and its resamplings (:data:`FLAT_PRIOR_SAMPLERS`),
+    if not their settings' own.
 
     The draws, (n_poses, p + 1, n_chains, n_draws) (the layout the diagnostics
     read), are of ``theta = mu + L z`` (pose in sampler coordinates, then
@@ -266,8 +270,8 @@ def _program(
     target carries the Jacobian ``|dr/du| = 1 / (4 sin^2(dphi / 2))``.
     """
     module, settings = _settings(sampler, kind)
-    if sampler in FLAT_PRIOR_SAMPLERS and use_likelihood and prior_terms == ("uniform",):
-        settings = settings._replace(n_draws=FLAT_PRIOR_DRAWS)
+    if sampler in FLAT_PRIOR_SAMPLERS and n_draws is not None:
+        settings = settings._replace(n_draws=n_draws)
     lengths = jnp.asarray(lengths_m)
 
     def log_prior_and_rss(u, log_sigma, stats_row, prior_row, anchor):
@@ -414,9 +418,10 @@ def _run_sampler(
     cor_params=False,
     batch_size=None,
     finish=None,
+    n_draws=None,
 ):
     """Every pose's draws, in chunks of compiled calls; returns ``(draws, stats,
-    duration_s, compile_s)``.
+    duration_s, compile_s)``; ``n_draws`` as for :func:`_program`.
 
     ``finish(theta, index)``, if given, turns a chunk's draws (poses ``index``)
     into what is returned for them. The compiled calls run asynchronously, so
@@ -426,7 +431,7 @@ def _run_sampler(
     kind = obs.model.kind
     lengths = tuple(obs.model.lengths_m) if kind == "chain" else ()
     terms = prior_parts(prior_rows)
-    program = _program(kind, lengths, sampler, n_chains, use_likelihood, cor_params, terms)
+    program = _program(kind, lengths, sampler, n_chains, use_likelihood, cor_params, terms, n_draws)
     n = obs.n_poses
     # batch sizes are powers of two (padded) or ``batch_size``, so few programs
     # are compiled; a pose's draws do not depend on the batch it runs in
@@ -598,6 +603,10 @@ def fit_posterior(
     keys = pose_keys(seed, pose_ids)
     p = obs.model.n_params
     found = np.empty((3, obs.n_poses, p + 1))  # R-hat, bulk ESS, tail ESS
+    # decided once for the call (first pass and resamplings alike), from the
+    # pose prior's families: the same for every pose under every bayesik prior
+    flat = use_likelihood and prior_parts(prior_rows) == ("uniform",)
+    n_draws = FLAT_PRIOR_DRAWS if flat else None
 
     def finish(theta, index):
         # a chunk's draws (poses, p + 1, chains, draws) and their diagnostics,
@@ -623,6 +632,7 @@ def fit_posterior(
         use_likelihood,
         cor_params,
         finish=finish,
+        n_draws=n_draws,
     )
     chain_stats["extended"] = np.zeros(obs.n_poses, dtype=bool)
     chain_stats["fallback"] = np.zeros(obs.n_poses, dtype=bool)
@@ -642,7 +652,10 @@ def fit_posterior(
     # rows: each row's numbers do not depend on the block it is in, tested)
     posterior.__dict__["_diagnostics"] = tuple(found)
     if fallback and use_likelihood and sampler == "default" and name != "nuts":
-        inputs = (obs, stats, prior_rows, standard, n_coords, keys, n_chains, chunk_size, progress)
+        inputs = (
+            (obs, stats, prior_rows, standard, n_coords, keys, n_chains, chunk_size, progress),
+            n_draws,
+        )
         posterior = _fall_back(posterior, inputs, cor_params)
     return posterior
 
@@ -651,10 +664,10 @@ def _fall_back(posterior: Posterior, inputs: tuple, cor_params: bool) -> Posteri
     """Resample the poses whose diagnostics fail: first with IMH four times as long
     (``sample_stats["extended"]``), then what still fails with NUTS (``"fallback"``).
 
-    ``inputs`` are the sampler's: ``(obs, stats, prior_rows, standard, n_coords,
-    keys, n_chains, chunk_size, progress)``.
+    ``inputs`` are the sampler's, ``((obs, stats, prior_rows, standard, n_coords,
+    keys, n_chains, chunk_size, progress), n_draws)``.
     """
-    standard = inputs[3]
+    standard = inputs[0][3]
     for sampler, flag in (("imh-extended", "extended"), ("nuts-fallback", "fallback")):
         failed = ~posterior.converged(RHAT_MAX, FALLBACK_ESS) & standard.ok
         if failed.any():
@@ -665,7 +678,9 @@ def _fall_back(posterior: Posterior, inputs: tuple, cor_params: bool) -> Posteri
 
 def _resample(posterior, failed, sampler, inputs, cor_params) -> Posterior:
     """``posterior`` with the poses ``failed`` drawn again by ``sampler``."""
-    obs, stats, prior_rows, standard, n_coords, keys, n_chains, chunk_size, progress = inputs
+    (obs, stats, prior_rows, standard, n_coords, keys, n_chains, chunk_size, progress), n_draws = (
+        inputs
+    )
     index = np.flatnonzero(failed)
     sub = jax.tree.map(lambda x: np.asarray(x)[index], (stats, prior_rows))
     sub_standard = standard.subset(index)
@@ -683,6 +698,7 @@ def _resample(posterior, failed, sampler, inputs, cor_params) -> Posterior:
         True,
         cor_params,
         RESAMPLE_BATCH[sampler],
+        n_draws=n_draws,
     )
     p = obs.model.n_params
     n_draws = posterior.draws.shape[2]
