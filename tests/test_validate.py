@@ -205,7 +205,6 @@ def test_default_sampler_agrees_with_long_nuts(model_name):
     # again with fresh seeds, and fails only if it is over again
     over, rerun = reference.confirmed_exceedances(table, seed=0)
     assert over.empty, over.to_dict("records")
-    assert len(rerun) == len(reference.exceedances(table))
     # and the standard errors are honest: the RMS of the z-scores is ~1
     # (below 1.5: the SE of an RMS of >= 480 correlated z's is ~0.1)
     assert np.sqrt(np.mean(judged["z"] ** 2)) < 1.5
@@ -228,9 +227,12 @@ def test_the_reference_check_confirms_a_biased_sampler_and_not_a_fluke(monkeypat
 
     monkeypatch.setattr(reference, "fit_posterior", biased)
     table = reference.compare_samplers("chain1", n_poses=4, seed=3, reference_chains=4)
+    first = reference.exceedances(table)
     over, rerun = reference.confirmed_exceedances(table, seed=3, reference_chains=4)
     assert len(over) > 0 and set(over["param"]) == {"rx"}
-    assert len(rerun) == len(reference.exceedances(table))
+    # the rerun is of the first run's exceedances, on their poses only, fresh seeds
+    assert set(rerun["pose"]) == set(first["pose"]) and (rerun["replicate"] == 1).all()
+    assert not np.allclose(rerun["value"].to_numpy(), first["value"].to_numpy())
 
 
 @pytest.mark.slow

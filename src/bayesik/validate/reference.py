@@ -36,8 +36,9 @@ bound more often than its nominal 1%: 2 of 40 seed-runs of the four models
 from long NUTS, its spread across seeds equal to its reported SE). Hence
 :func:`confirmed_exceedances`: a comparison over the bound is run again, on
 the same poses with fresh seeds for both samplers, and counts as a
-disagreement only if it is over the bound again. A sampler that is wrong
-there repeats; a Monte Carlo fluke, at ``P ~ 1e-4`` per comparison, does not.
+disagreement only if it is over again, now against the family-wise bound of
+the few comparisons rerun (~2.6 for one). A sampler that is wrong there
+repeats; a Monte Carlo fluke, at ``P ~ 1e-4`` per comparison, does not.
 """
 
 from __future__ import annotations
@@ -140,11 +141,13 @@ def compare_samplers(
     sampler: str = "default",
     reference_chains: int = REFERENCE_CHAINS,
     replicate: int = 0,
+    poses=None,
 ) -> pd.DataFrame:
     """The default sampler against long NUTS runs on ``n_poses`` poses of the code-2021 design.
 
     ``replicate`` > 0 runs both samplers again on the same poses with fresh
-    seeds (:func:`confirmed_exceedances`).
+    seeds (:func:`confirmed_exceedances`); ``poses`` (indices) fits only those
+    of the ``n_poses`` (their draws are the ones they have in the whole batch).
 
     Returns
     -------
@@ -159,13 +162,21 @@ def compare_samplers(
     truth, obs = simulate(
         model, "code-2021", n_poses, seed=check_seed(seed, "reference", index), stream=0
     )
+    pose_ids = np.arange(n_poses) if poses is None else np.asarray(poses)
+    obs = obs.subset(pose_ids)
     purpose = 1 + 2 * replicate  # replicate 0: the sampler seeds 1 and 2
-    ours = fit_posterior(obs, sampler=sampler, seed=check_seed(seed, "reference", index, purpose))
+    ours = fit_posterior(
+        obs,
+        sampler=sampler,
+        seed=check_seed(seed, "reference", index, purpose),
+        pose_ids=pose_ids,
+    )
     reference = fit_posterior(
         obs,
         sampler="nuts",
         n_chains=reference_chains,
         seed=check_seed(seed, "reference", index, purpose + 1),
+        pose_ids=pose_ids,
     )
     # put the reference's angle draws on our branch (both are contiguous)
     gap = ours.draws.mean(axis=(1, 2)) - reference.draws.mean(axis=(1, 2))
@@ -178,12 +189,12 @@ def compare_samplers(
     for stat, (value, mcse) in ours_stats.items():
         ref_value, ref_mcse = reference_stats[stat]
         z = (value - ref_value) / np.sqrt(mcse**2 + ref_mcse**2)
-        for i in range(n_poses):
+        for i, pose in enumerate(pose_ids):
             for j, name in enumerate(names):
                 rows.append(
                     {
                         "model": model_name,
-                        "pose": i,
+                        "pose": int(pose),
                         "param": name,
                         "stat": stat,
                         "sampler": ours.sampler,
@@ -216,30 +227,34 @@ def confirmed_exceedances(
     reference_chains: int = REFERENCE_CHAINS,
     level: float = 0.99,
     sampler: str = "default",
+    n_poses: int | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """``(over, rerun)`` for one model's :func:`compare_samplers` table (``seed``,
-    ``reference_chains`` and ``sampler`` as it was made with).
+    ``reference_chains``, ``sampler`` and ``n_poses`` as it was made with;
+    ``n_poses`` defaults to the table's).
 
     ``rerun`` holds the same comparisons as the table's exceedances
-    (:func:`exceedances`), made again on the same poses with fresh seeds for
-    both samplers (``replicate=1``; empty when nothing exceeded), and ``over``
-    those of them over the same bound again: the disagreements.
+    (:func:`exceedances`), made again on their poses with fresh seeds for both
+    samplers (``replicate=1``; empty when nothing exceeded), and ``over`` those
+    of them over the family-wise ``level`` bound of the rerun's own
+    comparisons (Bonferroni over their number): the disagreements.
     """
     first = exceedances(table, level)
     if first.empty:
         return first, first
-    judged = int(table["judged"].sum())
-    z_max = two_sided_z(bonferroni_level(level, judged))
+    poses = np.unique(first["pose"])
     again = compare_samplers(
         table["model"].iloc[0],
-        n_poses=int(table["pose"].max()) + 1,
+        n_poses=n_poses or int(table["pose"].max()) + 1,
         seed=seed,
         sampler=sampler,
         reference_chains=reference_chains,
         replicate=1,
+        poses=poses,
     )
     keys = ["pose", "param", "stat"]
     rerun = again.merge(first[keys], on=keys)
+    z_max = two_sided_z(bonferroni_level(level, len(rerun)))
     return rerun[rerun["z"].abs() > z_max], rerun
 
 

@@ -97,7 +97,11 @@ def compute(sizes: Sizes, seed: int = 0, progress: bool = False, log=print) -> d
     # the check only if it is over again; see bayesik.validate.reference)
     reruns = [
         reference.confirmed_exceedances(
-            rows, seed, reference_chains=sizes.reference_chains, level=FAMILY_LEVEL
+            rows,
+            seed,
+            reference_chains=sizes.reference_chains,
+            level=FAMILY_LEVEL,
+            n_poses=sizes.reference_poses,
         )[1]
         for _, rows in tables["reference"].groupby("model", sort=False)
     ]
@@ -188,8 +192,14 @@ def judge(tables: dict) -> pd.DataFrame:
         for m, g in ref_judged.groupby("model")
     }
     first = ref_judged[ref_judged["z"].abs() > ref_judged["model"].map(z_max)]
-    rerun = tables.get("reference_rerun", ref.iloc[:0])
-    over = rerun[rerun["z"].abs() > rerun["model"].map(z_max)]
+    if "reference_rerun" in tables:  # over again, against the rerun's own bound
+        rerun = tables["reference_rerun"]
+        z_again = rerun.groupby("model")["z"].transform(
+            lambda z: two_sided_z(bonferroni_level(FAMILY_LEVEL, len(z)))
+        )
+        over = rerun[rerun["z"].abs() > z_again]
+    else:  # not rerun: the first run's exceedances stand
+        over = first
     rows.append(
         (
             "3. default sampler vs long NUTS",
