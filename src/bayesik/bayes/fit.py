@@ -81,7 +81,7 @@ families only, no joint factor). There the likelihood shapes the posterior,
 the IMH proposal's log-gamma noise component fits it (acceptance ~0.94,
 bulk ESS ~0.84 per draw against ~0.65 with the logistic), and 500 draws per
 chain reach bulk ESS >= 1000 in as many poses as 600 did with the logistic
-(``benchmarks/``). Under other priors the chain keeps ``imh.DEFAULT.n_draws``.
+(``benchmarks/bench_proposal.py``). Under other priors the chain keeps ``imh.DEFAULT.n_draws``.
 The few flat-prior poses where the logistic stays (dof < 2, or a noise prior
 that excludes sigma-hat) draw 500 too, at the logistic's ~0.65 ESS per draw;
 the fallback resamples those that fall below :data:`FALLBACK_ESS`."""
