@@ -8,6 +8,7 @@ chance with probability at most 1% (the seeds are fixed, so a pass repeats).
 import importlib.util
 
 import numpy as np
+import pandas as pd
 import pytest
 from scipy import stats
 
@@ -233,6 +234,18 @@ def test_the_reference_check_confirms_a_biased_sampler_and_not_a_fluke(monkeypat
     # the rerun is of the first run's exceedances, on their poses only, fresh seeds
     assert set(rerun["pose"]) == set(first["pose"]) and (rerun["replicate"] == 1).all()
     assert not np.allclose(rerun["value"].to_numpy(), first["value"].to_numpy())
+
+
+def test_an_exceedance_stands_unless_its_rerun_is_within_bounds():
+    # 480 judged comparisons of one model, one of them at z = 10
+    table = pd.DataFrame(
+        {"model": "chain1", "pose": np.arange(480), "param": "rx", "stat": "mean", "judged": True}
+    ).assign(z=np.r_[10.0, np.zeros(479)])
+    first, over = reference.disagreements(table)  # never rerun: it stands
+    assert list(first["pose"]) == [0] and list(over["pose"]) == [0]
+    for z_again, disagrees in ((2.0, False), (3.0, True)):  # one rerun: bound ~2.58
+        rerun = table.iloc[:1].assign(z=z_again, replicate=1)
+        assert len(reference.disagreements(table, rerun)[1]) == disagrees
 
 
 @pytest.mark.slow

@@ -254,8 +254,26 @@ def confirmed_exceedances(
     )
     keys = ["pose", "param", "stat"]
     rerun = again.merge(first[keys], on=keys)
-    z_max = two_sided_z(bonferroni_level(level, len(rerun)))
-    return rerun[rerun["z"].abs() > z_max], rerun
+    return disagreements(table, rerun, level)[1], rerun
+
+
+def disagreements(
+    table: pd.DataFrame, rerun: pd.DataFrame | None = None, level: float = 0.99
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """``(first, over)`` of :func:`compare_samplers` rows of one or more models:
+    ``first`` the exceedances of each model (:func:`exceedances`), ``over``
+    the rows of ``rerun`` (:func:`confirmed_exceedances`) over the family-wise
+    ``level`` bound of that model's rerun comparisons, or ``first`` itself
+    when there is no ``rerun`` (an exceedance not run again stands)."""
+    first = pd.concat(
+        [table.iloc[:0]] + [exceedances(rows, level) for _, rows in table.groupby("model")]
+    )
+    if rerun is None:
+        return first, first
+    bound = rerun.groupby("model")["z"].transform(
+        lambda z: two_sided_z(bonferroni_level(level, len(z)))
+    )
+    return first, rerun[rerun["z"].abs() > bound]
 
 
 def agreement_summary(table: pd.DataFrame, z_max: float) -> pd.DataFrame:

@@ -191,15 +191,7 @@ def judge(tables: dict) -> pd.DataFrame:
         m: two_sided_z(bonferroni_level(FAMILY_LEVEL, len(g)))
         for m, g in ref_judged.groupby("model")
     }
-    first = ref_judged[ref_judged["z"].abs() > ref_judged["model"].map(z_max)]
-    if "reference_rerun" in tables:  # over again, against the rerun's own bound
-        rerun = tables["reference_rerun"]
-        z_again = rerun.groupby("model")["z"].transform(
-            lambda z: two_sided_z(bonferroni_level(FAMILY_LEVEL, len(z)))
-        )
-        over = rerun[rerun["z"].abs() > z_again]
-    else:  # not rerun: the first run's exceedances stand
-        over = first
+    first, over = reference.disagreements(ref, tables.get("reference_rerun"), FAMILY_LEVEL)
     rows.append(
         (
             "3. default sampler vs long NUTS",
