@@ -47,7 +47,7 @@ def write_recording(path: pathlib.Path, n_frames: int, seed: int = 0) -> None:
     from bayesik.io import read_model
     from bayesik.kinematics import chain_markers
 
-    model = read_model(MODEL)
+    model = read_model(MODEL).model
     rng = np.random.default_rng(seed)
     time_s = np.arange(n_frames) / 100.0
     phase = 2 * np.pi * 0.5 * time_s
@@ -60,7 +60,7 @@ def write_recording(path: pathlib.Path, n_frames: int, seed: int = 0) -> None:
         ],
         axis=-1,
     )
-    markers = chain_markers(q, model.chain) + 0.5e-3 * rng.standard_normal((n_frames, 8, 2))
+    markers = chain_markers(q, model) + 0.5e-3 * rng.standard_normal((n_frames, 8, 2))
     markers[rng.random((n_frames, 8)) < 0.02] = np.nan
     columns = {"time": time_s}
     for k, name in enumerate(model.marker_names):
@@ -71,7 +71,7 @@ def write_recording(path: pathlib.Path, n_frames: int, seed: int = 0) -> None:
 
 def run_one(csv: str, out: str, chunk: int, bayes_every: int, trace: bool) -> dict:
     """One configuration, in this process; returns its figures."""
-    from bayesik import fitting, io
+    from bayesik import io, recording
 
     if bayes_every:
         import bayesik.bayes  # noqa: F401  (JAX loaded before the baseline is taken)
@@ -79,16 +79,16 @@ def run_one(csv: str, out: str, chunk: int, bayes_every: int, trace: bool) -> di
     if trace:
         tracemalloc.start()
     start = time.perf_counter()
-    recording = io.load_recording(MODEL, csv, units="mm")
+    loaded = io.load_recording(MODEL, csv, units="mm")
     read_s = time.perf_counter() - start
-    options = fitting.FitOptions(bayes_every=bayes_every, chunk_frames=chunk, progress=False)
-    result = fitting.write_fit(recording, out, options)
+    options = recording.FitOptions(bayes_every=bayes_every, chunk_frames=chunk, progress=False)
+    result = recording.write_fit(loaded, out, options)
     total_s = time.perf_counter() - start
     traced_peak = tracemalloc.get_traced_memory()[1] if trace else float("nan")
     tracemalloc.stop()
     posterior = pathlib.Path(out) / "posterior.nc"
     return {
-        "frames": recording.n_frames,
+        "frames": loaded.n_frames,
         "chunk": chunk,
         "bayes_frames": int(np.isfinite(result.table["phi1_mean"]).sum()),
         "read_s": read_s,

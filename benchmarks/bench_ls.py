@@ -20,8 +20,9 @@ import numpy as np
 
 from bayesik import ls
 from bayesik.models import paper_chain
-from bayesik.oracle import OracleStart, from_truth
+from bayesik.oracle import OracleStart
 from bayesik.simulate import simulate
+from bayesik.truth import from_truth
 
 
 def main() -> None:

@@ -34,7 +34,7 @@ SIGMA_M = 0.5e-3
 
 
 def chain_recording(rng: np.random.Generator) -> pd.DataFrame:
-    model = read_model(HERE / "chain2.toml")
+    model = read_model(HERE / "chain2.toml").model
     time_s = np.arange(200) / 100.0
     phase = 2 * np.pi * 0.5 * time_s
     q = np.stack(
@@ -46,7 +46,7 @@ def chain_recording(rng: np.random.Generator) -> pd.DataFrame:
         ],
         axis=-1,
     )
-    markers = chain_markers(q, model.chain)
+    markers = chain_markers(q, model)
     markers = markers + SIGMA_M * rng.standard_normal(markers.shape)
     names = list(model.marker_names)
     markers[60:80, names.index("shank2")] = np.nan
@@ -56,9 +56,9 @@ def chain_recording(rng: np.random.Generator) -> pd.DataFrame:
 
 
 def rotation_recording(rng: np.random.Generator) -> pd.DataFrame:
-    model = read_model(HERE / "rotation.toml")
+    model = read_model(HERE / "rotation.toml").model
     cor = np.array([0.10, -0.05])
-    plate = model.rotation_positions_m @ rotation_matrix(np.radians(20.0)).T + cor
+    plate = model.plate_m @ rotation_matrix(np.radians(20.0)).T + cor
     dphi = np.radians(np.linspace(0.0, 50.0, 41))
     markers = rotate_about(plate[None], cor[None], dphi)
     markers = markers + SIGMA_M * rng.standard_normal(markers.shape)

@@ -1,5 +1,6 @@
 """bayesik bench: every method on the same poses, the contract columns (no timing asserted)."""
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -41,7 +42,16 @@ def test_bench_writes_every_method_with_the_contract_columns(tmp_path, capsys):
         "bayes-metropolis-paper",
     ]
     assert table.set_index("method").loc["ls-bfgs", "n"] == 4
-    assert table.set_index("method").loc["ls-bfgs", "ratio_to_ls_bfgs"] == 1.0
+    # every row's ratios are its per-pose time over the two references' (the same
+    # run), to the 6 significant digits bench.csv keeps
+    rows = table.set_index("method")
+    for reference, column in (
+        ("ls-bfgs", "ratio_to_ls_bfgs"),
+        ("ls-bfgs-from-truth", "ratio_to_ls_bfgs_from_truth"),
+    ):
+        np.testing.assert_allclose(
+            rows[column], rows["per_pose_s"] / rows.loc[reference, "per_pose_s"], rtol=2e-5
+        )
     assert table.set_index("method").loc["ls-bfgs-from-truth", "n"] == 4
     assert table.loc[table.method.str.startswith("bayes"), "rhat_max"].notna().all()
     assert "ls-bfgs" in capsys.readouterr().out

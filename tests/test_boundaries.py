@@ -17,23 +17,86 @@ PACKAGE = pathlib.Path(bayesik.__file__).parent
 FORBIDDEN = {"bayesik.truth", "bayesik.simulate", "bayesik.study"}
 
 
-def imported_modules(path: pathlib.Path) -> set[str]:
-    tree = ast.parse(path.read_text())
-    names = set()
+def module_path(name: str) -> pathlib.Path | None:
+    """The source file of a ``bayesik`` module (its ``__init__.py`` for a package)."""
+    parts = name.split(".")[1:]
+    if not parts:
+        return PACKAGE / "__init__.py"
+    relative = pathlib.Path(*parts)
+    for path in (PACKAGE / relative.with_suffix(".py"), PACKAGE / relative / "__init__.py"):
+        if path.is_file():
+            return path
+    return None
+
+
+def imported_modules(name: str) -> set[str]:
+    """The ``bayesik`` modules that module ``name`` imports anywhere in its source
+    (function bodies too), each ``from M import n`` counted as ``M.n`` where that
+    is a module, and every package whose module is imported."""
+    tree = ast.parse(module_path(name).read_text())
+    found = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            names.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module:
-            names.add(node.module)
+            targets = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            targets = [node.module] + [f"{node.module}.{alias.name}" for alias in node.names]
+        else:
+            continue
+        for target in targets:
+            if target.split(".")[0] == "bayesik" and module_path(target) is not None:
+                parts = target.split(".")
+                found.update(".".join(parts[:k]) for k in range(1, len(parts) + 1))
+    found.discard(name)
+    return found
+
+
+def reachable(start: str) -> dict[str, str]:
+    """Every ``bayesik`` module reachable by imports from ``start``, each with the
+    module that first imported it."""
+    seen, queue = {start: ""}, [start]
+    while queue:
+        current = queue.pop()
+        for module in imported_modules(current):
+            if module not in seen:
+                seen[module] = current
+                queue.append(module)
+    return seen
+
+
+def import_path(seen: dict[str, str], module: str) -> str:
+    chain = [module]
+    while seen[chain[-1]]:
+        chain.append(seen[chain[-1]])
+    return " <- ".join(chain)
+
+
+def package_modules(package: str) -> list[str]:
+    names = []
+    for path in sorted((PACKAGE / package).rglob("*.py")):
+        parts = path.relative_to(PACKAGE).with_suffix("").parts
+        names.append(".".join(("bayesik",) + parts).removesuffix(".__init__"))
     return names
 
 
 @pytest.mark.parametrize("package", ["ls", "bayes"])
-def test_estimators_never_import_truth_simulation_or_study(package):
-    for path in sorted((PACKAGE / package).rglob("*.py")):
-        imports = imported_modules(path)
-        bad = {m for m in imports if any(m == f or m.startswith(f + ".") for f in FORBIDDEN)}
-        assert not bad, f"{path.name} imports {bad}"
+def test_estimators_never_import_truth_simulation_or_study_even_indirectly(package):
+    modules = package_modules(package)
+    assert len(modules) > 5
+    for start in modules:
+        seen = reachable(start)
+        bad = [m for m in seen if any(m == f or m.startswith(f + ".") for f in FORBIDDEN)]
+        assert not bad, [import_path(seen, m) for m in bad]
+
+
+def test_the_import_check_sees_through_other_modules():
+    # bayesik.study.estimate imports bayesik.truth itself; bayesik.study.runner
+    # reaches it only through other modules
+    assert "bayesik.truth" in imported_modules("bayesik.study.estimate")
+    assert "bayesik.truth" not in imported_modules("bayesik.study.runner")
+    assert "bayesik.truth" in reachable("bayesik.study.runner")
+    # the estimators may name the oracle types, which lead nowhere near the truth
+    assert "bayesik.oracle" in reachable("bayesik.ls")
+    assert "bayesik.truth" not in reachable("bayesik.oracle")
 
 
 def swapped_truth(truth: Truth) -> Truth:

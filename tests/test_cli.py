@@ -6,7 +6,8 @@ import re
 import pytest
 
 from bayesik.cli import main
-from bayesik.study.files import read_csv
+from bayesik.io.tables import read_csv
+from bayesik.study.tables import TABLE1_COLUMNS, TABLE2_COLUMNS
 
 N_SIMS = 6  # as in test_study.py, so the sampler's compiled programs are shared
 README = pathlib.Path(__file__).parents[1] / "README.md"
@@ -112,11 +113,9 @@ def test_reproduce_end_to_end_writes_every_file(tmp_path, capsys):
     per_study = estimates.groupby(["config", "model"])["sim"].nunique()
     assert (per_study == N_SIMS).all() and len(per_study) == 12
     table1 = read_csv(out / "table1.csv")
-    assert list(table1.columns[:6]) == [
-        "config", "model", "reference", "param", "pct_bayes_better", "n"
-    ]  # fmt: skip
+    assert tuple(table1.columns[:6]) == TABLE1_COLUMNS
     table2 = read_csv(out / "table2.csv")
-    assert list(table2.columns[:5]) == ["config", "model", "method", "mean_duration_s", "n"]
+    assert tuple(table2.columns[:5]) == TABLE2_COLUMNS
     report = (out / "report.md").read_text()
     for image in re.findall(r"!\[[^]]*\]\(([^)]+)\)", report):
         assert (out / image).exists(), image
@@ -150,15 +149,15 @@ def test_readme_first_command_is_the_default_reproduction():
 @pytest.mark.parametrize(
     "module, function, argv, message",
     [
-        ("bayesik.cli", "_study", ["study", "--model", "chain1"], "rerun with --resume"),
-        ("bayesik.cli", "_reproduce", ["reproduce"], "rerun with --resume"),
+        ("bayesik.cli.study", "run_study", ["study", "--model", "chain1"], "rerun with --resume"),
+        ("bayesik.cli.study", "run_reproduce", ["reproduce"], "rerun with --resume"),
         (
-            "bayesik.cli_fit",
-            "run_fit",
+            "bayesik.cli.fit",
+            "run",
             ["fit", "--model", "m.toml", "--markers", "d.csv"],
             "nothing was written",
         ),
-        ("bayesik.cli_bench", "_run", ["bench", "--model", "chain1"], None),
+        ("bayesik.cli.bench", "run", ["bench", "--model", "chain1"], None),
     ],
 )
 def test_ctrl_c_exits_130_saying_what_is_left(module, function, argv, message, tmp_path, capsys):
@@ -176,3 +175,52 @@ def test_ctrl_c_exits_130_saying_what_is_left(module, function, argv, message, t
         assert err.strip() == "interrupted"  # no --resume to point to
     else:
         assert message in err
+
+
+HEAVY = ("jax", "jaxlib", "blackjax", "arviz", "pandas", "scipy", "matplotlib", "numba")
+
+
+def modules_loaded_by(code: str) -> set[str]:
+    """The top-level packages a fresh interpreter has loaded after running ``code``."""
+    import subprocess
+    import sys
+
+    script = (
+        f"import sys\n{code}\nprint(' '.join(sorted({{m.split('.')[0] for m in sys.modules}})))"
+    )
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    return set(result.stdout.split())
+
+
+def test_help_loads_no_heavy_package():
+    loaded = modules_loaded_by(
+        "from bayesik.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass"
+    )
+    assert not loaded & set(HEAVY), loaded & set(HEAVY)
+
+
+def test_importing_the_package_and_its_ls_api_loads_no_jax_nor_matplotlib():
+    loaded = modules_loaded_by("import bayesik, bayesik.ls, bayesik.io, bayesik.models")
+    assert not loaded & {"jax", "jaxlib", "blackjax", "arviz", "matplotlib", "numba"}
+
+
+def test_an_ls_only_fit_loads_no_jax_blackjax_or_arviz(tmp_path):
+    examples = pathlib.Path(__file__).parents[1] / "examples"
+    loaded = modules_loaded_by(
+        "from bayesik.cli import main\n"
+        f"code = main(['fit', '--model', {str(examples / 'chain2.toml')!r}, '--markers', "
+        f"{str(examples / 'chain2_markers.csv')!r}, '--units', 'mm', '--ls-only', '--quiet', "
+        f"'--out', {str(tmp_path / 'out')!r}])\n"
+        "assert code == 0"
+    )
+    assert not loaded & {"jax", "jaxlib", "blackjax", "arviz"}
+
+
+def test_importing_bayesik_leaves_the_matplotlib_backend_alone():
+    loaded = modules_loaded_by(
+        "import matplotlib\nmatplotlib.use('svg')\n"
+        "import bayesik.report.figures, bayesik.validate.plotting, bayesik.recording.figure\n"
+        "assert matplotlib.get_backend() == 'svg', matplotlib.get_backend()"
+    )
+    assert "matplotlib" in loaded

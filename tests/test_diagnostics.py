@@ -72,19 +72,7 @@ def test_summary_equals_the_separate_diagnostics_and_scipy_ranks():
     )
 
 
-# --- summary() in blocks and threads: the same numbers as before and as one block
-
-
-def _baseline():
-    """The unblocked implementation summary() replaced, kept in the benchmark."""
-    import importlib.util
-    import pathlib
-
-    path = pathlib.Path(__file__).parents[1] / "benchmarks" / "bench_diagnostics.py"
-    spec = importlib.util.spec_from_file_location("bench_diagnostics", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+# --- summary(): the compiled pass, against the reference functions
 
 
 def imh_batch(rng, n_pose, n_param=3, n_chain=4, n_draw=200, accept=0.4):
@@ -110,11 +98,10 @@ def awkward_batch():
     return batch
 
 
-def baseline_summary(batch):
-    """The unblocked implementation's numbers, but NaN for a row holding a NaN
-    (summary() then gives NaN, as ArviZ does; the old one ranked the NaNs)."""
-    has_nan = np.isnan(batch).any(axis=(-2, -1))
-    return tuple(np.where(has_nan, np.nan, value) for value in _baseline().baseline_summary(batch))
+def assert_same(actual, expected, rtol=1e-12):
+    for a, e in zip(actual, expected, strict=True):
+        assert a.shape == np.shape(e)
+        np.testing.assert_allclose(a, e, rtol=rtol, atol=0, equal_nan=True)
 
 
 def test_a_row_holding_a_nan_gets_nan_as_in_arviz():
@@ -122,30 +109,41 @@ def test_a_row_holding_a_nan_gets_nan_as_in_arviz():
     chains = ar1_chains(rng, 4, 200, 0.3)
     chains[1, 5] = np.nan
     assert np.isnan(az.rhat(chains, method="rank")) and np.isnan(az.ess(chains, method="bulk"))
-    for compiled in (True, False):
-        result = diagnostics._summary(chains[None], (0.05, 0.95), 16, 1, compiled=compiled)
+    for result in (diagnostics.summary(chains[None]), diagnostics.reference_summary(chains[None])):
         assert np.isnan(np.concatenate(result)).all()
 
 
-def assert_same(actual, expected, rtol=1e-12):
-    for a, e in zip(actual, expected, strict=True):
-        assert a.shape == np.shape(e)
-        np.testing.assert_allclose(a, e, rtol=rtol, atol=0, equal_nan=True)
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_the_compiled_pass_equals_the_reference():
+    # ties, NaNs, infinities, stuck chains, and AR(1) series whose Geyer
+    # sequence runs for many lags (phi 0.97), in blocks that mix them
+    rng = np.random.default_rng(13)
+    ar1 = np.stack([ar1_chains(rng, 4, 400, phi) for phi in (0.0, 0.5, 0.9, 0.97)])
+    batches = [
+        awkward_batch(),
+        imh_batch(rng, 20, n_draw=600, accept=0.8),
+        np.concatenate([ar1[:, None], imh_batch(rng, 4, n_draw=400)[:, :1]], axis=1),
+        imh_batch(rng, 3, n_chain=2, n_draw=8),  # the fewest draws it takes
+    ]
+    for batch in batches:
+        assert_same(diagnostics.summary(batch), diagnostics.reference_summary(batch))
+    # as Posterior passes them: a moved axis, not C-contiguous
+    stored = np.ascontiguousarray(np.moveaxis(imh_batch(rng, 5), 1, -1))
+    draws = np.moveaxis(stored, -1, 1)
+    assert not draws.flags.c_contiguous
+    assert_same(diagnostics.summary(draws), diagnostics.reference_summary(draws))
 
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
-@pytest.mark.parametrize("n_draw", [200, 201])
-def test_summary_equals_the_unblocked_implementation(n_draw):
-    rng = np.random.default_rng(n_draw)
-    batch = imh_batch(rng, 11, n_draw=n_draw)
-    assert_same(diagnostics.summary(batch), baseline_summary(batch))
-    batch = awkward_batch()
-    assert_same(diagnostics.summary(batch), baseline_summary(batch))
-    # as Posterior passes them: a moved axis, not C-contiguous
-    stored = np.ascontiguousarray(np.moveaxis(imh_batch(rng, 5, n_draw=n_draw), 1, -1))
-    draws = np.moveaxis(stored, -1, 1)
-    assert not draws.flags.c_contiguous
-    assert_same(diagnostics.summary(draws), baseline_summary(draws))
+def test_odd_draw_counts_go_through_the_reference_and_too_few_are_refused():
+    rng = np.random.default_rng(11)
+    for batch in (imh_batch(rng, 4, n_draw=201), imh_batch(rng, 2, n_draw=9)):
+        np.testing.assert_array_equal(
+            np.stack(diagnostics.summary(batch)),
+            np.stack(diagnostics.reference_summary(batch)),
+        )
+    with pytest.raises(ValueError, match="at least 8 draws"):
+        diagnostics.summary(imh_batch(rng, 2, n_draw=6))
 
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
@@ -171,70 +169,10 @@ def test_summary_shapes():
         assert value.shape == (0, 6)
 
 
-def test_z_scores_and_folded_sort_with_ties():
-    from scipy import stats
-
-    rng = np.random.default_rng(10)
-    block = imh_batch(rng, 4, n_param=1, n_chain=8, n_draw=150)[:, 0].reshape(4, -1)
-    block[0, ::3] = np.round(block[0, ::3], 1)
-    block[1] = np.round(block[1])  # few distinct values
-    block[2] = 1.0  # one run of ties
-    flat_index, ordered = diagnostics._argsort_rows(block)
-    np.testing.assert_array_equal(ordered, np.sort(block, axis=-1))
-    _, ranks = diagnostics._sorted_with_ranks(block)
-    np.testing.assert_array_equal(
-        diagnostics._z_from_sorted(flat_index, ordered),
-        diagnostics._z_from_ranks(ranks, block.shape),
-    )
-    median = diagnostics._quantile_sorted(ordered, 0.5)
-    folded = np.abs(block - median[:, None])
-    index, folded_ordered = diagnostics._argsort_folded(block, flat_index, ordered, median)
-    np.testing.assert_array_equal(folded_ordered, np.sort(folded, axis=-1))
-    np.testing.assert_array_equal(np.take(folded, index), folded_ordered)
-    np.testing.assert_array_equal(
-        diagnostics._z_from_sorted(index, folded_ordered),
-        diagnostics._z_from_ranks(stats.rankdata(folded, axis=-1), block.shape),
-    )
-
-
-@pytest.mark.filterwarnings("ignore::RuntimeWarning")
-@pytest.mark.parametrize("first_lags", [2, 12, 10_000])
-def test_summary_does_not_depend_on_the_lags_summed_directly(monkeypatch, first_lags):
-    # series cut within a few lags and series that need the FFT, in one block
-    rng = np.random.default_rng(12)
-    batch = np.stack([ar1_chains(rng, 4, 400, phi) for phi in (0.0, 0.3, 0.9, 0.97)])
-    batch = np.concatenate([batch[:, None], imh_batch(rng, 4, n_draw=400)[:, :1]], axis=1)
-    monkeypatch.setattr(diagnostics, "FIRST_LAGS", first_lags)
-    numpy_pass = diagnostics._summary(batch, (0.05, 0.95), 16, 1, compiled=False)
-    assert_same(numpy_pass, baseline_summary(batch))
-
-
-@pytest.mark.filterwarnings("ignore::RuntimeWarning")
-def test_the_compiled_pass_equals_the_numpy_pass():
-    # ties, NaNs, infinities, stuck chains, and AR(1) series whose Geyer
-    # sequence runs for many lags (phi 0.97), in blocks that mix them
-    rng = np.random.default_rng(13)
-    ar1 = np.stack([ar1_chains(rng, 4, 400, phi) for phi in (0.0, 0.5, 0.9, 0.97)])
-    batches = [
-        awkward_batch(),
-        imh_batch(rng, 20, n_draw=600, accept=0.8),
-        np.concatenate([ar1[:, None], imh_batch(rng, 4, n_draw=400)[:, :1]], axis=1),
-        imh_batch(rng, 3, n_chain=2, n_draw=8),  # the fewest draws it takes
-    ]
-    for batch in batches:
-        prob = (0.05, 0.95)
-        compiled = diagnostics._summary(batch, prob, 7, 2, compiled=True)
-        assert_same(compiled, diagnostics._summary(batch, prob, 7, 1, compiled=False))
-        assert_same(compiled, diagnostics.summary(batch), rtol=0)  # the default
-    with pytest.raises(ValueError, match="even number of draws"):
-        diagnostics._summary(imh_batch(rng, 2, n_draw=201), (0.05, 0.95), 16, 1, compiled=True)
-
-
 @pytest.mark.parametrize("prob", [(), (0.05, 1.5), (0.0, 0.95), (float("nan"),)])
-@pytest.mark.parametrize("compiled", [True, False])
-def test_tail_probabilities_outside_0_1_or_none_are_refused(prob, compiled):
+def test_tail_probabilities_outside_0_1_or_none_are_refused(prob):
     draws = np.random.default_rng(0).normal(size=(2, 4, 100))
     with pytest.raises(ValueError, match="prob must hold"):
-        diagnostics._summary(draws, prob, 8, 1, compiled=compiled)
+        diagnostics.summary(draws, prob)
     with pytest.raises(ValueError, match="prob must hold"):
         diagnostics.ess_tail(draws, prob)

@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 
 from bayesik import ls
-from bayesik.bayes import fit_posterior
-from bayesik.kinematics import chain_markers
+from bayesik.bayes import fit_posterior, prior_by_name
+from bayesik.kinematics import chain_markers, nearest_branch
 from bayesik.models import ChainModel, RotationModel, paper_chain
 from bayesik.observation import ChainObservation
-from bayesik.oracle import OracleNoise, OraclePose, from_truth
+from bayesik.oracle import OracleNoise, OraclePose
 from bayesik.simulate import simulate
 from bayesik.study.scoring import errors
-from bayesik.truth import Truth
+from bayesik.truth import Truth, from_truth
 
 
 def dense_one_link(n_poses, seed, sigma=0.3e-3):
@@ -90,35 +90,55 @@ def test_an_angle_at_180_degrees_gives_one_unimodal_posterior():
     assert np.ptp(angle) < 0.5
     assert abs(errors(post.mean, q_true, model.angle_mask)[0, 2]) < 0.05
     assert post.sd[0, 2] < 0.05
+    # the mean is wrapped to [-pi, pi); its interval is the draws' 2.5-97.5%
+    # quantiles moved to the mean's branch, so it brackets the mean
     low, high = post.interval(0.95)
-    assert low[0, 2] <= post.draws[0, ..., 2].mean() + 2 * np.pi * 0 <= high[0, 2] + 1e-12
+    shift = nearest_branch(angle.mean(), post.mean[0, 2]) - angle.mean()
+    np.testing.assert_allclose(
+        [low[0, 2], high[0, 2]], np.quantile(angle, [0.025, 0.975]) + shift, rtol=0, atol=1e-12
+    )
+    assert low[0, 2] < post.mean[0, 2] < high[0, 2]
     hist, _ = np.histogram(angle, bins=20)
     assert np.argmax(hist) not in (0, 19)
 
 
-def swapped(truth: Truth, same_sigma=False) -> Truth:
-    sigma = truth.sigma_m if same_sigma else truth.sigma_m[::-1] * 3
-    return Truth(truth.q[::-1] + 0.2, sigma, truth.param_names, truth.sim)
+def swapped(truth: Truth) -> Truth:
+    """Another truth for the same observation: other poses and other noise sds."""
+    return Truth(truth.q[::-1] + 0.2, truth.sigma_m[::-1] * 3, truth.param_names, truth.sim)
 
 
-@pytest.mark.parametrize("prior", ["vague", "ls-normal", "paper-uniform", "oracle"])
-def test_truth_blindness_of_every_prior_but_the_oracle(prior):
+@pytest.mark.parametrize(
+    "prior, oracles",
+    [
+        ("vague", ()),
+        ("ls-normal", ()),
+        ("ls-normal", (OracleNoise,)),
+        ("paper-uniform", (OracleNoise,)),
+        ("oracle", (OracleNoise, OraclePose)),
+    ],
+)
+def test_a_prior_is_truth_blind_exactly_when_it_says_it_takes_nothing(prior, oracles):
+    # the same observation under a different truth (poses and sigma both differ):
+    # bit-identical draws if and only if the prior states no use of the truth
     truth, obs = simulate(paper_chain(2), "code-2021", 6, seed=8)
-    other = swapped(truth, same_sigma=True)
+    keywords = {OracleNoise: "oracle_noise", OraclePose: "oracle_pose"}
 
     def run(t):
-        oracles = {}
-        if prior in ("paper-uniform", "oracle"):
-            oracles["oracle_noise"] = from_truth(t, OracleNoise)
-        if prior == "oracle":
-            oracles["oracle_pose"] = from_truth(t, OraclePose)
+        given = {keywords[kind]: from_truth(t, kind) for kind in oracles}
         # the invariant is about what reaches the prior: the IMH sampler alone
         # (no NUTS fallback) is enough to show it
-        return fit_posterior(obs, prior=prior, sampler="imh", seed=4, **oracles).draws
+        return fit_posterior(obs, prior=prior, sampler="imh", seed=4, **given).draws
 
-    same = np.array_equal(run(truth), run(other))
-    # the oracle is centred on the true pose, so a different truth must show
-    assert same == (prior != "oracle")
+    uses = prior_by_name(prior).truth_uses(**{keywords[kind]: True for kind in oracles})
+    assert np.array_equal(run(truth), run(swapped(truth))) == (uses == ())
+
+
+def test_an_oracle_a_prior_does_not_take_is_refused():
+    truth, obs = simulate(paper_chain(1), "code-2021", 2, seed=8)
+    with pytest.raises(ValueError, match="takes no OracleNoise"):
+        fit_posterior(obs, prior="vague", oracle_noise=from_truth(truth, OracleNoise))
+    with pytest.raises(ValueError, match="needs an OraclePose"):
+        fit_posterior(obs, prior="oracle", oracle_noise=from_truth(truth, OracleNoise))
 
 
 def test_draws_do_not_depend_on_the_batch():
@@ -141,36 +161,41 @@ def test_double_precision_is_scoped_to_the_call():
     assert posterior.draws.dtype == np.float64 and posterior.sigma_draws.dtype == np.float64
 
 
-def test_diagnostics_found_as_the_draws_arrive_equal_the_lazy_ones():
-    # fit_posterior computes each chunk's diagnostics while the next samples;
-    # a copy of the posterior (no cache) computes them from all the draws
-    import dataclasses
-
+def test_diagnostics_found_as_the_draws_arrive_equal_those_of_all_the_draws():
+    # fit_posterior computes each batch's diagnostics while the next samples; a
+    # posterior built from the same draws without them computes them afresh
     truth, rotations = simulate(RotationModel(), "code-2021", 20, seed=14)
     truth, chains = simulate(paper_chain(2), "code-2021", 20, seed=15)
     markers = np.array(chains.markers_m)
     markers[4, 4:] = np.nan  # the distal plate is gone: NaN draws, NaN diagnostics
     chains = ChainObservation(chains.model, markers)
     for obs in (rotations, chains):
-        post = fit_posterior(obs, seed=2, fallback=False)
-        fresh = dataclasses.replace(post)
-        assert "_diagnostics" in post.__dict__ and "_diagnostics" not in fresh.__dict__
-        for ours, theirs in zip(
-            (post.rhat, post.ess_bulk, post.ess_tail),
-            (fresh.rhat, fresh.ess_bulk, fresh.ess_tail),
-            strict=True,
-        ):
+        post = fit_posterior(obs, seed=2, fallback=False, chunk_size=8)
+        fresh = replace(post, diagnostics=None)
+        for ours, theirs in zip(post.diagnostics, fresh.diagnostics, strict=True):
             np.testing.assert_array_equal(ours, theirs)
         assert np.isfinite(post.rhat[[0, 5]]).all()
     assert np.isnan(post.rhat[4]).all()
+
+
+def test_a_posterior_cannot_be_changed_once_built():
+    truth, obs = simulate(paper_chain(1), "code-2021", 3, seed=10)
+    post = fit_posterior(obs, seed=0, fallback=False)
+    with pytest.raises(TypeError):
+        post.sample_stats["fallback"] = np.ones(3, dtype=bool)
+    with pytest.raises(AttributeError):
+        post.diagnostics = None
 
 
 def test_results_and_export():
     truth, obs = simulate(paper_chain(1), "code-2021", 3, seed=10)
     post = fit_posterior(obs, seed=0)
     assert post.draws.shape[:2] == (3, 4) and post.sigma_draws.shape == post.draws.shape[:3]
+    # a near-Gaussian posterior (a t with dof = 5 here): its 95% interval is about
+    # 2 x 1.96 sd wide (a t5's is 1.016 times that), within Monte Carlo error
     low, high = post.interval(0.95)
-    assert np.all((low < post.mean) & (post.mean < high))
+    width = (high - low) / (2 * 1.96 * post.sd)
+    assert np.all((width > 0.9) & (width < 1.15)), width
     assert np.all(post.sample_stats["acceptance_rate"] > 0.3)
     assert post.sample_stats["fallback"].dtype == bool
     with warnings.catch_warnings():
@@ -178,6 +203,11 @@ def test_results_and_export():
         idata = post.to_inference_data({"markers": obs.markers_m})
     assert set(idata.groups()) == {"posterior", "sample_stats", "observed_data"}
     assert idata.posterior["phi1"].shape == (4, post.draws.shape[2], 3)
+    # every sampler statistic is kept, per pose ones broadcast over chains and draws
+    assert set(idata.sample_stats.data_vars) == set(post.sample_stats)
+    for name in ("fallback", "extended", "identifiable"):
+        exported = idata.sample_stats[name].values  # (chain, draw, pose)
+        assert (exported == post.sample_stats[name][None, None, :]).all()
     with pytest.raises(ValueError, match="unknown sampler"):
         fit_posterior(obs, sampler="gibbs")
     with pytest.raises(ValueError, match="level"):
@@ -207,25 +237,29 @@ def test_an_unidentifiable_pose_gets_nan_not_a_crash():
     assert np.isnan(post.mean[1]).all() and np.isfinite(post.mean[[0, 2]]).all()
 
 
-def test_fallback_keeps_diagnostics_equal_to_a_fresh_computation():
-    from bayesik.bayes import diagnostics
-    from bayesik.bayes import fit as fit_module
+def test_fallback_resamples_exactly_the_failing_poses_and_keeps_diagnostics_right(monkeypatch):
+    from bayesik.bayes import diagnostics, fallback
+    from bayesik.bayes.posterior import RHAT_MAX
 
     truth, obs = simulate(RotationModel(), "code-2021", 16, seed=13)
-    saved = fit_module.FALLBACK_ESS
-    # ESS 1800 sends every pose through the longer IMH chain (whose ESS, of
-    # 2000 draws thinned from four times as many, is ~1700-2000 here) and
-    # some, not all, on to NUTS (9 of 16)
-    fit_module.FALLBACK_ESS = 1800
-    try:
-        post = fit_posterior(obs, seed=1)
-    finally:
-        fit_module.FALLBACK_ESS = saved
-    assert post.sample_stats["extended"].sum() > 0
-    assert 0 < post.sample_stats["fallback"].sum() < 16
+    first = fit_posterior(obs, seed=1, fallback=False)  # the same first pass
+    # a threshold that half the poses fail: the fallback must take exactly those
+    least_ess = np.minimum(first.ess_bulk.min(axis=1), first.ess_tail.min(axis=1))
+    threshold = float(np.median(least_ess))
+    failing = ~first.converged(RHAT_MAX, threshold)
+    assert 0 < failing.sum() < 16
+    monkeypatch.setattr(fallback, "FALLBACK_ESS", threshold)
+    post = fit_posterior(obs, seed=1)
+    np.testing.assert_array_equal(post.sample_stats["extended"], failing)
     assert not np.any(post.sample_stats["fallback"] & ~post.sample_stats["extended"])
-    fresh = diagnostics.summary(np.moveaxis(post._all_draws, -1, 1))
-    for ours, theirs in zip((post.rhat, post.ess_bulk, post.ess_tail), fresh, strict=True):
+    # the poses kept are the first pass's, draws and diagnostics alike
+    kept = ~failing
+    np.testing.assert_array_equal(post.draws[kept], first.draws[kept])
+    for ours, theirs in zip(post.diagnostics, first.diagnostics, strict=True):
+        np.testing.assert_array_equal(ours[kept], theirs[kept])
+    # and every pose's diagnostics are those of its draws
+    fresh = diagnostics.summary(post.components_first())
+    for ours, theirs in zip(post.diagnostics, fresh, strict=True):
         np.testing.assert_allclose(ours, theirs, rtol=1e-12)
 
 
@@ -299,8 +333,9 @@ def test_rotation_posterior_matches_quadrature_in_cor_space(case):
 
 
 def test_the_gamma_noise_proposal_is_used_where_the_likelihood_shapes_the_posterior():
-    from bayesik.bayes import fit, likelihood, prior_by_name
+    from bayesik.bayes import likelihood
     from bayesik.bayes.priors import LSNormal
+    from bayesik.bayes.standardise import standardise
 
     truth, obs = simulate(paper_chain(2), "code-2021", 8, seed=4)
     laplace = ls.estimate("ls", obs)
@@ -315,7 +350,7 @@ def test_the_gamma_noise_proposal_is_used_where_the_likelihood_shapes_the_poster
         prior = prior_by_name(prior) if isinstance(prior, str) else prior
         rows = prior.arrays(obs.model.angle_mask, laplace, laplace, noise)
         k = (n_coords - obs.model.n_params - rows.log_sigma_slope) / 2
-        return fit.standardise(laplace, rows, n_coords).noise_shape, k
+        return standardise(laplace, rows, n_coords).noise_shape, k
 
     # a flat pose prior: the likelihood alone, sigma^-2 ~ Gamma(dof / 2) for a linear model
     np.testing.assert_array_equal(*shape("vague"))

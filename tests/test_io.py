@@ -8,7 +8,7 @@ import pytest
 
 from bayesik import io
 from bayesik.kinematics import chain_markers, rotate_about
-from bayesik.models import paper_chain
+from bayesik.models import ChainModel, RotationModel, paper_chain
 
 EXAMPLES = pathlib.Path(__file__).parents[1] / "examples"
 CHAIN_TOML = EXAMPLES / "chain2.toml"
@@ -28,12 +28,12 @@ def chain_csv(path, markers_m, names, factor=1.0, time=True) -> pathlib.Path:
 
 @pytest.fixture
 def model():
-    return io.read_model(CHAIN_TOML)
+    return io.read_model(CHAIN_TOML).model
 
 
 @pytest.fixture
 def good_csv(tmp_path, model):
-    return chain_csv(tmp_path / "data.csv", chain_markers(Q_TRUE, model.chain), model.marker_names)
+    return chain_csv(tmp_path / "data.csv", chain_markers(Q_TRUE, model), model.marker_names)
 
 
 def one_line(problem: pytest.ExceptionInfo) -> str:
@@ -51,18 +51,21 @@ def write(tmp_path, name, text) -> pathlib.Path:
 # ----------------------------------------------------------------------------- good input
 
 
-def test_example_model_is_the_papers_two_link_chain(model):
+def test_example_model_is_the_papers_two_link_chain():
+    model_file = io.read_model(CHAIN_TOML)
+    model = model_file.model
     paper = paper_chain(2)
-    assert model.kind == "chain"
-    assert model.chain.lengths_m == paper.lengths_m
-    for ours, theirs in zip(model.chain.plates_m, paper.plates_m, strict=True):
+    assert isinstance(model, ChainModel) and model_file.source == str(CHAIN_TOML)
+    assert model.lengths_m == paper.lengths_m
+    for ours, theirs in zip(model.plates_m, paper.plates_m, strict=True):
         np.testing.assert_allclose(ours, theirs, atol=1e-15)
     assert model.marker_names[:2] == ("thigh1", "thigh2")
-    assert model.priors == {"phi2": ("uniform", np.radians(-170), np.radians(10))}
+    assert model.segment_names == ("thigh", "shank")
+    assert model_file.priors == {"phi2": ("uniform", np.radians(-170), np.radians(10))}
 
 
 def test_markers_are_read_in_model_order_and_converted_to_metres(tmp_path, model):
-    markers = chain_markers(Q_TRUE, model.chain)
+    markers = chain_markers(Q_TRUE, model)
     path = chain_csv(tmp_path / "mm.csv", markers, model.marker_names, factor=1e3)
     # shuffle the columns: the reader maps them by name
     table = pd.read_csv(path)
@@ -85,7 +88,7 @@ def test_missing_cells_become_nan_for_the_whole_marker(tmp_path, model, good_csv
 
 
 def test_time_is_optional(tmp_path, model):
-    markers = chain_markers(Q_TRUE, model.chain)
+    markers = chain_markers(Q_TRUE, model)
     data = io.read_markers(
         chain_csv(tmp_path / "d.csv", markers, model.marker_names, time=False), model
     )
@@ -93,14 +96,15 @@ def test_time_is_optional(tmp_path, model):
 
 
 def test_rotation_model_with_and_without_positions(tmp_path):
-    with_positions = io.read_model(ROTATION_TOML)
-    assert with_positions.kind == "rotation" and with_positions.n_markers == 4
-    assert with_positions.rotation_positions_m.shape == (4, 2)
+    with_positions = io.read_model(ROTATION_TOML).model
+    assert isinstance(with_positions, RotationModel) and with_positions.n_markers == 4
+    assert with_positions.plate_m.shape == (4, 2)
+    assert with_positions.marker_names == ("p1", "p2", "p3", "p4")
     names_only = io.read_model(
         write(tmp_path, "r.toml", 'kind = "rotation"\nmarkers = ["a", "b", "c"]\n')
-    )
+    ).model
     assert names_only.marker_names == ("a", "b", "c")
-    assert names_only.rotation_positions_m is None
+    assert names_only.plate_m is None
 
 
 def test_collinear_markers_still_identify_a_planar_rotation(tmp_path):
@@ -108,7 +112,7 @@ def test_collinear_markers_still_identify_a_planar_rotation(tmp_path):
     # accepted, and the rotation is recovered exactly from noise-free frames.
     model = io.read_model(
         write(tmp_path, "r.toml", 'kind = "rotation"\nmarkers = ["a", "b", "c"]\n')
-    )
+    ).model
     line = np.array([[0.1, 0.0], [0.2, 0.0], [0.35, 0.0]])
     cor, dphi = np.array([0.03, -0.02]), np.radians([0.0, 25.0, 40.0])
     frames = rotate_about(line[None], cor[None], dphi)
@@ -238,19 +242,22 @@ def test_infinite_cell_is_refused(tmp_path, model, good_csv, cell):
 
 
 def test_millimetres_read_as_metres_suggest_units_mm(tmp_path, model):
-    markers = chain_markers(Q_TRUE, model.chain)
+    markers = chain_markers(Q_TRUE, model)
     path = chain_csv(tmp_path / "mm.csv", markers, model.marker_names, factor=1e3)
     with pytest.raises(io.UnitsError) as problem:
         io.load_recording(CHAIN_TOML, path, units="m")
     message = one_line(problem)
-    assert "1000 times as far apart" in message and "pass --units mm" in message
+    assert "1000 times as far apart" in message and "look like millimetres" in message
+    assert "--units" not in message  # a library message: the command line adds its flag
+    assert (problem.value.argument, problem.value.suggestion) == ("units", "mm")
     assert io.load_recording(CHAIN_TOML, path, units="mm").spacing_ratio == pytest.approx(1)
 
 
 def test_metres_read_as_millimetres_suggest_units_m(tmp_path, model, good_csv):
     with pytest.raises(io.UnitsError) as problem:
         io.load_recording(CHAIN_TOML, good_csv, units="mm")
-    assert "look like metres; pass --units m" in one_line(problem)
+    assert "look like metres" in one_line(problem)
+    assert (problem.value.argument, problem.value.suggestion) == ("units", "m")
 
 
 def test_coincident_markers_make_a_rotation_unidentifiable(tmp_path):
@@ -278,23 +285,25 @@ def test_reference_frame_must_exist(tmp_path):
     assert "rotations only" in one_line(problem)
 
 
-def test_every_error_class_is_bad_input_and_a_value_error():
-    classes = {
-        name
-        for name, c in vars(io).items()
-        if isinstance(c, type) and issubclass(c, io.BadInput) and c is not io.BadInput
-    }
-    assert classes == {
-        "InputFileError",
-        "ModelFileError",
-        "EmptyFileError",
-        "ColumnNameError",
-        "ColumnCountError",
-        "UnknownMarkerError",
-        "NonNumericError",
-        "InfiniteValueError",
-        "UnitsError",
-        "UnidentifiableRotationError",
-        "ReferenceFrameError",
-    }  # each has a test above
-    assert issubclass(io.BadInput, ValueError)
+ERROR_CLASSES = [
+    c
+    for c in vars(io).values()
+    if isinstance(c, type) and issubclass(c, io.BadInput) and c is not io.BadInput
+]
+
+
+@pytest.mark.parametrize("error", ERROR_CLASSES, ids=lambda c: c.__name__)
+def test_every_bad_input_exits_2_with_one_line_and_its_flag(error, tmp_path, capsys, monkeypatch):
+    # whatever kind of bad input reading the recording meets, the command line
+    # reports it the same way: one line, the flag that fixes it, exit 2
+    from bayesik.cli import main
+
+    def fails(*args, **kwargs):
+        raise error("a problem\nwith a second line", argument="units", suggestion="mm")
+
+    monkeypatch.setattr(io, "load_recording", fails)
+    code = main(["fit", "--model", "m.toml", "--markers", "d.csv", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert issubclass(error, ValueError)
+    assert code == 2 and err == "bayesik fit: a problem; pass --units mm\n"
+    assert not (tmp_path / "o").exists()

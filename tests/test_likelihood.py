@@ -20,22 +20,20 @@ def chain_rss_batch(q, obs):
 
 
 @pytest.mark.parametrize("n_links", [1, 2, 3])
-def test_chain_rss_matches_the_direct_sum(n_links):
+def test_chain_rss_matches_the_direct_sum(n_links, direct_rss):
     truth, obs = simulate(paper_chain(n_links), "paper-2019", 30, seed=n_links)
     q = truth.q + np.random.default_rng(0).normal(0, 0.02, truth.q.shape)
-    direct = likelihood.direct_rss_chain(q, obs)
+    direct = direct_rss["chain"](q, obs)
     np.testing.assert_allclose(chain_rss_batch(q, obs), direct, rtol=1e-12)
 
 
-def test_missing_markers_drop_out_of_the_statistics():
+def test_missing_markers_drop_out_of_the_statistics(direct_rss):
     truth, obs = simulate(paper_chain(2), "code-2021", 10, seed=0)
     markers = np.array(obs.markers_m)
     markers[:, [1, 6]] = np.nan
     holed = ChainObservation(obs.model, markers)
     q = truth.q + 0.01
-    np.testing.assert_allclose(
-        chain_rss_batch(q, holed), likelihood.direct_rss_chain(q, holed), rtol=1e-12
-    )
+    np.testing.assert_allclose(chain_rss_batch(q, holed), direct_rss["chain"](q, holed), rtol=1e-12)
     assert np.all(likelihood.chain_plate_stats(holed).n_coords == 12)
 
 
@@ -48,15 +46,15 @@ def test_chain_rss_is_periodic_in_every_angle():
         np.testing.assert_allclose(chain_rss_batch(shifted, obs), base, rtol=1e-9)
 
 
-def test_rotation_rss_matches_the_direct_sum():
+def test_rotation_rss_matches_the_direct_sum(direct_rss):
     truth, obs = simulate(RotationModel(), "code-2021", 30, seed=2)
     q = truth.q + np.random.default_rng(1).normal(0, 0.02, truth.q.shape)
     stats = likelihood.rotation_plate_stats(obs)
     fast = np.asarray(jax.vmap(likelihood.rotation_rss)(q, stats))
-    np.testing.assert_allclose(fast, likelihood.direct_rss_rotation(q, obs), rtol=1e-12)
+    np.testing.assert_allclose(fast, direct_rss["rotation"](q, obs), rtol=1e-12)
     before = np.array(obs.markers_before_m)
     before[:, 0] = np.nan  # missing in one frame: the pair drops out
     holed = RotationObservation(obs.model, before, obs.markers_after_m)
     stats = likelihood.rotation_plate_stats(holed)
     fast = np.asarray(jax.vmap(likelihood.rotation_rss)(q, stats))
-    np.testing.assert_allclose(fast, likelihood.direct_rss_rotation(q, holed), rtol=1e-12)
+    np.testing.assert_allclose(fast, direct_rss["rotation"](q, holed), rtol=1e-12)

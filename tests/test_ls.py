@@ -5,14 +5,15 @@ import pytest
 
 from bayesik import ls
 from bayesik.kinematics import chain_markers, rotate_about, rotation_matrix
-from bayesik.ls.chain import _chain_residuals
+from bayesik.ls.chain import chain_residuals
 from bayesik.ls.rigid_fit import rigid_fit
 from bayesik.ls.rotation import soderkvist_transform
 from bayesik.models import RotationModel, paper_chain, paper_plate
 from bayesik.observation import ChainObservation, RotationObservation
-from bayesik.oracle import OracleStart, from_truth
+from bayesik.oracle import OracleStart
 from bayesik.simulate import simulate
 from bayesik.study.scoring import errors
+from bayesik.truth import from_truth
 
 
 def random_poses(n_links, n, rng):
@@ -122,7 +123,7 @@ def test_unknown_method_and_start_are_refused():
     other_truth, _ = simulate(paper_chain(1), "code-2021", 3, seed=0)
     with pytest.raises(ValueError, match="OracleStart has shape"):
         ls.estimate("ls", obs, init=from_truth(other_truth, OracleStart))
-    with pytest.raises(TypeError, match="only by bayesik.oracle.from_truth"):
+    with pytest.raises(TypeError, match="only by bayesik.truth.from_truth"):
         OracleStart(np.zeros((2, 3)))
 
 
@@ -137,7 +138,7 @@ def test_converged_means_stationary_even_where_the_hessian_is_indefinite():
     markers[:, 5:8] = np.nan
     obs = ChainObservation(model, markers)
     result = ls.fit_chain_ls(obs)
-    residual_and_jacobian, _ = _chain_residuals(obs)
+    residual_and_jacobian, _ = chain_residuals(obs)
     residual, jacobian, _ = residual_and_jacobian(result.q, np.arange(200))
     gradient = np.einsum("bmi,bm->bi", jacobian, residual)
     scale = np.sqrt(result.rss)[:, None] * np.linalg.norm(jacobian, axis=1)
@@ -153,10 +154,9 @@ def test_plate_fit_of_a_one_marker_plate_is_undetermined():
     assert np.isnan(start[0, 3]) and np.isfinite(start[0, :3]).all()
 
 
-def test_the_bfgs_objectives_are_the_direct_sums_of_squares():
+def test_the_bfgs_objectives_are_the_direct_sums_of_squares(direct_rss):
     # the paper's BFGS minimises the sum over markers; ours evaluates it from
     # per-plate statistics: the same function to rounding, with missing markers
-    from bayesik.bayes.likelihood import direct_rss_chain, direct_rss_rotation
     from bayesik.ls.bfgs import chain_objective, rotation_objective
     from bayesik.plates import chain_plate_stats, rotation_plate_stats
 
@@ -168,9 +168,9 @@ def test_the_bfgs_objectives_are_the_direct_sums_of_squares():
     q = truth.q + rng.normal(0, 0.05, truth.q.shape)
     stats = chain_plate_stats(holed)
     ours = [chain_objective(stats, i, holed.model.lengths_m)(q[i]) for i in range(5)]
-    np.testing.assert_allclose(ours, direct_rss_chain(q, holed), rtol=1e-12, atol=0)
+    np.testing.assert_allclose(ours, direct_rss["chain"](q, holed), rtol=1e-12, atol=0)
     truth, obs = simulate(RotationModel(), "code-2021", 5, seed=1)
     q = truth.q + rng.normal(0, 0.05, truth.q.shape)
     stats = rotation_plate_stats(obs)
     ours = [rotation_objective(stats, i)(q[i]) for i in range(5)]
-    np.testing.assert_allclose(ours, direct_rss_rotation(q, obs), rtol=1e-12, atol=0)
+    np.testing.assert_allclose(ours, direct_rss["rotation"](q, obs), rtol=1e-12, atol=0)

@@ -8,10 +8,12 @@ from scipy import integrate
 
 from bayesik import ls
 from bayesik.bayes import Custom, Normal, StudentT, Uniform, fit_posterior, prior_by_name
-from bayesik.bayes.priors import PriorArrays, log_prior
+from bayesik.bayes.prior_density import log_prior
+from bayesik.bayes.priors import PriorArrays
 from bayesik.models import paper_chain
-from bayesik.oracle import OracleNoise, OraclePose, from_truth
+from bayesik.oracle import OracleNoise, OraclePose
 from bayesik.simulate import simulate
+from bayesik.truth import from_truth
 
 pytestmark = pytest.mark.usefixtures("x64")  # these tests call JAX directly
 
@@ -61,9 +63,35 @@ def test_priors_that_need_the_truth_say_so():
         prior_by_name("paper-uniform").arrays(mask, centre, centre)
     with pytest.raises(ValueError, match="OraclePose"):
         prior_by_name("oracle").arrays(mask, centre, centre, from_truth(truth, OracleNoise))
-    assert not prior_by_name("vague").uses_truth and prior_by_name("oracle").uses_truth
     with pytest.raises(ValueError, match="unknown prior"):
         prior_by_name("flat")
+
+
+def test_what_each_prior_says_it_takes_from_the_truth():
+    # checked against behaviour in test_fit.py (a different truth changes the
+    # draws exactly when something is said here); this pins the words
+    assert prior_by_name("vague").truth_uses() == ()
+    assert Custom({"phi2": Uniform(-2.0, 0.1)}).truth_uses() == ()
+    assert prior_by_name("ls-normal").truth_uses() == ()
+    (noise,) = prior_by_name("ls-normal").truth_uses(oracle_noise=True)
+    assert "true precision" in noise and "[0.1, 10]" in noise
+    # the paper's text centres r on the origin, which is the design's true joint position
+    uses = prior_by_name("paper-uniform").truth_uses(oracle_noise=True)
+    assert len(uses) == 2 and "origin" in uses[0] and "true precision" in uses[1]
+    assert len(prior_by_name("oracle").truth_uses(oracle_noise=True, oracle_pose=True)) == 2
+    with pytest.raises(ValueError, match="needs an OraclePose"):
+        prior_by_name("oracle").truth_uses(oracle_noise=True)
+    with pytest.raises(ValueError, match="takes no OracleNoise"):
+        prior_by_name("vague").truth_uses(oracle_noise=True)
+
+
+def test_a_custom_prior_with_no_entries_is_refused():
+    # it would silently be the vague prior under another name
+    with pytest.raises(ValueError, match="at least one entry"):
+        Custom()
+    with pytest.raises(ValueError, match="built with its entries"):
+        prior_by_name("custom")
+    assert Custom(sigma_range_m=(1e-4, 1e-2)).sigma_range_m == (1e-4, 1e-2)
 
 
 def test_oracle_prior_is_centred_on_the_truth():
@@ -157,7 +185,7 @@ PRIOR_CASES = [
 
 @pytest.mark.parametrize("prior", PRIOR_CASES, ids=lambda p: p if isinstance(p, str) else "custom")
 def test_leaving_out_the_unused_prior_terms_changes_no_value(prior):
-    from bayesik.bayes.priors import PRIOR_PARTS, prior_parts
+    from bayesik.bayes.prior_density import PRIOR_PARTS, prior_parts
 
     truth, obs = simulate(paper_chain(2), "code-2021", 3, seed=2)
     centre = ls.estimate("ls", obs)

@@ -11,10 +11,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from bayesik.io.tables import read_csv, write_csv_atomic
 from bayesik.models import MODEL_NAMES, model_by_name
 from bayesik.report import figures, summaries, write_report
 from bayesik.report.published import table1_published, table2_published
-from bayesik.study import files
 from bayesik.study.configs import CONFIG_NAMES
 from bayesik.study.tables import coverage_table, noise_table, scored, table1, table2
 from bayesik.study.tidy import ESTIMATE_COLUMNS, POSE_COLUMNS
@@ -284,8 +284,8 @@ def synthetic_reproduction(out, n=60, seed=0, leak=True):
                         }
                     )
                 )
-    files.write_csv_atomic(pd.concat(estimate_parts, ignore_index=True), out / "estimates.csv")
-    files.write_csv_atomic(pd.concat(pose_parts, ignore_index=True), out / "poses.csv")
+    write_csv_atomic(pd.concat(estimate_parts, ignore_index=True), out / "estimates.csv")
+    write_csv_atomic(pd.concat(pose_parts, ignore_index=True), out / "poses.csv")
     (out / "config.json").write_text(json.dumps({"n": n, "seed": seed, "package_version": "x"}))
 
 
@@ -306,7 +306,7 @@ def test_write_report_makes_every_file_and_reads_the_numbers(tmp_path, leak):
     for config in CONFIG_NAMES:
         assert f"**{config}**" in report
     assert "nothing: no estimator receives anything built from the truth" in report
-    table1_out = files.read_csv(tmp_path / "table1.csv")
+    table1_out = read_csv(tmp_path / "table1.csv")
     assert list(table1_out.columns[:6]) == [
         "config", "model", "reference", "param", "pct_bayes_better", "n"
     ]  # fmt: skip

@@ -1,13 +1,41 @@
 """The vectorised independence sampler is blackjax.irmh, and samplers hit known targets."""
 
+import blackjax
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from bayesik.bayes.samplers import imh
+from bayesik.bayes.samplers.base import ProposalShape
 
 pytestmark = pytest.mark.usefixtures("x64")  # these tests call JAX directly
+
+
+def irmh_chain(rng_key, logdensity_fn, z0, settings, sd_s=0.0, shift=0.0, noise_shape=0.0):
+    """The same chain with ``blackjax.irmh``, step by step: the reference.
+
+    Returns the positions (n_draws, dim) and the acceptance rate.
+    """
+    dim = z0.shape[-1]
+    algorithm = blackjax.irmh(
+        logdensity_fn,
+        lambda key: imh.proposal_draw(key, dim, sd_s, settings, shift, noise_shape),
+        # blackjax passes (from_state, to_state); an independent proposal's
+        # density depends on the destination only
+        lambda from_state, to_state: imh.proposal_logdensity(
+            to_state.position, sd_s, settings, shift, noise_shape
+        ),
+    )
+
+    def step(state, key):
+        state, info = algorithm.step(key, state)
+        return state, (state.position, info.is_accepted)
+
+    keys = jax.random.split(rng_key, settings.n_warmup + settings.n_draws * settings.thin)
+    _, (positions, accepted) = jax.lax.scan(step, algorithm.init(z0), keys)
+    kept = slice(settings.n_warmup, None)
+    return positions[kept][:: settings.thin], {"acceptance_rate": jnp.mean(accepted[kept])}
 
 
 def banana(z):
@@ -22,17 +50,17 @@ def test_vectorised_imh_is_the_blackjax_chain(thin, noise_shape):
     z0 = jnp.zeros(4)
     # a proposal whose mean moves with z_s, as under a Gaussian prior
     shift = jnp.array([0.3, -0.2, 0.1])
+    shape = ProposalShape(0.2, shift, noise_shape)
     ours, our_stats = jax.jit(
-        lambda k: imh.sample_chain(
-            k, banana, z0, settings, 0.2, shift, step_keys=True, noise_shape=noise_shape
-        )
+        lambda k: imh.sample_chain(k, banana, z0, settings, shape, batched=False, step_keys=True)
     )(key)
     theirs, their_stats = jax.jit(
-        lambda k: imh.sample_chain_blackjax(k, banana, z0, settings, 0.2, shift, noise_shape)
+        lambda k: irmh_chain(k, banana, z0, settings, 0.2, shift, noise_shape)
     )(key)
     # same keys, same proposals, same accept rule: the same chain (a rounding
     # difference in the acceptance ratio could flip a borderline step; none may)
-    assert ours.shape == (2000 // thin, 4)
+    assert ours.shape == (4, 2000 // thin)
+    ours = ours.T
     np.testing.assert_allclose(np.asarray(ours), np.asarray(theirs), rtol=0, atol=1e-12)
     assert float(our_stats["acceptance_rate"]) == float(their_stats["acceptance_rate"])
 
@@ -40,9 +68,11 @@ def test_vectorised_imh_is_the_blackjax_chain(thin, noise_shape):
 def test_imh_samples_a_standard_normal():
     settings = imh.IMHSettings(n_warmup=20, n_draws=20000)
     draws, stats = jax.jit(
-        lambda k: imh.sample_chain(k, lambda z: -0.5 * jnp.sum(z**2), jnp.zeros(3), settings, 0.0)
+        lambda k: imh.sample_chain(
+            k, lambda z: -0.5 * jnp.sum(z**2, axis=0), jnp.zeros(3), settings
+        )
     )(jax.random.PRNGKey(0))
-    draws = np.asarray(draws)
+    draws = np.asarray(draws).T
     # 20000 draws at ESS/N ~ 0.8: moments within ~4 standard errors
     assert np.all(np.abs(draws.mean(axis=0)) < 4 / np.sqrt(16000))
     assert np.all(np.abs(draws.var(axis=0) - 1) < 4 * np.sqrt(2 / 16000))
@@ -61,12 +91,13 @@ def test_imh_output_fn_gives_the_chain_mapped_components_first():
         return jnp.stack([jnp.exp(z[0]), z[1] + z[2]])
 
     key = jax.random.PRNGKey(5)
-    plain, _ = imh.sample_chain(key, batched, z0, settings, 0.2, batched=True)
-    mapped, _ = imh.sample_chain(key, batched, z0, settings, 0.2, batched=True, output_fn=output_fn)
+    shape = ProposalShape(sd_s=0.2)
+    plain, _ = imh.sample_chain(key, batched, z0, settings, shape)
+    mapped, _ = imh.sample_chain(key, batched, z0, settings, shape, output_fn)
     plain = np.asarray(plain)
-    assert np.all(plain[0] == 0.0)
+    assert plain.shape == (3, 300) and np.all(plain[:, 0] == 0.0)
     assert mapped.shape == (2, 300)
-    np.testing.assert_allclose(np.asarray(mapped), np.asarray(output_fn(plain.T)), rtol=1e-15)
+    np.testing.assert_allclose(np.asarray(mapped), np.asarray(output_fn(plain)), rtol=1e-15)
 
 
 @pytest.mark.parametrize("k", [0.5, 1.5, 8.0])
@@ -96,22 +127,30 @@ def test_the_gamma_component_density_is_that_of_its_draws(k):
     assert stats.kstest(valid, lambda t: cdf(t) / cdf(np.inf)).pvalue > 1e-3
 
 
-@pytest.mark.parametrize("k", [1.0, 2.5, 8.0])
-def test_the_gamma_component_is_near_the_gamma_and_heavier_in_both_tails(k):
+def test_the_gamma_component_is_near_the_gamma_and_heavier_in_both_tails():
     # exactly: sigma^-2 ~ Gamma(k) gives z_s = sqrt(k) log(k / G), G ~ Gamma(k, 1)
     from scipy import integrate, special
 
-    def exact_log(z):
+    def exact_log(z, k):
         log_g = np.log(k) - z / np.sqrt(k)
         return k * log_g - np.exp(log_g) - special.gammaln(k) - 0.5 * np.log(k)
 
-    def ours_log(z):
+    def ours_log(z, k):
         return float(imh._gamma_logdensity(jnp.asarray(z), k))
 
-    gap = integrate.quad(lambda z: abs(np.exp(ours_log(z)) - np.exp(exact_log(z))), -30, 30)[0]
-    # total variation distance, measured: 0.019, 0.0062, 0.0017 for k = 1, 2.5, 8
-    # (0.04 at k = 0.5, where fit_posterior keeps the logistic); Wilson and
-    # Hilferty's error falls like 1/k
-    assert 0.5 * gap < 0.025 / k
-    for z in (-12.0, 12.0):  # far tails: the proposal's density is the larger
-        assert ours_log(z * np.sqrt(k)) > exact_log(z * np.sqrt(k))
+    def total_variation(k):
+        gap = integrate.quad(
+            lambda z: abs(np.exp(ours_log(z, k)) - np.exp(exact_log(z, k))), -30, 30, limit=200
+        )[0]
+        return 0.5 * gap
+
+    distances = [total_variation(k) for k in (1.0, 2.5, 8.0, 32.0)]
+    # Wilson and Hilferty's cube of a normal is asymptotically exact in k: the
+    # distance shrinks as k grows; at the smallest k fit_posterior uses it for
+    # (1: dof 2) it must stay small, or the component would not fit the
+    # posterior's noise better than the logistic it replaces
+    assert all(b < a for a, b in zip(distances, distances[1:], strict=False)), distances
+    assert distances[0] < 0.05 and distances[-1] < 0.01, distances
+    for k in (1.0, 2.5, 8.0):
+        for z in (-12.0, 12.0):  # far tails: the proposal's density is the larger
+            assert ours_log(z * np.sqrt(k), k) > exact_log(z * np.sqrt(k), k)

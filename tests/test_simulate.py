@@ -38,7 +38,8 @@ def test_designs_draw_in_their_ranges():
     assert abs(z.std() - 1) < 0.02 and abs(z.mean()) < 0.02
     paper = simulate(paper_chain(1), "paper-2019", 2000, seed=0)[0]
     assert paper.q[:, 2].min() < 0.05 and paper.q[:, 2].max() > 2 * np.pi - 0.05
-    assert design.name == "code-2021"
+    low, high = design.sigma_range_m
+    assert truth.sigma_m.min() < low + 0.01e-3 and truth.sigma_m.max() > high - 0.01e-3
 
 
 def test_rotation_design():

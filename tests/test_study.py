@@ -13,13 +13,15 @@ import pandas as pd
 import pytest
 
 from bayesik.bayes import Posterior
+from bayesik.io.output import write_text_atomic
+from bayesik.io.tables import concatenate_csv, read_csv, write_csv_atomic
 from bayesik.ls import LSResult
 from bayesik.models import model_by_name
 from bayesik.simulate import simulate
-from bayesik.study import files, runner
+from bayesik.study import runner
 from bayesik.study.configs import CONFIG_NAMES, config_by_name
-from bayesik.study.files import StudyInputError, read_csv
-from bayesik.study.runner import estimate_all, model_stream, run_study
+from bayesik.study.runner import ResumeMismatchError, estimate_all, model_stream, run_study
+from bayesik.study.tables import TABLE1_COLUMNS, TABLE2_COLUMNS
 from bayesik.study.tidy import ESTIMATE_COLUMNS
 from bayesik.truth import Truth
 
@@ -52,8 +54,11 @@ def test_estimates_keep_the_contract_columns_and_units(chain1_study):
     out, written = chain1_study
     assert header(out / "estimates.csv") == CONTRACT_HEADER
     assert ",".join(ESTIMATE_COLUMNS) == CONTRACT_HEADER
-    assert header(out / "table1.csv").startswith("config,model,reference,param,pct_bayes_better,n")
-    assert header(out / "table2.csv").startswith("config,model,method,mean_duration_s,n")
+    # the contract's columns (DESIGN.md) come first
+    assert TABLE1_COLUMNS == ("config", "model", "reference", "param", "pct_bayes_better", "n")
+    assert TABLE2_COLUMNS == ("config", "model", "method", "mean_duration_s", "n")
+    assert header(out / "table1.csv").startswith(",".join(TABLE1_COLUMNS) + ",")
+    assert header(out / "table2.csv").startswith(",".join(TABLE2_COLUMNS) + ",")
     for name in ("table1.md", "table2.md", "config.json", "poses.csv"):
         assert (out / name).exists()
     estimates = read_csv(out / "estimates.csv")
@@ -68,9 +73,11 @@ def test_estimates_keep_the_contract_columns_and_units(chain1_study):
     assert (np.abs(phi["truth"]) < np.pi / 2).all()
     bayes = estimates[estimates["method"] == "bayes"]
     assert bayes[["ci_low", "ci_high", "rhat", "ess_bulk"]].notna().all().all()
-    assert (bayes["ci_low"] <= bayes["estimate"]).all() and (
-        bayes["estimate"] <= bayes["ci_high"]
-    ).all()
+    # radians, not degrees: with sigma 0.2-2 mm on the 0.45 m segment (plate at
+    # 0.3 m) phi1's sd is ~sigma / (0.3 m x sqrt(4 markers)), 3e-4 to 3e-3 rad,
+    # so a 95% interval is 1e-3 to 2e-2 rad wide (in degrees it would be 57x that)
+    width = (bayes["ci_high"] - bayes["ci_low"])[bayes["param"] == "phi1"]
+    assert width.between(1e-4, 0.1).all(), width.describe()
     ls_rows = estimates[estimates["method"] == "ls"]
     assert ls_rows[["ci_low", "ci_high"]].notna().all().all()
     assert ls_rows[["rhat", "ess_bulk"]].isna().all().all()
@@ -95,7 +102,13 @@ def test_table1_counts_every_simulation(chain1_study):
     table1 = read_csv(out / "table1.csv")
     assert set(table1["reference"]) == {"ls", "ls-bfgs"}
     assert (table1["n"] == N_SIMS).all()
-    assert table1["pct_bayes_better"].between(0, 100).all()
+    # the percentages are those of the estimates file itself
+    estimates = read_csv(out / "estimates.csv")
+    rows = estimates[estimates["param"] == "phi1"].set_index(["sim", "method"])
+    error = (rows["estimate"] - rows["truth"]).abs()
+    better = error.xs("bayes", level="method") < error.xs("ls", level="method")
+    cell = table1[(table1["reference"] == "ls") & (table1["param"] == "phi1")]
+    assert cell["pct_bayes_better"].iloc[0] == pytest.approx(100 * better.mean())
     poses = read_csv(out / "poses.csv")
     flagged = int((~poses.loc[poses["method"] == "bayes", "converged"]).sum())
     assert (table1["n_flagged"] == flagged).all()
@@ -154,7 +167,7 @@ def test_resume_after_a_kill_gives_the_uninterrupted_results(tmp_path, monkeypat
 @pytest.mark.slow
 def test_resume_refuses_a_folder_of_another_study(chain1_study):
     out, _ = chain1_study
-    with pytest.raises(StudyInputError, match="seed"):
+    with pytest.raises(ResumeMismatchError, match="seed"):
         run_study("chain1", "truth-blind", N_SIMS, 4, out, resume=True, progress=False)
 
 
@@ -205,9 +218,27 @@ def test_the_invariant_can_fail_configurations_that_use_the_truth(config_name):
     assert not np.array_equal(first["bayes.draws"], second["bayes.draws"])
 
 
-def test_every_configuration_is_runnable_by_name():
+def test_each_configuration_states_exactly_what_it_takes_from_the_truth():
+    from bayesik.oracle import OracleNoise, OraclePose, OracleStart
+
+    oracles = {name: config_by_name(name).oracles() for name in CONFIG_NAMES}
+    assert oracles["truth-blind"] == {}
+    assert oracles["corrigendum-2021"] == {"init": OracleStart, "oracle_noise": OracleNoise}
+    assert oracles["published-2019"] == {
+        "init": OracleStart,
+        "oracle_noise": OracleNoise,
+        "oracle_pose": OraclePose,
+    }
+    # every oracle built is stated in words, and nothing more
     for name in CONFIG_NAMES:
-        assert config_by_name(name).name == name
+        uses = config_by_name(name).truth_uses
+        said = {
+            "init": any("started at the true pose" in u for u in uses),
+            "oracle_noise": any("true precision" in u for u in uses),
+            "oracle_pose": any("centred on the true pose" in u for u in uses),
+        }
+        assert {k for k, v in said.items() if v} == set(oracles[name]), name
+    assert config_by_name("truth-blind").truth_uses == ()
     with pytest.raises(ValueError, match="unknown configuration"):
         config_by_name("published-2020")
 
@@ -221,7 +252,7 @@ def test_a_write_that_dies_leaves_the_old_file_and_no_temporary(tmp_path, monkey
 
     monkeypatch.setattr(os, "replace", killed)
     with pytest.raises(KeyboardInterrupt):
-        files.write_text_atomic(path, "new")
+        write_text_atomic(path, "new")
     assert path.read_text() == "old"
     assert sorted(tmp_path.iterdir()) == [path]
 
@@ -230,13 +261,13 @@ def test_joined_csv_files_keep_their_rows_byte_for_byte(tmp_path):
     parts = []
     for k, values in enumerate(([0.1, 1 / 3], [2e-17])):
         parts.append(tmp_path / f"part{k}.csv")
-        files.write_csv_atomic(pd.DataFrame({"x": values, "y": "a"}), parts[-1])
-    joined = files.concatenate_csv(parts, tmp_path / "all.csv")
+        write_csv_atomic(pd.DataFrame({"x": values, "y": "a"}), parts[-1])
+    joined = concatenate_csv(parts, tmp_path / "all.csv")
     assert joined.read_text() == "x,y\n0.1,a\n0.3333333333333333,a\n2e-17,a\n"
     np.testing.assert_array_equal(read_csv(joined)["x"], [0.1, 1 / 3, 2e-17])
-    files.write_csv_atomic(pd.DataFrame({"z": [1]}), tmp_path / "other.csv")
+    write_csv_atomic(pd.DataFrame({"z": [1]}), tmp_path / "other.csv")
     with pytest.raises(ValueError, match="different header"):
-        files.concatenate_csv([parts[0], tmp_path / "other.csv"], tmp_path / "bad.csv")
+        concatenate_csv([parts[0], tmp_path / "other.csv"], tmp_path / "bad.csv")
 
 
 def test_the_authors_rotation_scores_the_translation_as_the_cor():

@@ -16,7 +16,7 @@ from bayesik.cli import main
 from bayesik.models import MODEL_NAMES
 from bayesik.validate import calibration, efficiency, priors_tell, reference, rotation, sbc
 from bayesik.validate.fits import fit_study
-from bayesik.validate.stats import binomial_bounds, bonferroni_level, two_sided_z
+from bayesik.validate.stats import bonferroni_level, two_sided_z
 
 N_STUDY = 512  # simulations per model for coverage, priors and SBC: one compiled batch size
 
@@ -42,48 +42,64 @@ def test_ls_attains_the_cramer_rao_bound(model_name):
 
 
 def test_the_efficiency_check_can_fail():
-    # the same check against a bound 20% too small must see the gap
-    table = efficiency.ls_efficiency("chain2", n_sims=4000, seed=0)
-    assert np.all(np.abs(table["empirical_var"] / (0.8 * table["crb_var"]) - 1) > 0.10)
+    # an inefficient estimator must be seen: each plate's own rigid fit (the
+    # LS start) ignores what the shank's markers say of the thigh through the
+    # knee, so its errors exceed the bound by far more than the tolerance
+    from dataclasses import replace
+
+    from bayesik import ls
+
+    def plate_fits(obs):
+        return replace(ls.estimate("ls", obs), q=ls.plate_fit_start(obs))
+
+    table = efficiency.ls_efficiency("chain2", n_sims=4000, seed=0, estimator=plate_fits)
+    assert np.all(table["ratio"] - 1 > efficiency.TOLERANCE), table[["param", "ratio"]]
 
 
 # ---------------------------------------------------------------- shared B-IK studies
 
 
 @pytest.fixture(scope="module")
-def studies():
-    return {name: fit_study(name, N_STUDY, seed=0) for name in MODEL_NAMES}
+def study_tables():
+    """The coverage and priors-tell tables of every model's study; each study's
+    draws are let go once its tables are made (they are large)."""
+    tables = {"coverage": [], "priors_tell": []}
+    for name in MODEL_NAMES:
+        fitted = fit_study(name, N_STUDY, seed=0)
+        tables["coverage"].append(calibration.coverage_table(fitted))
+        tables["priors_tell"].append(priors_tell.priors_tell_table(fitted))
+        del fitted
+    return {key: pd.concat(parts, ignore_index=True) for key, parts in tables.items()}
 
 
 # ---------------------------------------------------------------- 2a. coverage
 
 
 @pytest.mark.slow
-def test_truth_blind_intervals_cover_at_the_nominal_rate(studies):
-    tables = [calibration.coverage_table(studies[name]) for name in MODEL_NAMES]
-    table = __import__("pandas").concat(tables, ignore_index=True)
-    judged = table[table["param"] != "sigma_unscaled"]
-    # Each count of covered simulations is Binomial(n = 512, level) for a
-    # calibrated interval. The 57 (model, param, level) cells are judged
-    # family-wise at 99%: each inside its Bonferroni range 1 - 0.01 / 57.
-    level = bonferroni_level(0.99, len(judged))
-    for row in judged.itertuples():
-        low, high = binomial_bounds(row.n, row.level, level)
-        assert low <= row.coverage <= high, (row.model, row.param, row.level, row.coverage)
+def test_truth_blind_intervals_cover_at_the_nominal_rate(study_tables):
+    # each count of covered simulations is Binomial(n = 512, level) for a
+    # calibrated interval; the (model, param, level) cells are judged
+    # family-wise at 99% (each inside its Bonferroni range), the rule
+    # bayesik validate applies too
+    table = calibration.judged(study_tables["coverage"])
+    cells = table[table["judged"]]
+    assert len(cells) == 57
+    outside = cells[~cells["inside"]]
+    assert outside.empty, outside[["model", "param", "level", "coverage", "low", "high"]]
     # the rotation's sigma is the residual sd sqrt(2) sigma_true, not sigma_true:
     # against sigma_true its 95% interval must miss far more than 5% (a check
     # that the scoring can fail)
     unscaled = table[(table["param"] == "sigma_unscaled") & (table["level"] == 0.95)]
-    assert unscaled["coverage"].iloc[0] < binomial_bounds(N_STUDY, 0.95, level)[0]
+    assert not unscaled["judged"].iloc[0]
+    assert unscaled["coverage"].iloc[0] < unscaled["low"].iloc[0]
 
 
 # ---------------------------------------------------------------- 5. priors tell
 
 
 @pytest.mark.slow
-def test_the_oracle_prior_beats_ls_and_the_vague_prior_does_not(studies):
-    tables = [priors_tell.priors_tell_table(studies[name]) for name in MODEL_NAMES]
-    table = __import__("pandas").concat(tables, ignore_index=True)
+def test_the_oracle_prior_beats_ls_and_the_vague_prior_does_not(study_tables):
+    table = study_tables["priors_tell"]
     table = table[table["reference"] == "ls"]
     n_cells = len(table) // 2  # 19 parameters, per prior
     level = bonferroni_level(0.99, n_cells)
@@ -185,12 +201,17 @@ def test_quantile_standard_errors_are_calibrated_on_independent_draws():
         truth = np.array([stats.t(5).ppf(p), stats.lognorm(0.5).ppf(p)])
         z.append((value - truth) / mcse)
     z = np.concatenate(z).ravel()  # 20 000 z's
-    # the RMS of 20 000 z's has SE ~0.005 if calibrated; the wide slope is
-    # slightly conservative in the tails (0.91-1.01 measured per quantile)
+    # the RMS of 20 000 z's has SE ~0.005 if calibrated; what is asked of an
+    # MCSE: at most 10% conservative, at most 5% optimistic
     assert 0.9 < np.sqrt(np.mean(z**2)) < 1.05
-    # 99% of Poisson(1.2) counts (20 000 x 6e-5) are <= 4; allow the t-like excess a
-    # noisy SE has by nature (ArviZ's gives 18 here, this one 5): at most 10
-    assert np.sum(np.abs(z) > 4) <= 10
+    # The SE comes from the quantile function's slope over +-3 SE of p, i.e.
+    # from the k = 6 sqrt(p (1 - p) N) draws there (N = 2400): its relative
+    # error is ~1 / sqrt(2 k), so z is t-like with ~2k degrees of freedom. The
+    # count beyond 4 is then Poisson with this mean; allow its 99.9% quantile.
+    n_draws = 4 * 600
+    nu = [2 * 6 * np.sqrt(p * (1 - p) * n_draws) for p in reference.QUANTILES]
+    expected = sum(2 * n * 2 * stats.t(v).sf(4.0) for v in nu)  # two variables
+    assert np.sum(np.abs(z) > 4) <= stats.poisson(expected).ppf(0.999), expected
 
 
 @pytest.mark.slow

@@ -25,8 +25,9 @@ import pandas as pd
 
 from bayesik import ls
 from bayesik.models import model_by_name
-from bayesik.oracle import OracleStart, from_truth
+from bayesik.oracle import OracleStart
 from bayesik.simulate import simulate
+from bayesik.truth import from_truth
 
 BENCH_COLUMNS = ["model", "method", "per_pose_s", "compile_s", "ess_bulk_min", "rhat_max", "n"]
 EXTRA_COLUMNS = ["share_ok", "repeats", "ratio_to_ls_bfgs", "ratio_to_ls_bfgs_from_truth"]

@@ -151,6 +151,14 @@ class ChainModel:
         """All local marker positions stacked in segment order, shape (n_markers, 2) (m)."""
         return np.concatenate(self.plates_m, axis=0)
 
+    def marker_groups(self) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """The rigid marker groups: ``(segment name, marker indices, local positions (m))``."""
+        segment = self.marker_segment
+        return [
+            (name, np.flatnonzero(segment == i), self.plates_m[i])
+            for i, name in enumerate(self.segment_names)
+        ]
+
 
 @dataclass(frozen=True, eq=False)
 class RotationModel:
@@ -160,26 +168,44 @@ class RotationModel:
     ----------
     length_m : float
         Segment length (m).
-    plate_m : ndarray, shape (k, 2)
-        Local marker positions in the segment frame (m), used only to simulate;
-        the estimators see markers, not this plate.
+    plate_m : ndarray, shape (k, 2), or None
+        Local marker positions in the segment frame (m), used only to simulate
+        and to check a user's data for units; the estimators see markers, not
+        this plate. None when they are not known (a user's model file may give
+        marker names only).
+    marker_names : tuple of str, optional
+        Names for reports and user data; default ``m1..``. Required when
+        ``plate_m`` is None (they give the number of markers).
     """
 
     length_m: float = 0.45
-    plate_m: np.ndarray = field(default_factory=lambda: paper_plate(0.45))
+    plate_m: np.ndarray | None = field(default_factory=lambda: paper_plate(0.45))
+    marker_names: tuple[str, ...] = ()
     kind: str = field(default="rotation", init=False)
 
     def __post_init__(self):
         if not np.isfinite(self.length_m) or self.length_m <= 0:
             raise ValueError(f"segment length must be positive, got {self.length_m}")
-        plate = _frozen_array(self.plate_m, (2,), "rotation plate")
-        if len(plate) < 2:
+        if self.plate_m is None:
+            if not self.marker_names:
+                raise ValueError("a rotation with unknown local positions needs marker names")
+            n_markers = len(self.marker_names)
+        else:
+            plate = _frozen_array(self.plate_m, (2,), "rotation plate")
+            object.__setattr__(self, "plate_m", plate)
+            n_markers = len(plate)
+        if n_markers < 2:
             raise ValueError("a rotation needs at least 2 markers")
-        object.__setattr__(self, "plate_m", plate)
+        markers = tuple(self.marker_names) or tuple(f"m{k + 1}" for k in range(n_markers))
+        if len(markers) != n_markers:
+            raise ValueError(f"{len(markers)} marker names for {n_markers} markers")
+        if len(set(markers)) != len(markers):
+            raise ValueError("marker names must be unique")
+        object.__setattr__(self, "marker_names", markers)
 
     @property
     def n_markers(self) -> int:
-        return len(self.plate_m)
+        return len(self.marker_names)
 
     @property
     def n_params(self) -> int:
@@ -192,6 +218,10 @@ class RotationModel:
     @property
     def angle_mask(self) -> np.ndarray:
         return np.array([False, False, True])
+
+    def marker_groups(self) -> list[tuple[str, np.ndarray, np.ndarray | None]]:
+        """The one rigid group, ``("body", marker indices, local positions (m) or None)``."""
+        return [("body", np.arange(self.n_markers), self.plate_m)]
 
 
 def paper_chain(n_links: int) -> ChainModel:

@@ -2,9 +2,14 @@
 
 The 2019 study leaked the true pose into its estimators through an innocent-
 looking method. Here every such use is an object whose name says what it is,
-built only from a :class:`bayesik.truth.Truth` by :func:`from_truth`, so a
-configuration that uses the truth shows it in its code and in its
-``config.json``. The truth-blind configuration builds none of these.
+built only from a :class:`bayesik.truth.Truth` by
+:func:`bayesik.truth.from_truth`, so a configuration that uses the truth shows
+it in its code and in its ``config.json``. The truth-blind configuration
+builds none of these.
+
+This module holds the oracle types only and does not import
+:mod:`bayesik.truth`: the estimators may name these types (to accept them)
+without any path, direct or not, to the truth itself.
 """
 
 from __future__ import annotations
@@ -13,14 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bayesik.truth import Truth
-
 _FROM_TRUTH = object()
 
 
 def _require_token(oracle, token):
     if token is not _FROM_TRUTH:
-        raise TypeError(f"{type(oracle).__name__} is built only by bayesik.oracle.from_truth")
+        raise TypeError(f"{type(oracle).__name__} is built only by bayesik.truth.from_truth")
 
 
 @dataclass(frozen=True, eq=False)
@@ -84,12 +87,11 @@ class OraclePose:
         return OraclePose(np.asarray(to_params(self.q_true)), _FROM_TRUTH)
 
 
-def from_truth(truth: Truth, kind: type):
-    """Build the oracle ``kind`` (OracleStart, OracleNoise or OraclePose) from a Truth."""
-    if not isinstance(truth, Truth):
-        raise TypeError(f"an oracle is built from a Truth, got {type(truth).__name__}")
-    if kind is OracleNoise:
-        return OracleNoise(np.array(truth.sigma_m), _FROM_TRUTH)
-    if kind in (OracleStart, OraclePose):
-        return kind(np.array(truth.q), _FROM_TRUTH)
-    raise TypeError(f"unknown oracle {kind!r}")
+ORACLE_TYPES = (OracleStart, OracleNoise, OraclePose)
+
+
+def _issue(kind: type, values: np.ndarray):
+    """An oracle of ``kind`` holding ``values``: for :func:`bayesik.truth.from_truth` only."""
+    if kind not in ORACLE_TYPES:
+        raise TypeError(f"unknown oracle {kind!r}")
+    return kind(np.array(values), _FROM_TRUTH)

@@ -16,9 +16,7 @@ from bayesik.kinematics import chain_markers, rotate_about, rotation_matrix
 from bayesik.models import ChainModel, RotationModel
 from bayesik.observation import ChainObservation, RotationObservation
 from bayesik.truth import Truth
-
-MM = 1e-3
-DEG = np.pi / 180
+from bayesik.units import DEG, MM
 
 
 @dataclass(frozen=True)

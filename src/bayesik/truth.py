@@ -3,8 +3,9 @@
 Only :mod:`bayesik.simulate` creates a :class:`Truth`, and only
 :mod:`bayesik.study` holds one next to an observation. It shares no base class
 with the observation types, and the estimators in :mod:`bayesik.ls` and
-:mod:`bayesik.bayes` never import this module (a test checks), except the
-explicitly named oracle prior, which exists to show what a leak does.
+:mod:`bayesik.bayes` never import this module, directly or through another
+(a test checks); they receive the truth only as a named oracle of
+:mod:`bayesik.oracle`, built here by :func:`from_truth`.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from bayesik import oracle
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,3 +49,15 @@ class Truth:
 
     def subset(self, index) -> Truth:
         return Truth(self.q[index], self.sigma_m[index], self.param_names, self.sim[index])
+
+
+def from_truth(truth: Truth, kind: type):
+    """Build the named oracle ``kind`` (OracleStart, OracleNoise or OraclePose) from a Truth.
+
+    The only way an estimator can be handed anything of the truth, on purpose
+    (see :mod:`bayesik.oracle`).
+    """
+    if not isinstance(truth, Truth):
+        raise TypeError(f"an oracle is built from a Truth, got {type(truth).__name__}")
+    values = truth.sigma_m if kind is oracle.OracleNoise else truth.q
+    return oracle._issue(kind, values)

@@ -1,21 +1,51 @@
 """Bayesian IK: priors, log-densities, samplers and posterior summaries.
 
-None of these modules may import :mod:`bayesik.simulate` or :mod:`bayesik.study`;
-the truth reaches a prior only through a named oracle from :mod:`bayesik.oracle`.
+=======================  =====================================================
+module                   what it holds
+=======================  =====================================================
+:mod:`.fit`              :func:`fit_posterior`, the entry point
+:mod:`.priors`           the priors, each stating what it uses
+:mod:`.likelihood`       the Gaussian marker likelihood, per plate
+:mod:`.standardise`      the coordinates the samplers move in
+:mod:`.program`          the compiled program over poses and chains
+:mod:`.schedule`         batches, padding, pipelining
+:mod:`.fallback`         the default sampler's resampling of failed poses
+:mod:`.settings`         the samplers by name and their settings
+:mod:`.samplers`         the samplers, one interface
+:mod:`.posterior`        :class:`Posterior`: draws, summaries, export
+:mod:`.diagnostics`      R-hat and ESS, batched
+=======================  =====================================================
+
+None of these modules may import :mod:`bayesik.truth`, :mod:`bayesik.simulate`
+or :mod:`bayesik.study`, directly or through another; the truth reaches a
+prior only through a named oracle from :mod:`bayesik.oracle`.
+
+The names below are loaded on first use, so that importing a module of this
+package that needs no JAX (e.g. :mod:`.diagnostics`) does not load JAX.
 """
 
-from bayesik.bayes.fit import SAMPLER_NAMES, fit_posterior
-from bayesik.bayes.posterior import Posterior
-from bayesik.bayes.priors import PRIOR_NAMES, Custom, Normal, StudentT, Uniform, prior_by_name
+import importlib
 
-__all__ = [
-    "PRIOR_NAMES",
-    "SAMPLER_NAMES",
-    "Custom",
-    "Normal",
-    "Posterior",
-    "StudentT",
-    "Uniform",
-    "fit_posterior",
-    "prior_by_name",
-]
+_EXPORTS = {
+    "SAMPLER_NAMES": "bayesik.bayes.settings",
+    "fit_posterior": "bayesik.bayes.fit",
+    "Posterior": "bayesik.bayes.posterior",
+    "PRIOR_NAMES": "bayesik.bayes.priors",
+    "Custom": "bayesik.bayes.priors",
+    "Normal": "bayesik.bayes.priors",
+    "StudentT": "bayesik.bayes.priors",
+    "Uniform": "bayesik.bayes.priors",
+    "prior_by_name": "bayesik.bayes.priors",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'bayesik.bayes' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(list(globals()) + list(_EXPORTS))

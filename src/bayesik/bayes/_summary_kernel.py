@@ -218,7 +218,10 @@ def summary_rows(pooled, orders, n_split, probs, table, out, finite):
         for k in range(n):
             ordered[k] = values[order[k]]
         _z_by_rank(ordered, order, table, first, z_bulk)
-        median = _quantile(ordered, 0.5)
+        # the median as np.median (and so ArviZ's folding) takes it, the mean of
+        # the middle two (n is even); the linear quantile, low + (high - low) / 2,
+        # can differ from it in the last bit and break a tie of folded draws
+        median = 0.5 * (ordered[mid - 1] + ordered[mid])
         # the folded values |x - median| in the sorted order fall to the
         # median and rise after it: merge those two sorted runs
         a, b = mid - 1, mid

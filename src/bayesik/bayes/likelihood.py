@@ -17,7 +17,7 @@ The rotation model (first frame taken as exact, ``a_i ~ N(r + R(dphi)(b_i - r),
 sigma^2)``) reduces the same way with the before-frame as the "plate".
 
 All functions here are written once for ``jax.numpy`` and used batched under
-``jax.vmap``; :func:`direct_rss_chain` is the plain sum used to test them.
+``jax.vmap``; the tests check them against the plain sum over markers.
 """
 
 from __future__ import annotations
@@ -25,8 +25,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from bayesik.kinematics import chain_markers, rotate_about, translation_from_cor
-from bayesik.observation import ChainObservation, RotationObservation
+from bayesik.kinematics import translation_from_cor
 from bayesik.plates import PlateStats, chain_plate_stats, rotation_plate_stats
 
 
@@ -84,23 +83,10 @@ def gaussian_loglik(rss, log_sigma, n_coords):
     return -n_coords * (log_sigma + 0.5 * np.log(2 * np.pi)) - 0.5 * rss * jnp.exp(-2 * log_sigma)
 
 
-def direct_rss_chain(q: np.ndarray, obs: ChainObservation) -> np.ndarray:
-    """The plain sum over markers (NumPy), for tests: shape (n_poses,)."""
-    residual = obs.markers_m - chain_markers(q, obs.model)
-    return np.nansum(residual**2, axis=(-2, -1))
-
-
-def direct_rss_rotation(q: np.ndarray, obs: RotationObservation) -> np.ndarray:
-    predicted = rotate_about(obs.markers_before_m, q[:, :2], q[:, 2])
-    return np.nansum((obs.markers_after_m - predicted) ** 2, axis=(-2, -1))
-
-
 __all__ = [
     "PlateStats",
     "chain_plate_stats",
     "chain_rss",
-    "direct_rss_chain",
-    "direct_rss_rotation",
     "gaussian_loglik",
     "rotation_plate_stats",
     "rotation_rss",

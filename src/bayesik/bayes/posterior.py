@@ -5,6 +5,7 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
+from types import MappingProxyType
 
 import numpy as np
 
@@ -16,19 +17,6 @@ RHAT_MAX = 1.01
 
 ESS_MIN = 400
 """Bulk or tail ESS below this flags a pose (100 per chain for 4 chains)."""
-
-
-def unwrap_about(draws: np.ndarray, reference: np.ndarray, angle_mask: np.ndarray) -> np.ndarray:
-    """Put angle draws on the branch nearest ``reference``, so they are contiguous.
-
-    Parameters
-    ----------
-    draws : ndarray, shape (n, ..., p)
-    reference : ndarray, shape (n, p)
-    angle_mask : ndarray of bool, shape (p,)
-    """
-    ref = reference.reshape(reference.shape[:1] + (1,) * (draws.ndim - 2) + reference.shape[1:])
-    return np.where(angle_mask, ref + wrap_angle(draws - ref), draws)
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,6 +49,14 @@ class Posterior:
         ``extended`` (True where the default sampler's diagnostics failed and
         the pose was drawn again by an IMH chain four times as long) and
         ``fallback`` (True where that failed too and NUTS drew the pose).
+        Held read-only.
+    diagnostics : (rhat, ess_bulk, ess_tail), optional
+        Each of shape (n_poses, p + 1), when already computed (as
+        :func:`~bayesik.bayes.fit_posterior` computes them while it samples);
+        otherwise computed here. See :attr:`rhat`.
+
+    A posterior never changes once built: :meth:`with_resampled` and
+    :meth:`subset` make new ones.
     """
 
     sampler: str
@@ -72,6 +68,15 @@ class Posterior:
     duration_s: float
     compile_s: float = 0.0
     sample_stats: dict = field(default_factory=dict)
+    diagnostics: tuple | None = None
+
+    def __post_init__(self):
+        stats = {name: np.asarray(value) for name, value in dict(self.sample_stats).items()}
+        object.__setattr__(self, "sample_stats", MappingProxyType(stats))
+        if self.diagnostics is None:
+            object.__setattr__(self, "diagnostics", self._compute_diagnostics())
+        else:
+            object.__setattr__(self, "diagnostics", tuple(self.diagnostics))
 
     @property
     def n_poses(self) -> int:
@@ -85,11 +90,6 @@ class Posterior:
     def diagnostic_names(self) -> tuple[str, ...]:
         """Names of the columns of :attr:`rhat`, :attr:`ess_bulk`, :attr:`ess_tail`."""
         return self.param_names + ("sigma",)
-
-    @cached_property
-    def _all_draws(self) -> np.ndarray:
-        """(n, chains, draws, p + 1): pose and sigma draws together."""
-        return np.concatenate([self.draws, self.sigma_draws[..., None]], axis=-1)
 
     @cached_property
     def mean(self) -> np.ndarray:
@@ -131,30 +131,32 @@ class Posterior:
         they are stored components first, as :func:`~bayesik.bayes.fit_posterior` stores them."""
         return np.moveaxis(draws, -1, 1).reshape(self.n_poses, draws.shape[-1], -1)
 
-    @cached_property
-    def _diagnostics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        # (n, p + 1, chains, draws), filled in one pass: rows of one pose and
-        # quantity contiguous, as summary() works on them
+    def components_first(self) -> np.ndarray:
+        """(n, p + 1, chains, draws): pose and sigma draws, rows of one pose and
+        quantity contiguous, as the diagnostics read them."""
         n, n_chains, n_draws, p = self.draws.shape
         rows = np.empty((n, p + 1, n_chains, n_draws))
         rows[:, :p] = np.moveaxis(self.draws, -1, 1)
         rows[:, p] = self.sigma_draws
-        return diagnostics.summary(rows)
+        return rows
+
+    def _compute_diagnostics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return diagnostics.summary(self.components_first())
 
     @property
     def rhat(self) -> np.ndarray:
         """Rank-normalised split R-hat, shape (n, p + 1) (pose parameters, then sigma)."""
-        return self._diagnostics[0]
+        return self.diagnostics[0]
 
     @property
     def ess_bulk(self) -> np.ndarray:
         """Bulk ESS, shape (n, p + 1)."""
-        return self._diagnostics[1]
+        return self.diagnostics[1]
 
     @property
     def ess_tail(self) -> np.ndarray:
         """Tail ESS, shape (n, p + 1)."""
-        return self._diagnostics[2]
+        return self.diagnostics[2]
 
     def converged(self, rhat_max: float = RHAT_MAX, ess_min: float = ESS_MIN) -> np.ndarray:
         """True for poses whose every parameter passes R-hat and both ESS checks, shape (n,)."""
@@ -178,6 +180,58 @@ class Posterior:
             self.duration_s * n_sub / max(self.n_poses, 1),
             self.compile_s,
             stats,
+            tuple(np.asarray(value)[index] for value in self.diagnostics),
+        )
+
+    def with_resampled(
+        self, index, rows: np.ndarray, stats: dict, duration_s: float, compile_s: float, mark: str
+    ) -> Posterior:
+        """A new posterior with the poses ``index`` drawn again.
+
+        Parameters
+        ----------
+        index : ndarray of int
+            The poses replaced.
+        rows : ndarray, shape (len(index), p + 1, n_chains, n_draws)
+            Their new draws, components first (pose parameters, then sigma).
+        stats : dict of str to ndarray
+            Their sampler statistics (poses first); statistics the others lack
+            are 0 for them.
+        duration_s, compile_s : float
+            What the resampling took (added to this posterior's).
+        mark : str
+            The name of the boolean statistic that says which poses were
+            replaced (e.g. ``"fallback"``).
+        """
+        index = np.asarray(index)
+        p = len(self.param_names)
+        full = np.concatenate([np.moveaxis(self.draws, -1, 1), self.sigma_draws[:, None]], axis=1)
+        full[index] = rows
+        merged = dict(self.sample_stats)
+        for key, value in stats.items():
+            whole = np.zeros((self.n_poses,) + np.shape(value)[1:])
+            if key in merged:
+                whole[:] = merged[key]
+            whole[index] = value
+            merged[key] = whole
+        marked = np.zeros(self.n_poses, dtype=bool)
+        marked[index] = True
+        merged[mark] = marked
+        # the diagnostics of the poses kept are known: compute only the replaced ones'
+        known = tuple(np.array(value) for value in self.diagnostics)
+        for whole, part in zip(known, diagnostics.summary(rows), strict=True):
+            whole[index] = part
+        return Posterior(
+            self.sampler,
+            self.prior,
+            self.param_names,
+            self.angle_mask,
+            np.moveaxis(full[:, :p], 1, -1),
+            full[:, p],
+            self.duration_s + duration_s,
+            self.compile_s + compile_s,
+            merged,
+            known,
         )
 
     def to_inference_data(self, observed_markers: dict[str, np.ndarray] | None = None):
@@ -201,15 +255,17 @@ class Posterior:
         posterior["sigma"] = np.moveaxis(self.sigma_draws, 0, -1)
         dims = {name: ["pose"] for name in posterior}
         stats = {}
+        n_chains, n_draws = self.draws.shape[1:3]
         for name, value in self.sample_stats.items():
             value = np.asarray(value)
-            if value.ndim == 2 and value.shape[1] == self.draws.shape[1]:
-                # per (pose, chain): broadcast over draws
-                value = np.broadcast_to(
-                    value.T[:, None, :], (self.draws.shape[1], self.draws.shape[2], self.n_poses)
-                )
-                stats[name] = np.array(value)
-                dims[name] = ["pose"]
+            if value.ndim == 2 and value.shape[1] == n_chains:
+                value = value.T[:, None, :]  # per (pose, chain): broadcast over draws
+            elif value.ndim == 1:
+                value = value[None, None, :]  # per pose: broadcast over chains and draws
+            else:
+                continue
+            stats[name] = np.array(np.broadcast_to(value, (n_chains, n_draws, self.n_poses)))
+            dims[name] = ["pose"]
         observed = {}
         for name, value in (observed_markers or {}).items():
             observed[name] = np.asarray(value)

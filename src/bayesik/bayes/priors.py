@@ -7,13 +7,18 @@ into :class:`PriorArrays`, one row per pose, given the LS result it centres on
 an independent family for every pose parameter (uniform, normal or Student-t) and a noise prior on
 ``s = log sigma`` of the form ``p(s) ∝ exp(slope * s)`` on ``[low, high]``
 (slope 0: sigma log-uniform; slope -2: the precision ``1 / sigma^2`` uniform).
-One log-density, :func:`log_prior`, serves them all.
+One log-density, :func:`bayesik.bayes.prior_density.log_prior`, serves them
+all. Each prior says what it takes from the truth: ``requires`` and
+``accepts`` name the oracles it needs or uses when given, and
+:meth:`truth_uses` says in words what it takes, given those it is passed.
 
 ========================  ====================================================
 name                      uses
 ========================  ====================================================
 ``vague`` (default)       the observation's LS estimate and sigma-hat only
-``paper-uniform``         the true sigma (OracleNoise), as the paper's text
+``paper-uniform``         the true sigma (OracleNoise), and r centred on the
+                          origin, the design's true joint position, as the
+                          paper's text
 ``ls-normal``             the LS estimate; the true sigma if given, as the
                           corrected 2021 code did
 ``oracle``                the true pose and sigma (OraclePose, OracleNoise):
@@ -30,15 +35,13 @@ the 2 pi branch nearest the LS angle.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
-import jax.numpy as jnp
 import numpy as np
-from jax.scipy import special as jspecial
 
-from bayesik.bayes._broadcast import along
+from bayesik.kinematics import nearest_branch
 from bayesik.ls.result import LSResult
-from bayesik.oracle import OracleNoise
+from bayesik.oracle import OracleNoise, OraclePose
 
 UNIFORM, NORMAL, STUDENT_T = 0, 1, 2
 
@@ -62,85 +65,6 @@ class PriorArrays(NamedTuple):
     log_sigma_slope: np.ndarray
     joint_mean: np.ndarray
     joint_precision: np.ndarray
-
-
-PRIOR_PARTS = ("normal", "t", "uniform", "joint")
-"""The terms :func:`log_prior` can hold: the three families and the joint factor."""
-
-
-def prior_parts(rows: PriorArrays) -> tuple[str, ...]:
-    """The terms of :data:`PRIOR_PARTS` that any pose of ``rows`` (NumPy) uses.
-
-    A compiled log density may then leave the others out (``log_prior(...,
-    parts)``): they would only be computed to be discarded.
-    """
-    family = np.asarray(rows.family)
-    used = {
-        "normal": np.any(family == NORMAL),
-        "t": np.any(family == STUDENT_T),
-        "uniform": np.any((family != NORMAL) & (family != STUDENT_T)),
-        "joint": np.any(np.asarray(rows.joint_precision) != 0),
-    }
-    return tuple(part for part in PRIOR_PARTS if used[part])
-
-
-def log_prior(q, log_sigma, row: PriorArrays, parts: tuple[str, ...] = PRIOR_PARTS):
-    """Log prior density of poses ``q`` (p, ...) and ``log_sigma`` (...) of one pose's row.
-
-    ``row`` fields come without the pose axis; further axes of ``q`` are batch
-    axes (e.g. every proposal of a chain). Exact for the pose families; the
-    noise part is up to a constant. ``-inf`` outside a uniform's support.
-    Every branch is computed with parameters that are safe for it, so
-    gradients stay finite (no NaN leaks through ``where``).
-
-    ``parts``: the terms of :data:`PRIOR_PARTS` to compute, at least those
-    :func:`prior_parts` finds in the rows (a static argument under ``jit``);
-    leaving out the unused ones changes no value (tested).
-    """
-
-    is_normal = row.family == NORMAL
-    is_t = row.family == STUDENT_T
-    is_uniform = ~(is_normal | is_t)
-    scale = jnp.where(is_uniform, 1.0, row.b)
-    z = (q - along(jnp.where(is_uniform, 0.0, row.a), q)) / along(scale, q)
-    nu = jnp.where(is_t, row.c, 1.0)
-    # each family's density, its constants per parameter (not per point); the
-    # last family present is the default of the selection below
-    terms = []
-    if "normal" in parts:
-        normal_const = -jnp.log(scale) - 0.5 * jnp.log(2 * jnp.pi)
-        terms.append((is_normal, along(normal_const, q) - 0.5 * z**2))
-    if "t" in parts:
-        t_const = (
-            jspecial.gammaln((nu + 1) / 2)
-            - jspecial.gammaln(nu / 2)
-            - 0.5 * jnp.log(nu * jnp.pi)
-            - jnp.log(scale)
-        )
-        student = along(t_const, q) - along((nu + 1) / 2, q) * jnp.log1p(z**2 / along(nu, q))
-        terms.append((is_t, student))
-    if "uniform" in parts:
-        low = jnp.where(is_uniform, row.a, 0.0)
-        high = jnp.where(is_uniform, row.b, 1.0)
-        inside = (q >= along(low, q)) & (q <= along(high, q))
-        terms.append((is_uniform, jnp.where(inside, along(-jnp.log(high - low), q), -jnp.inf)))
-    if not terms:
-        raise ValueError(f"parts must name a family of {PRIOR_PARTS[:3]}, got {parts}")
-    per_param = terms[-1][1]
-    for is_family, density in reversed(terms[:-1]):
-        per_param = jnp.where(along(is_family, q), density, per_param)
-    in_range = (log_sigma >= row.log_sigma_low) & (log_sigma <= row.log_sigma_high)
-    noise = jnp.where(in_range, row.log_sigma_slope * log_sigma, -jnp.inf)
-    total = jnp.sum(per_param, axis=0) + noise
-    if "joint" in parts:
-        offset = q - along(row.joint_mean, q)
-        total = total - 0.5 * jnp.einsum("i...,ij,j...->...", offset, row.joint_precision, offset)
-    return total
-
-
-def nearest_branch(angle: np.ndarray, centre: np.ndarray) -> np.ndarray:
-    """``angle + 2 pi k`` nearest ``centre``."""
-    return angle + 2 * np.pi * np.round((centre - angle) / (2 * np.pi))
 
 
 @dataclass(frozen=True)
@@ -209,8 +133,56 @@ def _need(value, what: str, prior: str):
     return value
 
 
+class _TakesFromTruth:
+    """What a prior takes from the truth, stated once per class.
+
+    ``requires``: the oracles it cannot be built without; ``accepts``: those it
+    uses when given; ``built_in``: uses of the truth written into its
+    definition itself (in words).
+    """
+
+    requires: ClassVar[tuple[type, ...]] = ()
+    accepts: ClassVar[tuple[type, ...]] = ()
+    built_in: ClassVar[tuple[str, ...]] = ()
+
+    @property
+    def uses_truth(self) -> bool:
+        """Whether this prior takes something from the truth whatever it is passed."""
+        return bool(self.requires or self.built_in)
+
+    def truth_uses(self, oracle_noise=None, oracle_pose=None) -> tuple[str, ...]:
+        """In words, everything this prior takes from the truth when passed these oracles.
+
+        Raises
+        ------
+        ValueError
+            An oracle it requires is missing, or one it does not take is given.
+        """
+        given = {OracleNoise: oracle_noise is not None, OraclePose: oracle_pose is not None}
+        takes = self.requires + self.accepts
+        for kind, present in given.items():
+            if kind in self.requires and not present:
+                raise ValueError(f"the {self.name!r} prior needs an {kind.__name__}")
+            if present and kind not in takes:
+                raise ValueError(f"the {self.name!r} prior takes no {kind.__name__}")
+        uses = list(self.built_in)
+        if given[OraclePose]:
+            uses.append(POSE_FROM_TRUTH)
+        if given[OracleNoise]:
+            low, high = self.noise_factor
+            uses.append(NOISE_FROM_TRUTH.format(low, high))
+        return tuple(uses)
+
+
+POSE_FROM_TRUTH = (
+    "the B-IK pose prior is centred on the true pose (the 2019 leak: the authors' get_pose "
+    "returned the true pose where the LS estimate was meant)"
+)
+NOISE_FROM_TRUTH = "the noise precision prior is uniform on [{:g}, {:g}] times the true precision"
+
+
 @dataclass(frozen=True)
-class Vague:
+class Vague(_TakesFromTruth):
     """The truth-blind default.
 
     Uses the observation's LS estimate and sigma-hat only (no truth): ``r`` uniform
@@ -221,7 +193,6 @@ class Vague:
     half_width_m: float = 0.1
     sigma_factor: tuple[float, float] = (0.1, 10.0)
     name: str = field(default="vague", init=False)
-    uses_truth: bool = field(default=False, init=False)
 
     def arrays(
         self, angle_mask, centre: LSResult, laplace: LSResult, oracle_noise=None, oracle_pose=None
@@ -231,18 +202,28 @@ class Vague:
 
 
 @dataclass(frozen=True)
-class PaperUniform:
+class PaperUniform(_TakesFromTruth):
     """The priors as the 2019 paper's text states them.
 
     ``r`` uniform +-100 mm about the origin, angles uniform +-180 deg (the
     circle), noise precision uniform over [0.1, 10] times the *true* precision
-    (needs an :class:`~bayesik.oracle.OracleNoise`).
+    (needs an :class:`~bayesik.oracle.OracleNoise`). The origin is the
+    simulation design's true joint position, so centring on it is a use of
+    the truth too (``built_in``).
     """
 
     half_width_m: float = 0.1
     precision_factor: tuple[float, float] = (0.1, 10.0)
     name: str = field(default="paper-uniform", init=False)
-    uses_truth: bool = field(default=True, init=False)
+    requires: ClassVar = (OracleNoise,)
+    built_in: ClassVar = (
+        "the B-IK position prior is centred on the origin, the design's true joint position "
+        "(as the 2019 paper's text has it)",
+    )
+
+    @property
+    def noise_factor(self) -> tuple[float, float]:
+        return self.precision_factor
 
     def arrays(
         self, angle_mask, centre: LSResult, laplace: LSResult, oracle_noise=None, oracle_pose=None
@@ -255,7 +236,7 @@ class PaperUniform:
 
 
 @dataclass(frozen=True)
-class LSNormal:
+class LSNormal(_TakesFromTruth):
     """The corrected 2021 code's priors: normal about the LS estimate.
 
     Chains: ``r ~ N(r_LS, 0.1 m)``, each angle ``~ N(phi_LS, pi/4)``. Rotation:
@@ -271,7 +252,11 @@ class LSNormal:
     angle_sd_rad: float | None = None
     factor: tuple[float, float] = (0.1, 10.0)
     name: str = field(default="ls-normal", init=False)
-    uses_truth: bool = field(default=False, init=False)
+    accepts: ClassVar = (OracleNoise,)
+
+    @property
+    def noise_factor(self) -> tuple[float, float]:
+        return self.factor
 
     def arrays(
         self, angle_mask, centre: LSResult, laplace: LSResult, oracle_noise=None, oracle_pose=None
@@ -289,7 +274,7 @@ class LSNormal:
 
 
 @dataclass(frozen=True)
-class Oracle:
+class Oracle(_TakesFromTruth):
     """The 2019 leak, made explicit: a prior centred on the *true* pose.
 
     The pose ``~ N(q_true, Sigma_LS)``, with ``Sigma_LS`` the LS Laplace
@@ -305,7 +290,11 @@ class Oracle:
 
     factor: tuple[float, float] = (0.1, 10.0)
     name: str = field(default="oracle", init=False)
-    uses_truth: bool = field(default=True, init=False)
+    requires: ClassVar = (OraclePose, OracleNoise)
+
+    @property
+    def noise_factor(self) -> tuple[float, float]:
+        return self.factor
 
     def arrays(
         self, angle_mask, centre: LSResult, laplace: LSResult, oracle_noise=None, oracle_pose=None
@@ -332,7 +321,7 @@ class Oracle:
 
 
 @dataclass(frozen=True)
-class Custom:
+class Custom(_TakesFromTruth):
     """Per-parameter priors given by the user, e.g. joint ranges from anatomy.
 
     Parameters
@@ -352,7 +341,13 @@ class Custom:
     params: dict = field(default_factory=dict)
     sigma_range_m: tuple[float, float] | None = None
     name: str = field(default="custom", init=False)
-    uses_truth: bool = field(default=False, init=False)
+
+    def __post_init__(self):
+        if not self.params and self.sigma_range_m is None:
+            raise ValueError(
+                "a custom prior needs at least one entry (a parameter's prior or sigma_range_m); "
+                "with none it would be the vague prior under another name"
+            )
 
     def arrays(
         self, angle_mask, centre: LSResult, laplace: LSResult, oracle_noise=None, oracle_pose=None
@@ -405,6 +400,10 @@ PRIOR_NAMES = tuple(PRIORS)
 
 
 def prior_by_name(name: str):
+    """The prior called ``name`` with its default settings (``custom`` has none: build a
+    :class:`Custom` with its entries)."""
     if name not in PRIORS:
         raise ValueError(f"unknown prior {name!r}; choose one of {', '.join(PRIORS)}")
+    if name == "custom":
+        raise ValueError("the custom prior is built with its entries: Custom({name: family, ...})")
     return PRIORS[name]()

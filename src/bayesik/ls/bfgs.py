@@ -8,11 +8,10 @@ as the paper did.
 
 The objective, the sum of squared marker residuals, is evaluated from each
 plate's sufficient statistics (:mod:`bayesik.plates`) in plain floats: the
-same function as the direct sum over markers (to rounding; tested). That
-halves the time per pose (from the truth, 3-link: 6.2 -> 2.8 ms; the estimates
-move by < 1e-8) while the optimiser, its options and its numerical gradient
-are the paper's, so ``ls-bfgs`` stays the paper's method, run no slower than
-it need be.
+same function as the direct sum over markers (to rounding; tested), and
+cheaper to evaluate, while the optimiser, its options and its numerical
+gradient are the paper's: ``ls-bfgs`` stays the paper's method, run no slower
+than it need be (``bayesik bench`` times it).
 """
 
 from __future__ import annotations
@@ -24,9 +23,10 @@ import numpy as np
 from scipy import optimize
 
 from bayesik.kinematics import wrap_angle
-from bayesik.ls.chain import CHAIN_STARTS, resolve_start
+from bayesik.ls.chain import CHAIN_STARTS
 from bayesik.ls.result import LSResult
 from bayesik.ls.rotation import ROTATION_STARTS
+from bayesik.ls.start import resolve_start
 from bayesik.observation import ChainObservation, RotationObservation
 from bayesik.plates import PlateStats, chain_plate_stats, rotation_plate_stats
 

@@ -7,11 +7,12 @@ import time
 import numpy as np
 
 from bayesik.kinematics import chain_jacobian, chain_markers, joint_positions, wrap_angle
+from bayesik.ls.laplace import laplace_covariance
 from bayesik.ls.levenberg_marquardt import levenberg_marquardt
 from bayesik.ls.result import LSResult
 from bayesik.ls.rigid_fit import rigid_fit
+from bayesik.ls.start import resolve_start
 from bayesik.observation import ChainObservation
-from bayesik.oracle import OracleStart
 
 
 def plate_fit_start(obs: ChainObservation) -> np.ndarray:
@@ -75,7 +76,15 @@ def chain_curvature(q: np.ndarray, model, residual: np.ndarray) -> np.ndarray:
 CHAIN_STARTS = {"plate-fit": plate_fit_start}
 
 
-def _chain_residuals(obs: ChainObservation):
+def chain_residuals(obs: ChainObservation):
+    """The residuals ``ls`` minimises, in the form the solver takes them.
+
+    The solver is :func:`~bayesik.ls.levenberg_marquardt.levenberg_marquardt`.
+
+    Returns ``(residual_and_jacobian, n_coords)``: the function of ``(q, index)``
+    giving the residuals, Jacobian and curvature of poses ``index`` at ``q``, and
+    the observed coordinates of every pose (missing markers drop out).
+    """
     model = obs.model
     present = np.all(np.isfinite(obs.markers_m), axis=-1)
     observed = np.where(present[..., None], obs.markers_m, 0.0)
@@ -90,32 +99,6 @@ def _chain_residuals(obs: ChainObservation):
         return residual.reshape(b, -1), jacobian.reshape(b, -1, q.shape[-1]), curvature
 
     return residual_and_jacobian, 2 * present.sum(axis=-1)
-
-
-def resolve_start(init, obs, strategies: dict):
-    """Starting poses from a named strategy in ``strategies`` or an explicit oracle."""
-    if isinstance(init, OracleStart):
-        if init.q_true.shape != (obs.n_poses, obs.model.n_params):
-            raise ValueError(
-                f"OracleStart has shape {init.q_true.shape}, "
-                f"expected {(obs.n_poses, obs.model.n_params)}"
-            )
-        return np.array(init.q_true, dtype=float)
-    if init in strategies:
-        return strategies[init](obs)
-    raise ValueError(
-        f"unknown start {init!r}; choose one of {', '.join(strategies)} or pass an OracleStart"
-    )
-
-
-def laplace_covariance(jtj: np.ndarray, rss: np.ndarray, dof: np.ndarray):
-    """``sigma_hat`` and ``sigma_hat^2 (J^T J)^-1``; NaN where dof <= 0 or J^T J is singular."""
-    with np.errstate(invalid="ignore", divide="ignore"):
-        sigma_hat = np.sqrt(np.where(dof > 0, rss / dof, np.nan))
-    cov = np.full_like(jtj, np.nan)
-    ok = np.isfinite(sigma_hat) & (np.linalg.cond(jtj) < 1e12)
-    cov[ok] = sigma_hat[ok, None, None] ** 2 * np.linalg.inv(jtj[ok])
-    return sigma_hat, cov
 
 
 def fit_chain_ls(obs: ChainObservation, init="plate-fit") -> LSResult:
@@ -150,7 +133,7 @@ def fit_chain_ls(obs: ChainObservation, init="plate-fit") -> LSResult:
     """
     start_time = time.perf_counter()
     q0 = resolve_start(init, obs, CHAIN_STARTS)
-    residual_and_jacobian, n_coords = _chain_residuals(obs)
+    residual_and_jacobian, n_coords = chain_residuals(obs)
     q0 = np.where(np.isfinite(q0), q0, 0.0)
     q, rss, jtj, converged, n_iter = levenberg_marquardt(residual_and_jacobian, q0)
     q[:, 2:] = wrap_angle(q[:, 2:])

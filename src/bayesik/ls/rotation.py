@@ -19,10 +19,11 @@ from bayesik.kinematics import (
     translation_jacobian,
     wrap_angle,
 )
-from bayesik.ls.chain import laplace_covariance, resolve_start
+from bayesik.ls.laplace import laplace_covariance
 from bayesik.ls.levenberg_marquardt import levenberg_marquardt
 from bayesik.ls.result import LSResult
 from bayesik.ls.rigid_fit import weighted_centroid
+from bayesik.ls.start import resolve_start
 from bayesik.observation import RotationObservation
 
 
@@ -147,7 +148,8 @@ def fit_halvorsen(obs: RotationObservation) -> LSResult:
 ROTATION_STARTS = {"soderkvist": soderkvist_estimate}
 
 
-def _rotation_residuals(obs: RotationObservation):
+def rotation_residuals(obs: RotationObservation):
+    """The residuals of the rotation's ``ls`` (as :func:`~bayesik.ls.chain.chain_residuals`)."""
     before, after, weight = _paired(obs)
     keep = weight[..., None] > 0
 
@@ -184,7 +186,7 @@ def fit_rotation_ls(obs: RotationObservation, init="soderkvist") -> LSResult:
     """
     start_time = time.perf_counter()
     q0 = resolve_start(init, obs, ROTATION_STARTS)
-    residual_and_jacobian, n_coords = _rotation_residuals(obs)
+    residual_and_jacobian, n_coords = rotation_residuals(obs)
     q0 = np.where(np.isfinite(q0), q0, 0.0)
     q, rss, jtj, converged, n_iter = levenberg_marquardt(residual_and_jacobian, q0)
     q[:, 2] = wrap_angle(q[:, 2])

@@ -7,9 +7,10 @@ from pathlib import Path
 
 import pandas as pd
 
+from bayesik.io.output import write_text_atomic
+from bayesik.io.tables import read_csv, write_table
 from bayesik.report import figures, summaries
 from bayesik.report.document import report_markdown
-from bayesik.study import files
 from bayesik.study.configs import CONFIG_NAMES, config_by_name
 from bayesik.study.tables import coverage_table, noise_table, scored, table1, table2
 
@@ -80,8 +81,8 @@ def write_report(out_dir: Path | str) -> dict[str, Path]:
     """
     out = Path(out_dir)
     record = json.loads((out / "config.json").read_text())
-    estimates = files.read_csv(out / "estimates.csv")
-    poses = files.read_csv(out / "poses.csv")
+    estimates = read_csv(out / "estimates.csv")
+    poses = read_csv(out / "poses.csv")
     configs = [c for c in CONFIG_NAMES if c in set(estimates["config"])]
     primary = primary_config(configs)
 
@@ -91,7 +92,7 @@ def write_report(out_dir: Path | str) -> dict[str, Path]:
         "coverage": coverage_table(estimates, poses),
         "noise": noise_table(poses),
     }
-    written = {name: files.write_table(t, out / f"{name}.csv") for name, t in tables.items()}
+    written = {name: write_table(t, out / f"{name}.csv") for name, t in tables.items()}
 
     scored_rows = scored(estimates)
     if len(configs) > 1:
@@ -124,5 +125,5 @@ def write_report(out_dir: Path | str) -> dict[str, Path]:
             c: {k: p.relative_to(out) for k, p in f.items()} for c, f in figure_files.items()
         },
     )
-    written["report"] = files.write_text_atomic(out / "report.md", text)
+    written["report"] = write_text_atomic(out / "report.md", text)
     return written

@@ -10,11 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from bayesik.io.tables import markdown_table
 from bayesik.report.summaries import coverage_wide, table1_wide, table2_wide
 from bayesik.study.configs import config_by_name
-from bayesik.study.files import markdown_table
-
-CHAINS = ("chain1", "chain2", "chain3")
 
 
 def _cells(table1: pd.DataFrame, config: str, references: dict[str, tuple[str, ...]]):

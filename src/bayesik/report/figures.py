@@ -2,20 +2,20 @@
 
 Each ``plot_*`` function takes a table and ``ax=None`` and returns the Axes;
 none computes a statistic. The ``fig*`` functions lay panels out like the
-paper's figures and return the Figure. Matplotlib runs on the Agg backend.
+paper's figures and return the Figure. Figures are
+:class:`matplotlib.figure.Figure` objects made without pyplot, so drawing them
+neither chooses nor switches a backend (a notebook's stays as it is).
 """
 
 from __future__ import annotations
 
 import string
 
-import matplotlib
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
+from bayesik.io.output import save_figure
 
 METHOD_STYLE = {
     "ls": {"label": "LS", "color": "#1f77b4"},
@@ -73,9 +73,16 @@ MODEL_LABEL = {
 }
 
 
-def _axes(ax):
+def subplots(nrows: int = 1, ncols: int = 1, figsize=None, **options):
+    """A new Figure and its grid of Axes, as ``pyplot.subplots`` but without pyplot."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(nrows, ncols, **options)
+
+
+def axes_or_new(ax):
+    """``ax``, or the Axes of a new Figure when it is None."""
     if ax is None:
-        _, ax = plt.subplots()
+        _, ax = subplots()
     return ax
 
 
@@ -101,7 +108,7 @@ def plot_error_histogram(table: pd.DataFrame, ax=None):
         Rows of :func:`~bayesik.report.summaries.error_histograms` for one
         (config, model, param).
     """
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     for method, rows in table.groupby("method", sort=False):
         style = METHOD_STYLE.get(method, {"label": method})
         edges = np.append(rows["bin_left"].to_numpy(), rows["bin_right"].to_numpy()[-1])
@@ -127,7 +134,7 @@ def plot_error_vs_sigma(table: pd.DataFrame, ax=None, offset_mm: float = 0.02):
     offset_mm : float
         Horizontal offset between methods so that their bars do not overlap.
     """
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     methods = list(dict.fromkeys(table["method"]))
     for k, method in enumerate(methods):
         rows = table[table["method"] == method]
@@ -162,7 +169,7 @@ def plot_coverage(table: pd.DataFrame, ax=None, level_pct: float = 95.0):
         Rows of :func:`~bayesik.study.tables.coverage_table` for one
         (config, model).
     """
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     params = list(dict.fromkeys(table["param"]))
     position = {param: i for i, param in enumerate(params)}
     methods = list(dict.fromkeys(table["method"]))
@@ -197,7 +204,7 @@ def plot_noise_estimates(table: pd.DataFrame, ax=None):
     table : DataFrame
         Rows of :func:`~bayesik.report.summaries.noise_points`.
     """
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     for method, rows in table.groupby("method", sort=False):
         style = METHOD_STYLE.get(method, {"label": method})
         label = "B-IK posterior mean" if method == "bayes" else f"{style['label']} $\\hat\\sigma$"
@@ -217,11 +224,6 @@ def plot_noise_estimates(table: pd.DataFrame, ax=None):
     return ax
 
 
-def _legend_once(fig, ax) -> None:
-    handles, labels = ax.get_legend_handles_labels()
-    fig.legend(handles, labels, loc="upper center", ncol=len(labels), frameon=False)
-
-
 def fig_histograms(tables: list[pd.DataFrame], title: str, ncols: int = 3):
     """Error histograms, one panel per table (per parameter), lettered a, b, ...
 
@@ -231,7 +233,7 @@ def fig_histograms(tables: list[pd.DataFrame], title: str, ncols: int = 3):
         One :func:`~bayesik.report.summaries.error_histograms` table per panel.
     """
     nrows = int(np.ceil(len(tables) / ncols))
-    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.4 * nrows + 0.6), squeeze=False)
+    fig, axes = subplots(nrows, ncols, figsize=(4.2 * ncols, 3.4 * nrows + 0.6), squeeze=False)
     for index, (ax, table) in enumerate(zip(axes.flat, tables, strict=False)):
         plot_error_histogram(table, ax=ax)
         ax.set_title(f"{MODEL_LABEL.get(table['model'].iloc[0], '')}", fontsize="medium")
@@ -252,7 +254,7 @@ def fig_error_vs_sigma(tables: list[pd.DataFrame], title: str):
     tables : list of DataFrame
         One :func:`~bayesik.report.summaries.error_vs_sigma` table per parameter.
     """
-    fig, axes = plt.subplots(2, len(tables), figsize=(4.2 * len(tables), 7.2), squeeze=False)
+    fig, axes = subplots(2, len(tables), figsize=(4.2 * len(tables), 7.2), squeeze=False)
     for j, table in enumerate(tables):
         plot_error_vs_sigma(table, ax=axes[0, j])
         plot_error_vs_sigma(table[table["method"] == "bayes"], ax=axes[1, j])
@@ -271,7 +273,7 @@ def fig_error_vs_sigma(tables: list[pd.DataFrame], title: str):
 
 def fig_per_config(tables: dict[str, pd.DataFrame], plot, title: str, sharey: bool = True):
     """One panel per configuration, drawn by ``plot(table, ax=...)``, lettered a, b, ..."""
-    fig, axes = plt.subplots(
+    fig, axes = subplots(
         1, len(tables), figsize=(5.2 * len(tables), 4.6), squeeze=False, sharey=sharey
     )
     for index, (ax, (config, table)) in enumerate(zip(axes.flat, tables.items(), strict=True)):
@@ -285,11 +287,8 @@ def fig_per_config(tables: dict[str, pd.DataFrame], plot, title: str, sharey: bo
 
 
 def save(fig, path) -> None:
-    """Save ``fig`` as a PNG atomically, then close it."""
-    from bayesik.study.files import write_bytes_atomic
-
-    write_bytes_atomic(path, lambda name: fig.savefig(name, dpi=130, format="png"))
-    plt.close(fig)
+    """Save ``fig`` as a PNG atomically (130 dpi, the report's)."""
+    save_figure(fig, path, dpi=130)
 
 
 def fig_grid(tables: dict[tuple[str, str], pd.DataFrame], plot, title: str):
@@ -302,7 +301,7 @@ def fig_grid(tables: dict[tuple[str, str], pd.DataFrame], plot, title: str):
     """
     rows = list(dict.fromkeys(config for config, _ in tables))
     columns = list(dict.fromkeys(model for _, model in tables))
-    fig, axes = plt.subplots(
+    fig, axes = subplots(
         len(rows),
         len(columns),
         figsize=(3.6 * len(columns), 3.2 * len(rows) + 0.6),

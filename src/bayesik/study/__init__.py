@@ -8,11 +8,20 @@
 - :mod:`~bayesik.study.tidy`: the tidy ``estimates`` and ``poses`` tables;
 - :mod:`~bayesik.study.tables`: Table 1, Table 2, coverage, noise;
 - :mod:`~bayesik.study.runner`: :func:`run_study`, chunked and resumable;
-- :mod:`~bayesik.study.reproduce`: every model under every configuration;
-- :mod:`~bayesik.study.files`: atomic writes.
+- :mod:`~bayesik.study.reproduce`: every model under every configuration.
+
+:func:`run_study` and :func:`run_reproduction` are loaded on first use, so
+that :mod:`~bayesik.study.configs` can be read without the rest.
 """
 
-from bayesik.study.reproduce import run_reproduction
-from bayesik.study.runner import run_study
+import importlib
 
-__all__ = ["run_reproduction", "run_study"]
+_EXPORTS = {"run_reproduction": "bayesik.study.reproduce", "run_study": "bayesik.study.runner"}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'bayesik.study' has no attribute {name!r}")

@@ -1,4 +1,11 @@
-"""The study's three configurations, and exactly what each takes from the truth."""
+"""The study's three configurations, and exactly what each takes from the truth.
+
+What a configuration takes from the truth is not written by hand: the oracles
+it builds (:meth:`StudyConfig.oracles`) follow from its settings, and its
+:attr:`~StudyConfig.truth_uses` from those and from its prior's own statement
+(:meth:`bayesik.bayes.priors.Vague.truth_uses` and the like), so the record
+cannot say less than the code does.
+"""
 
 from __future__ import annotations
 
@@ -30,8 +37,6 @@ class StudyConfig:
         ``soderkvist`` and ``bayes``: the CoR, or, as in the authors' code, the
         translation ``d`` of ``x -> R x + d`` (which is the CoR only when the
         CoR is the origin, as in their design). ``halvorsen`` always gives the CoR.
-    truth_uses : tuple of str
-        In words, every use of the truth; empty for a truth-blind study.
     valid_for_real_data : bool
     """
 
@@ -43,16 +48,51 @@ class StudyConfig:
     centre_chain: str
     centre_rotation: str
     rotation_parameters: str
-    truth_uses: tuple[str, ...]
     valid_for_real_data: bool
 
+    def oracles(self) -> dict[str, type]:
+        """The named oracles this configuration builds from the truth, by the keyword
+        they are passed as (``init`` to LS; ``oracle_noise``, ``oracle_pose`` to B-IK).
+        Empty for a truth-blind configuration."""
+        from bayesik.bayes.priors import prior_by_name
+        from bayesik.oracle import OracleNoise, OraclePose, OracleStart
+
+        prior = prior_by_name(self.prior)
+        oracles = {}
+        if self.ls_start == "truth":
+            oracles["init"] = OracleStart
+        if self.noise_prior_from_truth or OracleNoise in prior.requires:
+            oracles["oracle_noise"] = OracleNoise
+        if OraclePose in prior.requires:
+            oracles["oracle_pose"] = OraclePose
+        return oracles
+
+    @property
+    def truth_uses(self) -> tuple[str, ...]:
+        """In words, every use of the truth; empty for a truth-blind study."""
+        from bayesik.bayes.priors import prior_by_name
+
+        oracles = self.oracles()
+        uses = []
+        if "init" in oracles:
+            uses.append(LS_FROM_TRUTH)
+        uses += prior_by_name(self.prior).truth_uses(
+            oracle_noise=True if "oracle_noise" in oracles else None,
+            oracle_pose=True if "oracle_pose" in oracles else None,
+        )
+        if self.rotation_parameters == "translation":
+            uses.append(ROTATION_AS_TRANSLATION)
+        return tuple(uses)
+
     def to_dict(self) -> dict:
-        return asdict(self)
+        return {**asdict(self), "truth_uses": list(self.truth_uses)}
 
     def centre_method(self, kind: str) -> str:
         """The LS method B-IK centres on for a model of ``kind`` ("chain" or "rotation")."""
         return {"chain": self.centre_chain, "rotation": self.centre_rotation}[kind]
 
+
+LS_FROM_TRUTH = "LS-IK (ls, ls-bfgs) is started at the true pose, as in the authors' code"
 
 ROTATION_AS_TRANSLATION = (
     "for the rotation, ls, ls-bfgs, Soderkvist and B-IK estimate the translation d of "
@@ -70,7 +110,6 @@ CONFIGS = {
         centre_chain="ls",
         centre_rotation="ls",
         rotation_parameters="cor",
-        truth_uses=(),
         valid_for_real_data=True,
     ),
     "corrigendum-2021": StudyConfig(
@@ -82,11 +121,6 @@ CONFIGS = {
         centre_chain="ls-bfgs",
         centre_rotation="soderkvist",
         rotation_parameters="translation",
-        truth_uses=(
-            "LS-IK (ls, ls-bfgs) is started at the true pose, as in the authors' code",
-            "the noise precision prior is uniform on [0.1, 10] times the true precision",
-            ROTATION_AS_TRANSLATION,
-        ),
         valid_for_real_data=False,
     ),
     "published-2019": StudyConfig(
@@ -98,13 +132,6 @@ CONFIGS = {
         centre_chain="ls-bfgs",
         centre_rotation="soderkvist",
         rotation_parameters="translation",
-        truth_uses=(
-            "LS-IK (ls, ls-bfgs) is started at the true pose, as in the authors' code",
-            "the B-IK pose prior is centred on the true pose (the 2019 leak: the "
-            "authors' get_pose returned the true pose where the LS estimate was meant)",
-            "the noise precision prior is uniform on [0.1, 10] times the true precision",
-            ROTATION_AS_TRANSLATION,
-        ),
         valid_for_real_data=False,
     ),
 }

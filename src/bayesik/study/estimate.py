@@ -10,18 +10,17 @@ import numpy as np
 
 from bayesik import ls
 from bayesik.observation import ChainObservation, RotationObservation
-from bayesik.oracle import OracleNoise, OraclePose, OracleStart, from_truth
 from bayesik.study.configs import StudyConfig
-from bayesik.truth import Truth
+from bayesik.truth import Truth, from_truth
 
 
-def ls_start_for(config: StudyConfig, truth: Truth):
-    """The ``init`` a configuration gives the LS estimators that accept one."""
-    if config.ls_start == "truth":
-        return from_truth(truth, OracleStart)
-    if config.ls_start == "data":
-        return None
-    raise ValueError(f"unknown ls_start {config.ls_start!r}")
+def built_oracles(config: StudyConfig, truth: Truth) -> dict:
+    """The oracles ``config`` builds from ``truth``, by keyword (:meth:`StudyConfig.oracles`).
+
+    Empty for a truth-blind configuration: then nothing built from ``truth``
+    reaches an estimator.
+    """
+    return {keyword: from_truth(truth, kind) for keyword, kind in config.oracles().items()}
 
 
 def run_ls(
@@ -31,7 +30,7 @@ def run_ls(
     methods: tuple[str, ...] | None = None,
 ) -> dict[str, ls.LSResult]:
     """Every LS method of the model (or ``methods``) on ``obs`` under ``config``."""
-    start = ls_start_for(config, truth)
+    start = built_oracles(config, truth).get("init")
     results = {}
     for method in methods or tuple(ls.METHODS[obs.model.kind]):
         options = {"init": start} if start is not None and method in ("ls", "ls-bfgs") else {}
@@ -44,20 +43,6 @@ def run_ls(
 def _as_translation(config: StudyConfig, obs) -> bool:
     """Whether ``config`` reports this rotation's ``rx, ry`` as the translation d."""
     return obs.model.kind == "rotation" and config.rotation_parameters == "translation"
-
-
-def bayes_oracles(config: StudyConfig, truth: Truth) -> dict:
-    """The oracles ``config`` hands to the B-IK prior, as ``fit_posterior`` keywords.
-
-    Empty for a truth-blind configuration: then nothing built from ``truth``
-    reaches the sampler.
-    """
-    oracles = {}
-    if config.noise_prior_from_truth:
-        oracles["oracle_noise"] = from_truth(truth, OracleNoise)
-    if config.prior == "oracle":
-        oracles["oracle_pose"] = from_truth(truth, OraclePose)
-    return oracles
 
 
 def run_bayes(
@@ -94,5 +79,5 @@ def run_bayes(
         centre=centre,
         progress=progress,
         rotation_parameters=config.rotation_parameters,
-        **bayes_oracles(config, truth),
+        **{k: v for k, v in built_oracles(config, truth).items() if k != "init"},
     )

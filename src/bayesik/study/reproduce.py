@@ -9,8 +9,9 @@ from concurrent import futures
 from pathlib import Path
 
 from bayesik import __version__
+from bayesik.io.output import prepare_output_folder, write_json_atomic
+from bayesik.io.tables import concatenate_csv
 from bayesik.models import MODEL_NAMES, model_by_name
-from bayesik.study import files
 from bayesik.study.configs import CONFIG_NAMES, config_by_name
 from bayesik.study.runner import CHUNK_SIZE, run_study, study_record
 
@@ -57,7 +58,7 @@ def run_reproduction(
         model_by_name(name)
     if n <= 0:
         raise ValueError(f"n must be positive, got {n}")
-    out = files.prepare_output_folder(out_dir)
+    out = prepare_output_folder(out_dir)
     studies = [(config, model) for config in configs for model in models]
     from tqdm.auto import tqdm
 
@@ -78,7 +79,7 @@ def run_reproduction(
             jobs.sort(key=lambda job: job[1] != "published-2019")
             _run_in_processes(jobs, min(workers, len(jobs)), bar)
     written = {
-        name: files.concatenate_csv(
+        name: concatenate_csv(
             [study_folder(out, c, m) / f"{name}.csv" for c, m in studies], out / f"{name}.csv"
         )
         for name in ("estimates", "poses")
@@ -99,7 +100,7 @@ def run_reproduction(
             for c, m in studies
         },
     }
-    written["config"] = files.write_json_atomic(record, out / "config.json")
+    written["config"] = write_json_atomic(record, out / "config.json")
     return written
 
 
@@ -131,7 +132,7 @@ def _run_in_processes(jobs, workers: int, bar) -> None:
     """Run ``jobs`` on ``workers`` fresh processes, advancing ``bar`` as their chunks finish.
 
     A failed study stops the run: the studies not started are cancelled and
-    the error is raised here (finished chunks stay on disk for ``--resume``).
+    the error is raised here (finished chunks stay on disk, to resume from).
     """
     context = multiprocessing.get_context("spawn")  # no fork of a process running JAX
     with context.Manager() as manager:

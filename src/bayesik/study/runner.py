@@ -18,12 +18,13 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from bayesik import __version__, ls
+from bayesik.io.errors import OutputFolderError
+from bayesik.io.output import prepare_output_folder, remove_stale_temporaries, write_json_atomic
+from bayesik.io.tables import concatenate_csv, read_csv, write_csv_atomic, write_table
 from bayesik.models import MODEL_NAMES, model_by_name
 from bayesik.simulate import DESIGNS, simulate
-from bayesik.study import files
 from bayesik.study.configs import StudyConfig, config_by_name
 from bayesik.study.estimate import run_bayes, run_ls
 from bayesik.study.tables import table1, table2
@@ -34,6 +35,18 @@ CHUNK_SIZE = 100
 
 CHUNK_FOLDER = "chunks"
 MANIFEST = "manifest.json"
+
+
+ORACLE_ROLES = {
+    "init": "OracleStart: the start of ls and ls-bfgs",
+    "oracle_noise": "OracleNoise: the B-IK noise prior",
+    "oracle_pose": "OraclePose: the B-IK pose prior",
+}
+"""What each oracle a configuration builds is for, as ``config.json`` says it."""
+
+
+class ResumeMismatchError(OutputFolderError):
+    """``resume`` in a folder that holds another study (other model, seed, ...)."""
 
 
 def model_stream(model_name: str) -> int:
@@ -142,7 +155,7 @@ def study_record(
         },
         "methods": [*ls.METHODS[model.kind], "bayes"],
         "bayes_centre": config.centre_method(model.kind),
-        "oracles_built": _oracle_names(config),
+        "oracles_built": [ORACLE_ROLES[keyword] for keyword in config.oracles()],
         "subset": "none: every method runs on every simulation",
         "chunk_size": chunk_size,
         "duration_s": "per pose: the batch's wall time divided by its size, as each "
@@ -152,18 +165,6 @@ def study_record(
     }
 
 
-def _oracle_names(config: StudyConfig) -> list[str]:
-    """What the study builds from the truth for this configuration, and for whom."""
-    names = []
-    if config.ls_start == "truth":
-        names.append("OracleStart: the start of ls and ls-bfgs")
-    if config.noise_prior_from_truth:
-        names.append("OracleNoise: the B-IK noise prior")
-    if config.prior == "oracle":
-        names.append("OraclePose: the B-IK pose prior")
-    return names
-
-
 def _chunk_paths(chunk_dir: Path, start: int, stop: int) -> tuple[Path, Path]:
     stem = f"sims-{start:06d}-{stop - 1:06d}"
     return chunk_dir / f"{stem}.estimates.csv", chunk_dir / f"{stem}.poses.csv"
@@ -171,21 +172,21 @@ def _chunk_paths(chunk_dir: Path, start: int, stop: int) -> tuple[Path, Path]:
 
 def _prepare_chunks(chunk_dir: Path, settings: dict, resume: bool) -> None:
     chunk_dir.mkdir(parents=True, exist_ok=True)
-    files.remove_stale_temporaries(chunk_dir)
+    remove_stale_temporaries(chunk_dir)
     manifest = chunk_dir / MANIFEST
     if resume and manifest.exists():
         written = json.loads(manifest.read_text())
         if written != settings:
             keys = settings.keys() | written.keys()
             differ = sorted(k for k in keys if settings.get(k) != written.get(k))
-            raise files.StudyInputError(
+            raise ResumeMismatchError(
                 f"cannot resume in {chunk_dir.parent}: it holds a study with other "
-                f"{', '.join(differ)}; rerun without --resume to start again"
+                f"{', '.join(differ)}; run it without resuming to start again"
             )
         return
     for old in chunk_dir.glob("sims-*.csv"):
         old.unlink()
-    files.write_json_atomic(settings, manifest)
+    write_json_atomic(settings, manifest)
 
 
 @contextlib.contextmanager
@@ -241,7 +242,7 @@ def run_study(
     model_by_name(model_name)  # refuses an unknown model before anything is written
     config = config_by_name(config_name)
     ranges = chunk_ranges(n, chunk_size)
-    out = files.prepare_output_folder(out_dir)
+    out = prepare_output_folder(out_dir)
     chunk_dir = out / CHUNK_FOLDER
     _prepare_chunks(chunk_dir, study_settings(model_name, config, seed), resume)
 
@@ -250,32 +251,33 @@ def run_study(
             estimates_path, poses_path = _chunk_paths(chunk_dir, start, stop)
             if not (resume and estimates_path.exists() and poses_path.exists()):
                 estimates, poses = run_chunk(model_name, config, np.arange(start, stop), seed)
-                files.write_csv_atomic(poses, poses_path)
-                files.write_csv_atomic(estimates, estimates_path)
+                write_csv_atomic(poses, poses_path)
+                write_csv_atomic(estimates, estimates_path)
             bar.update(stop - start)
 
     written = {
-        "estimates": files.concatenate_csv(
+        "estimates": concatenate_csv(
             [_chunk_paths(chunk_dir, *r)[0] for r in ranges], out / "estimates.csv"
         ),
-        "poses": files.concatenate_csv(
+        "poses": concatenate_csv(
             [_chunk_paths(chunk_dir, *r)[1] for r in ranges], out / "poses.csv"
         ),
     }
-    estimates = files.read_csv(written["estimates"])
-    poses = files.read_csv(written["poses"])
-    written["table1"] = files.write_table(table1(estimates, poses), out / "table1.csv")
-    written["table2"] = files.write_table(table2(estimates, poses), out / "table2.csv")
-    written["config"] = files.write_json_atomic(
+    estimates = read_csv(written["estimates"])
+    poses = read_csv(written["poses"])
+    written["table1"] = write_table(table1(estimates, poses), out / "table1.csv")
+    written["table2"] = write_table(table2(estimates, poses), out / "table2.csv")
+    written["config"] = write_json_atomic(
         study_record(model_name, config, n, seed, chunk_size), out / "config.json"
     )
     return written
 
 
-def read_study(out_dir: Path | str) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The ``estimates`` and ``poses`` tables a study wrote in ``out_dir``."""
-    out = Path(out_dir)
-    return files.read_csv(out / "estimates.csv"), files.read_csv(out / "poses.csv")
-
-
-__all__ = ["CHUNK_SIZE", "chunk_ranges", "estimate_all", "estimate_batch", "run_study"]
+__all__ = [
+    "CHUNK_SIZE",
+    "ResumeMismatchError",
+    "chunk_ranges",
+    "estimate_all",
+    "estimate_batch",
+    "run_study",
+]

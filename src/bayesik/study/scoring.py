@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bayesik.kinematics import wrap_angle
+from bayesik.kinematics import angle_difference, nearest_branch
 
 
 def errors(q_estimate: np.ndarray, q_true: np.ndarray, angle_mask: np.ndarray) -> np.ndarray:
@@ -26,8 +26,7 @@ def errors(q_estimate: np.ndarray, q_true: np.ndarray, angle_mask: np.ndarray) -
     >>> errors(np.array([[0.0, 3.1]]), np.array([[0.0, -3.1]]), np.array([False, True])).round(4)
     array([[ 0.    , -0.0832]])
     """
-    difference = np.asarray(q_estimate, dtype=float) - np.asarray(q_true, dtype=float)
-    return np.where(angle_mask, wrap_angle(difference), difference)
+    return angle_difference(q_estimate, q_true, angle_mask)
 
 
 def covered(
@@ -59,6 +58,6 @@ def covered(
     array([1.])
     """
     q_true, q_estimate = np.asarray(q_true, dtype=float), np.asarray(q_estimate, dtype=float)
-    on_branch = np.where(angle_mask, q_estimate + wrap_angle(q_true - q_estimate), q_true)
+    on_branch = np.where(angle_mask, nearest_branch(q_true, q_estimate), q_true)
     inside = ((low <= on_branch) & (on_branch <= high)).astype(float)
     return np.where(np.isfinite(low) & np.isfinite(high), inside, np.nan)

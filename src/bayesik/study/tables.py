@@ -21,7 +21,9 @@ REFERENCE_ORDER = ("halvorsen", "soderkvist", "ls", "ls-bfgs")
 METHOD_ORDER = REFERENCE_ORDER + ("bayes",)
 
 TABLE1_COLUMNS = ("config", "model", "reference", "param", "pct_bayes_better", "n")
+"""The contract's columns of ``table1.csv`` (DESIGN.md), first; others follow."""
 TABLE2_COLUMNS = ("config", "model", "method", "mean_duration_s", "n")
+"""The contract's columns of ``table2.csv``, first."""
 
 
 def is_angle(models: pd.Series, params: pd.Series) -> np.ndarray:
@@ -114,6 +116,7 @@ def table1(estimates: pd.DataFrame, poses: pd.DataFrame) -> pd.DataFrame:
         .reset_index()
     )
     rows = rows.astype({"n": int, "n_flagged": int})
+    rows = rows[[*TABLE1_COLUMNS, "n_flagged", "pct_bayes_better_converged"]]
     return ordered(rows, method_column="reference")
 
 
@@ -143,7 +146,7 @@ def table2(estimates: pd.DataFrame, poses: pd.DataFrame) -> pd.DataFrame:
         mean_wall_s=("wall_s", "mean"),
     )
     rows = rows.merge(compile_s, on=["config", "model", "method"], how="left")
-    return ordered(rows)
+    return ordered(rows[[*TABLE2_COLUMNS, "total_compile_s", "mean_wall_s"]])
 
 
 def coverage_table(estimates: pd.DataFrame, poses: pd.DataFrame) -> pd.DataFrame:

@@ -4,7 +4,9 @@ Under the ``vague`` prior (flat in the pose, log-uniform in sigma, both far
 wider than the likelihood) a posterior interval of a nearly linear Gaussian
 model is the frequentist t interval, so it covers the truth in its nominal
 fraction of simulations. The count of covered simulations is then
-Binomial(n, level); the check gives its central 99% range.
+Binomial(n, level). :func:`judged` gives each cell its central range at a
+family-wise level over every cell judged (Bonferroni): the one rule the
+report and the tests both apply.
 
 Noise: for a chain, sigma is the marker noise sd. The rotation's likelihood
 takes the first frame as exact, so its sigma is the sd of the residual
@@ -21,11 +23,12 @@ import pandas as pd
 from bayesik.models import model_by_name
 from bayesik.study.scoring import covered
 from bayesik.validate.fits import FittedStudy
-from bayesik.validate.stats import binomial_bounds
+from bayesik.validate.stats import FAMILY_LEVEL, binomial_bounds, bonferroni_level
 
 LEVELS = (0.5, 0.9, 0.95)
-BOUND_LEVEL = 0.99
-"""Level of the binomial range a coverage must fall in."""
+
+NOT_JUDGED = ("sigma_unscaled",)
+"""Cells shown for the record only: the rotation's sigma against sigma_true itself."""
 
 
 def sigma_target(model_name: str) -> float:
@@ -47,9 +50,8 @@ def coverage_table(fitted: FittedStudy, prior: str = "vague", levels=LEVELS) -> 
     -------
     DataFrame
         One row per (param, level): ``model, prior, param, level, n, n_covered,
-        coverage, low99, high99`` (the central 99% range of the coverage of a
-        calibrated interval), ``inside`` and, for ``sigma``, ``target`` (what
-        it is scored against).
+        coverage`` and, for ``sigma``, ``target`` (what it is scored against).
+        :func:`judged` adds the range each coverage must fall in.
     """
     model = model_by_name(fitted.model_name)
     posterior = fitted.posteriors[prior]
@@ -72,7 +74,6 @@ def coverage_table(fitted: FittedStudy, prior: str = "vague", levels=LEVELS) -> 
         for name, hit, label in columns:
             n = int(np.isfinite(hit).sum())
             k = int(np.nansum(hit))
-            low99, high99 = binomial_bounds(n, level, BOUND_LEVEL)
             rows.append(
                 {
                     "model": fitted.model_name,
@@ -82,22 +83,43 @@ def coverage_table(fitted: FittedStudy, prior: str = "vague", levels=LEVELS) -> 
                     "n": n,
                     "n_covered": k,
                     "coverage": k / n if n else np.nan,
-                    "low99": low99,
-                    "high99": high99,
-                    "inside": low99 <= k / n <= high99 if n else False,
                     "target": label,
                 }
             )
     return pd.DataFrame(rows)
 
 
+def judged(table: pd.DataFrame, family_level: float = FAMILY_LEVEL) -> pd.DataFrame:
+    """``table`` with each cell's range and verdict: ``judged``, ``low``, ``high``, ``inside``.
+
+    A calibrated interval's count of covered simulations is Binomial(n,
+    level). Every judged cell (all but :data:`NOT_JUDGED`) must fall inside
+    its central range at ``1 - (1 - family_level) / cells`` (Bonferroni), so a
+    calibrated sampler fails the check with probability at most ``1 -
+    family_level``; the cells not judged get the same range, for the record.
+    """
+    is_judged = ~table["param"].isin(NOT_JUDGED)
+    level = bonferroni_level(family_level, int(is_judged.sum()))
+    pairs = zip(table["n"], table["level"], strict=True)
+    bounds = [binomial_bounds(int(n), p, level) for n, p in pairs]
+    low, high = (np.array(b, dtype=float) for b in zip(*bounds, strict=True))
+    coverage = table["coverage"].to_numpy()
+    return table.assign(
+        judged=is_judged.to_numpy(),
+        low=low,
+        high=high,
+        inside=(low <= coverage) & (coverage <= high),
+        bound_level=level,
+    )
+
+
 def plot_coverage(table: pd.DataFrame, ax=None):
-    """Coverage minus nominal per parameter and level, with the 99% binomial range as bars.
+    """Coverage minus nominal per parameter and level, with each cell's range as bars.
 
     Parameters
     ----------
     table : DataFrame
-        Rows of :func:`coverage_table` for one model.
+        Rows of :func:`judged` for one model.
     """
     from bayesik.validate.plotting import MODEL_LABEL, PARAM_LABEL, axes
 
@@ -109,7 +131,7 @@ def plot_coverage(table: pd.DataFrame, ax=None):
         rows = table[table["level"] == level].set_index("param").loc[params]
         x = np.arange(len(params)) + (k - (len(levels) - 1) / 2) * 0.22
         gap = 100 * (rows["coverage"] - level)
-        bounds = 100 * np.vstack([level - rows["low99"], rows["high99"] - level])
+        bounds = 100 * np.vstack([level - rows["low"], rows["high"] - level])
         ax.errorbar(x, np.zeros(len(x)), yerr=bounds, fmt="none", color="0.7", capsize=3, lw=4)
         ax.plot(x, gap, "o", color=colors.get(level), label=f"{level:.0%}")
     ax.axhline(0, color="0.4", lw=0.8)

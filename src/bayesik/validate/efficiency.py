@@ -19,9 +19,8 @@ from bayesik.kinematics import chain_jacobian, chain_markers
 from bayesik.models import model_by_name
 from bayesik.observation import ChainObservation
 from bayesik.study.scoring import errors
+from bayesik.units import DEG
 from bayesik.validate.stats import check_rng
-
-DEG = np.pi / 180
 
 FIXED_POSES = {
     "chain1": (0.0, 0.0, 30 * DEG),
@@ -39,7 +38,13 @@ TOLERANCE = 0.10
 MODEL_INDEX = {"chain1": 0, "chain2": 1, "chain3": 2}
 
 
-def ls_efficiency(model_name: str, n_sims: int = 4000, sigma_m: float = SIGMA_M, seed: int = 0):
+def ls_efficiency(
+    model_name: str,
+    n_sims: int = 4000,
+    sigma_m: float = SIGMA_M,
+    seed: int = 0,
+    estimator=None,
+):
     """Empirical covariance of ``ls`` errors against the Cramér–Rao bound at a fixed pose.
 
     Parameters
@@ -50,6 +55,9 @@ def ls_efficiency(model_name: str, n_sims: int = 4000, sigma_m: float = SIGMA_M,
     sigma_m : float
         Marker noise sd (m).
     seed : int
+    estimator : callable, optional
+        ``estimator(obs) -> LSResult``, the estimator judged (default ``ls``);
+        the tests pass a deliberately inefficient one.
 
     Returns
     -------
@@ -73,7 +81,7 @@ def ls_efficiency(model_name: str, n_sims: int = 4000, sigma_m: float = SIGMA_M,
     rng = check_rng(seed, "efficiency", MODEL_INDEX[model_name])
     noise = sigma_m * rng.standard_normal((n_sims, model.n_markers, 2))
     obs = ChainObservation(model, chain_markers(q_true, model) + noise)
-    result = ls.estimate("ls", obs)
+    result = ls.estimate("ls", obs) if estimator is None else estimator(obs)
     error = errors(result.q, np.broadcast_to(q_true, result.q.shape), model.angle_mask)
     _, jacobian = chain_jacobian(q_true, model)
     jacobian = jacobian.reshape(-1, model.n_params)

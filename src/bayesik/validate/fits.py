@@ -15,9 +15,9 @@ from bayesik.bayes import Posterior, fit_posterior
 from bayesik.ls.result import LSResult
 from bayesik.models import MODEL_NAMES, model_by_name
 from bayesik.observation import ChainObservation, RotationObservation
-from bayesik.oracle import OracleNoise, OraclePose, from_truth
+from bayesik.oracle import OracleNoise, OraclePose
 from bayesik.simulate import simulate
-from bayesik.truth import Truth
+from bayesik.truth import Truth, from_truth
 from bayesik.validate.stats import check_seed
 
 DESIGN = "code-2021"

@@ -1,28 +1,16 @@
-"""Shared drawing helpers of the validation figures (Agg backend, the report's labels)."""
+"""Shared drawing helpers of the validation figures (the report's labels and figures)."""
 
 from __future__ import annotations
 
-import matplotlib
-
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-
-from bayesik.report.figures import METHOD_STYLE, MODEL_LABEL, PARAM_LABEL  # noqa: E402, F401
+from bayesik.io.output import save_figure
+from bayesik.report.figures import METHOD_STYLE, MODEL_LABEL, PARAM_LABEL, subplots
+from bayesik.report.figures import axes_or_new as axes
 
 PARAM_LABEL = {**PARAM_LABEL, "sigma": r"$\sigma$"}
 
-
-def axes(ax):
-    """``ax``, or the axes of a new figure when it is None."""
-    if ax is None:
-        _, ax = plt.subplots()
-    return ax
+__all__ = ["METHOD_STYLE", "MODEL_LABEL", "PARAM_LABEL", "axes", "save", "subplots"]
 
 
 def save(fig, path) -> None:
-    """Save ``fig`` as a PNG atomically, then close it."""
-    from bayesik.study.files import write_bytes_atomic
-
-    write_bytes_atomic(path, lambda name: fig.savefig(name, dpi=120, format="png"))
-    plt.close(fig)
+    """Save ``fig`` as a PNG atomically (120 dpi, the validation report's)."""
+    save_figure(fig, path, dpi=120)

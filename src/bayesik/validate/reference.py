@@ -49,6 +49,7 @@ import numpy as np
 import pandas as pd
 
 from bayesik.bayes import fit_posterior
+from bayesik.kinematics import branch_shift
 from bayesik.models import MODEL_NAMES, model_by_name
 from bayesik.simulate import simulate
 from bayesik.validate.stats import bonferroni_level, check_seed, two_sided_z
@@ -179,8 +180,8 @@ def compare_samplers(
         pose_ids=pose_ids,
     )
     # put the reference's angle draws on our branch (both are contiguous)
-    gap = ours.draws.mean(axis=(1, 2)) - reference.draws.mean(axis=(1, 2))
-    shift = np.where(model.angle_mask, 2 * np.pi * np.round(gap / (2 * np.pi)), 0.0)
+    ours_mean, reference_mean = ours.draws.mean(axis=(1, 2)), reference.draws.mean(axis=(1, 2))
+    shift = np.where(model.angle_mask, branch_shift(reference_mean, ours_mean), 0.0)
     ours_stats = summaries(ours.draws, ours.sigma_draws)
     reference_stats = summaries(reference.draws + shift[:, None, None, :], reference.sigma_draws)
     names = model.param_names + ("sigma",)

@@ -14,14 +14,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from bayesik.io.output import prepare_output_folder, write_json_atomic, write_text_atomic
+from bayesik.io.tables import markdown_table, write_csv_atomic
 from bayesik.models import MODEL_NAMES
-from bayesik.study import files
 from bayesik.validate import calibration, efficiency, priors_tell, reference, rotation, sbc
 from bayesik.validate.fits import fit_study
-from bayesik.validate.stats import bonferroni_level, two_sided_z
-
-FAMILY_LEVEL = 0.99
-"""Family-wise confidence of the pass/fail judgements that combine many cells."""
+from bayesik.validate.stats import FAMILY_LEVEL, bonferroni_level, two_sided_z
 
 ROUNDING_TOLERANCE = 1e-9
 """Largest change (m or rad) a deterministic estimator may show when the scene moves."""
@@ -72,7 +70,7 @@ def compute(sizes: Sizes, seed: int = 0, progress: bool = False, log=print) -> d
         )
         coverage.append(calibration.coverage_table(fitted))
         tell.append(priors_tell.priors_tell_table(fitted))
-    tables["coverage"] = pd.concat(coverage, ignore_index=True)
+    tables["coverage"] = calibration.judged(pd.concat(coverage, ignore_index=True), FAMILY_LEVEL)
     tables["priors_tell"] = pd.concat(tell, ignore_index=True)
     ranks = [
         timed(f"SBC {name}", lambda m=name: sbc.sbc_ranks(m, sizes.n, seed, progress=progress))
@@ -124,13 +122,6 @@ def compute(sizes: Sizes, seed: int = 0, progress: bool = False, log=print) -> d
 # ---------------------------------------------------------------- judgements
 
 
-def allowed_outside(n_cells: int) -> int:
-    """Cells that may fall outside their 99% range by chance: the 99th percentile of B(n, 0.01)."""
-    from scipy import stats
-
-    return int(stats.binom.ppf(FAMILY_LEVEL, n_cells, 0.01))
-
-
 def _cell_names(rows: pd.DataFrame) -> list[str]:
     return [
         f"{m} {p} {100 * level:.0f}%"
@@ -160,17 +151,16 @@ def judge(tables: dict) -> pd.DataFrame:
         )
     )
     cov = tables["coverage"]
-    judged = cov[cov["param"] != "sigma_unscaled"]
+    judged = cov[cov["judged"]]
     outside = judged[~judged["inside"]]
     rows.append(
         (
             "2a. coverage (vague prior)",
-            "each coverage inside its binomial 99% range; at most "
-            f"{allowed_outside(len(judged))} of {len(judged)} cells outside (the 99th percentile "
-            "of Binomial(cells, 1%))",
+            f"every coverage inside its binomial range (family-wise {FAMILY_LEVEL:.0%}: "
+            f"each cell at {judged['bound_level'].iloc[0]:.5f}, Bonferroni over {len(judged)})",
             f"{len(outside)} of {len(judged)} cells outside"
             + (f": {', '.join(_cell_names(outside))}" if len(outside) else ""),
-            bool(len(outside) <= allowed_outside(len(judged))),
+            bool(len(outside) == 0),
         )
     )
     uni = tables["sbc"]
@@ -267,30 +257,29 @@ def judge(tables: dict) -> pd.DataFrame:
 
 def draw_figures(tables: dict) -> dict:
     """Every figure of the report, by file stem, from the tables alone."""
-    import matplotlib.pyplot as plt
-
-    from bayesik.validate.plotting import MODEL_LABEL, PARAM_LABEL
+    from bayesik.validate.plotting import MODEL_LABEL, subplots
 
     figures = {}
-    fig, ax = plt.subplots(figsize=(9, 3.6))
+    fig, ax = subplots(figsize=(9, 3.6))
     efficiency.plot_efficiency(tables["efficiency"], ax=ax)
     ax.set_title("1. LS error variance over the Cramér–Rao bound, fixed pose, σ = 1 mm", fontsize=9)
     figures["efficiency"] = fig
 
     coverage = tables["coverage"]
-    fig, axes = plt.subplots(1, len(MODEL_NAMES), figsize=(13, 3.4), sharey=True)
+    fig, axes = subplots(1, len(MODEL_NAMES), figsize=(13, 3.4), sharey=True)
     for ax, (_, rows) in zip(axes, coverage.groupby("model", sort=False), strict=True):
         calibration.plot_coverage(rows[rows["param"] != "sigma_unscaled"], ax=ax)
     axes[-1].legend(title="level", fontsize=7, title_fontsize=7)
     fig.suptitle(
-        "2a. Coverage of truth-blind B-IK intervals (grey: binomial 99% range)", fontsize=10
+        "2a. Coverage of truth-blind B-IK intervals (grey: each cell's family-wise range)",
+        fontsize=10,
     )
     fig.tight_layout()
     figures["coverage"] = fig
 
     histogram = tables["sbc_histogram"]
     n_cols = max(histogram.groupby("model")["param"].nunique())
-    fig, axes = plt.subplots(
+    fig, axes = subplots(
         len(MODEL_NAMES), n_cols, figsize=(2.2 * n_cols, 1.9 * len(MODEL_NAMES)), squeeze=False
     )
     for i, name in enumerate(MODEL_NAMES):
@@ -309,7 +298,7 @@ def draw_figures(tables: dict) -> dict:
     figures["sbc"] = fig
 
     ref = tables["reference"]
-    fig, axes = plt.subplots(1, len(MODEL_NAMES), figsize=(13, 3.2), sharey=True)
+    fig, axes = subplots(1, len(MODEL_NAMES), figsize=(13, 3.2), sharey=True)
     for ax, (_, rows) in zip(axes, ref.groupby("model", sort=False), strict=True):
         z_max = two_sided_z(bonferroni_level(FAMILY_LEVEL, int(rows["judged"].sum())))
         reference.plot_z(rows, z_max, ax=ax)
@@ -319,17 +308,16 @@ def draw_figures(tables: dict) -> dict:
     fig.tight_layout()
     figures["reference"] = fig
 
-    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    fig, ax = subplots(figsize=(6.5, 4.2))
     rotation.plot_cor_error_vs_dphi(tables["dphi"], ax=ax)
     ax.set_title("4b. CoR error against the rotation angle (σ = 1 mm)", fontsize=9)
     figures["dphi"] = fig
 
     tell = tables["priors_tell"]
-    fig, ax = plt.subplots(figsize=(11, 3.8))
+    fig, ax = subplots(figsize=(11, 3.8))
     priors_tell.plot_priors_tell(tell[tell["reference"] == "ls"], ax=ax)
     ax.set_title("5. % of simulations where B-IK beats LS: oracle prior vs vague prior", fontsize=9)
     figures["priors_tell"] = fig
-    del PARAM_LABEL
     return figures
 
 
@@ -338,7 +326,7 @@ def draw_figures(tables: dict) -> dict:
 
 def _md(frame: pd.DataFrame, columns=None, float_format: str = "{:.4g}") -> str:
     frame = frame if columns is None else frame[list(columns)]
-    return files.markdown_table(frame, float_format)
+    return markdown_table(frame, float_format)
 
 
 def report_markdown(tables: dict, verdicts: pd.DataFrame, config: dict) -> str:
@@ -390,13 +378,14 @@ def report_markdown(tables: dict, verdicts: pd.DataFrame, config: dict) -> str:
     wide.columns = [f"{100 * c:.0f}%" for c in wide.columns]
     wide = wide.reset_index()
     bounds = ", ".join(
-        f"{100 * level:.0f}%: [{g['low99'].iloc[0]:.3f}, {g['high99'].iloc[0]:.3f}]"
+        f"{100 * level:.0f}%: [{g['low'].iloc[0]:.3f}, {g['high'].iloc[0]:.3f}]"
         for level, g in cov.groupby("level")
     )
     lines += [
         "## 2a. Calibration: coverage of truth-blind B-IK",
         "",
-        f"Design code-2021, vague prior, default sampler; binomial 99% ranges for n = "
+        f"Design code-2021, vague prior, default sampler; binomial ranges (family-wise "
+        f"{FAMILY_LEVEL:.0%}, Bonferroni over the judged cells) for n = "
         f"{cov['n'].iloc[0]}: {bounds}. Rotation σ is scored against √2·σ_true (the sd of "
         "after − R·before, which the rotation likelihood models); `sigma_unscaled` scores "
         "it against σ_true itself, shown for the record, not judged.",
@@ -588,7 +577,7 @@ def run_validation(
     dict of str to Path
         Every file written, ``report`` being ``validate.md``.
     """
-    out = files.prepare_output_folder(out)
+    out = prepare_output_folder(out)
     sizes = Sizes.quick(n) if quick else Sizes(n=n or 1000)
     tables = compute(sizes, seed, progress=progress, log=log if progress else _quiet)
     verdicts = judge(tables)
@@ -601,10 +590,10 @@ def run_validation(
         written[stem] = out / f"{stem}.png"
         save(fig, written[stem])
     for stem in TABLE_FILES:
-        written[f"{stem}.csv"] = files.write_csv_atomic(tables[stem], out / f"{stem}.csv")
-    written["verdicts.csv"] = files.write_csv_atomic(verdicts, out / "verdicts.csv")
-    written["config"] = files.write_json_atomic(config, out / "config.json")
-    written["report"] = files.write_text_atomic(
+        written[f"{stem}.csv"] = write_csv_atomic(tables[stem], out / f"{stem}.csv")
+    written["verdicts.csv"] = write_csv_atomic(verdicts, out / "verdicts.csv")
+    written["config"] = write_json_atomic(config, out / "config.json")
+    written["report"] = write_text_atomic(
         out / "validate.md", report_markdown(tables, verdicts, config)
     )
     return written

@@ -30,9 +30,9 @@ from bayesik.models import RotationModel
 from bayesik.observation import RotationObservation
 from bayesik.simulate import DESIGNS, simulate
 from bayesik.study.scoring import errors
+from bayesik.units import DEG
 from bayesik.validate.stats import check_rng, check_seed
 
-DEG = np.pi / 180
 LS_METHODS = ("soderkvist", "halvorsen", "ls")
 
 TRANSFORMS = {

@@ -25,9 +25,9 @@ from bayesik.bayes import Custom, Normal, StudentT, Uniform, fit_posterior
 from bayesik.kinematics import chain_markers, rotate_about, rotation_matrix
 from bayesik.models import MODEL_NAMES, model_by_name
 from bayesik.observation import ChainObservation, RotationObservation
+from bayesik.units import DEG
 from bayesik.validate.stats import binomial_bounds, check_rng, check_seed
 
-DEG = np.pi / 180
 SIGMA_RANGE_M = (0.2e-3, 2.0e-3)
 """sigma is log-uniform over this range (m) in the SBC prior."""
 
@@ -137,9 +137,8 @@ def sbc_ranks(
     The sampler is the default's first stage (independence Metropolis-Hastings)
     alone unless ``fallback``: under these prior-shaped posteriors a quarter
     of the poses miss its R-hat/ESS thresholds, and resampling them with NUTS
-    costs minutes per model instead of seconds (over 400 s for 512 chain1
-    poses, against 8 s). IMH is an exact MCMC on its own, so its ranks test
-    the likelihood, the prior and the sampler together.
+    costs minutes per model instead of seconds. IMH is an exact MCMC on its
+    own, so its ranks test the likelihood, the prior and the sampler together.
 
     Returns
     -------

@@ -11,6 +11,9 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats
 
+FAMILY_LEVEL = 0.99
+"""Family-wise confidence of the pass/fail judgements that combine many cells."""
+
 VALIDATE_STREAM = 6
 """First element of every spawn key drawn here (the issue number: apart from the study's)."""
 

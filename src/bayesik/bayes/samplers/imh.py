@@ -16,11 +16,11 @@ pose Gaussian given sigma: the proposal draws ``sigma^-2`` by Wilson and
 Hilferty's cube of a normal, ``k (1 - 1/(9k) + Z / (3 sqrt k))^3``, whose
 density is exact (a normal through a monotone map) and whose tails in log
 sigma are heavier than the gamma's on both sides for any ``k > 1/3``; a
-pose's only departures from the proposal are then the kinematics' curvature.
-That raises the acceptance from ~0.83 to ~0.94 and the ESS per draw from
-~0.65 to ~0.84 (1000 simulated poses, truth-blind design). Elsewhere (a
-Gaussian prior on the pose, a noise prior that excludes the mode) the
-logistic stays: it is symmetric and heavier-tailed than any of these.
+pose's only departures from the proposal are then the kinematics' curvature
+(acceptance and ESS per draw with and without it:
+``benchmarks/bench_proposal.py``). Elsewhere (a Gaussian prior on the pose,
+a noise prior that excludes the mode) the logistic stays: it is symmetric
+and heavier-tailed than any of these.
 
 Its marginal in ``z_q`` has the Student-t-like tails of the posterior,
 acceptance is high, and each step costs one log-density evaluation, a few
@@ -36,11 +36,11 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import blackjax
 import jax
 import jax.numpy as jnp
 
 from bayesik.bayes._broadcast import along
+from bayesik.bayes.samplers.base import NO_SHAPE, ProposalShape, identity
 
 
 class IMHSettings(NamedTuple):
@@ -172,16 +172,18 @@ def sample_chain(
     logdensity_fn,
     z0,
     settings: IMHSettings = DEFAULT,
-    sd_s=0.0,
-    shift=0.0,
-    batched: bool = False,
+    shape: ProposalShape = NO_SHAPE,
+    output_fn=identity,
+    *,
+    batched: bool = True,
     step_keys: bool = False,
-    output_fn=None,
-    noise_shape=0.0,
 ):
-    """One chain; ``sd_s`` is the standardisation's sd of log sigma (see module doc),
-    ``shift`` the slope of the pose's mean in ``z_s`` (the proposal's mean is ``shift z_s``),
-    ``noise_shape`` the k of the gamma component in ``z_s`` (0: the logistic).
+    """One chain (the interface of :mod:`bayesik.bayes.samplers.base`).
+
+    ``shape`` gives the proposal its sd of log sigma, ``sd_s`` (see the
+    module doc), the slope of the pose's mean in ``z_s``, ``shift`` (the
+    proposal's mean is ``shift z_s``), and ``noise_shape``, the k of the gamma
+    component in ``z_s`` (0: the logistic).
 
     Because an independence proposal does not depend on the state, every
     step's proposal and its importance weight ``log pi(z) - log q(z)`` are
@@ -190,16 +192,16 @@ def sample_chain(
 
     ``batched``: ``logdensity_fn`` takes every proposal at once, components
     first (dim, n_steps) -> (n_steps,), so each operation runs over all steps
-    (several times faster than vmapping a function of one point). The
-    randomness is drawn in bulk; with ``step_keys`` it is drawn step by step
-    as ``blackjax.irmh`` draws it, and the chain is the one ``blackjax.irmh``
-    produces with the same keys (``tests/test_samplers.py``).
+    (several times faster than vmapping a function of one point); False
+    vmaps it over single points. The randomness is drawn in bulk; with
+    ``step_keys`` it is drawn step by step as ``blackjax.irmh`` draws it, and
+    the chain is the one ``blackjax.irmh`` produces with the same keys
+    (``tests/test_samplers.py``).
 
-    Returns the draws (n_draws, dim); with ``output_fn`` (batched too), which
-    maps points (dim, m) to what is kept of them (k, m), e.g. the parameters,
-    the draws are ``output_fn`` of the chain's positions, components first
-    (k, n_draws): computed once per proposal, then gathered, with no transposes.
+    Returns ``output_fn`` of the chain's positions, components first (k,
+    n_draws): computed once per proposal, then gathered, with no transposes.
     """
+    sd_s, shift, noise_shape = shape
     dim = z0.shape[-1]
     n_steps = settings.n_warmup + settings.n_draws * settings.thin
     if step_keys:
@@ -232,40 +234,6 @@ def sample_chain(
     )
     kept = index[settings.n_warmup :: settings.thin]
     stats = {"acceptance_rate": jnp.mean(accepted[settings.n_warmup :])}
-    if output_fn is not None:
-        # before the first acceptance the chain sits at z0
-        values, start = output_fn(proposals), output_fn(z0[:, None])
-        return jnp.where(kept >= 0, jnp.take(values, jnp.maximum(kept, 0), axis=1), start), stats
-    positions = jnp.where((kept >= 0)[:, None], proposals.T[jnp.maximum(kept, 0)], z0)
-    return positions, stats
-
-
-def sample_chain_blackjax(
-    rng_key,
-    logdensity_fn,
-    z0,
-    settings: IMHSettings = DEFAULT,
-    sd_s=0.0,
-    shift=0.0,
-    noise_shape=0.0,
-):
-    """The same chain with ``blackjax.irmh``, step by step (the reference for tests)."""
-    dim = z0.shape[-1]
-    algorithm = blackjax.irmh(
-        logdensity_fn,
-        lambda key: proposal_draw(key, dim, sd_s, settings, shift, noise_shape),
-        # blackjax passes (from_state, to_state); an independent proposal's
-        # density depends on the destination only
-        lambda from_state, to_state: proposal_logdensity(
-            to_state.position, sd_s, settings, shift, noise_shape
-        ),
-    )
-
-    def step(state, key):
-        state, info = algorithm.step(key, state)
-        return state, (state.position, info.is_accepted)
-
-    keys = jax.random.split(rng_key, settings.n_warmup + settings.n_draws * settings.thin)
-    _, (positions, accepted) = jax.lax.scan(step, algorithm.init(z0), keys)
-    kept = slice(settings.n_warmup, None)
-    return positions[kept][:: settings.thin], {"acceptance_rate": jnp.mean(accepted[kept])}
+    # before the first acceptance the chain sits at z0
+    values, start = output_fn(proposals), output_fn(z0[:, None])
+    return jnp.where(kept >= 0, jnp.take(values, jnp.maximum(kept, 0), axis=1), start), stats

@@ -13,6 +13,8 @@ import blackjax
 import jax
 import jax.numpy as jnp
 
+from bayesik.bayes.samplers.base import NO_SHAPE, ProposalShape, identity
+
 
 class MetropolisSettings(NamedTuple):
     n_iter: int = 100_000
@@ -24,7 +26,16 @@ POSTURE_BUDGET = MetropolisSettings(100_000, 10_000, 5)
 ROTATION_BUDGET = MetropolisSettings(10_000, 5_000, 3)
 
 
-def sample_chain(rng_key, logdensity_fn, z0, settings: MetropolisSettings = POSTURE_BUDGET):
+def sample_chain(
+    rng_key,
+    logdensity_fn,
+    z0,
+    settings: MetropolisSettings = POSTURE_BUDGET,
+    shape: ProposalShape = NO_SHAPE,
+    output_fn=identity,
+):
+    """One chain (the interface of :mod:`bayesik.bayes.samplers.base`); ``shape`` is
+    not used: the proposal is the same normal for every pose."""
     dim = z0.shape[-1]
     algorithm = blackjax.additive_step_random_walk.normal_random_walk(
         logdensity_fn, jnp.full(dim, 2.38 / jnp.sqrt(dim))
@@ -46,4 +57,4 @@ def sample_chain(rng_key, logdensity_fn, z0, settings: MetropolisSettings = POST
     state = algorithm.init(z0)
     state, _ = jax.lax.scan(burn, state, jax.random.split(key_burn, settings.n_burn))
     _, (positions, acceptance) = jax.lax.scan(thinned, state, jax.random.split(key_keep, n_kept))
-    return positions, {"acceptance_rate": jnp.mean(acceptance)}
+    return output_fn(positions.T), {"acceptance_rate": jnp.mean(acceptance)}

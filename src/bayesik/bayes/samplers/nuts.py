@@ -9,6 +9,8 @@ import jax
 import jax.numpy as jnp
 from blackjax.adaptation.base import get_filter_adapt_info_fn
 
+from bayesik.bayes.samplers.base import NO_SHAPE, ProposalShape, identity
+
 
 class NUTSSettings(NamedTuple):
     n_warmup: int = 1000
@@ -19,7 +21,16 @@ class NUTSSettings(NamedTuple):
 DEFAULT = NUTSSettings()
 
 
-def sample_chain(rng_key, logdensity_fn, z0, settings: NUTSSettings = DEFAULT):
+def sample_chain(
+    rng_key,
+    logdensity_fn,
+    z0,
+    settings: NUTSSettings = DEFAULT,
+    shape: ProposalShape = NO_SHAPE,
+    output_fn=identity,
+):
+    """One chain (the interface of :mod:`bayesik.bayes.samplers.base`); ``shape`` is
+    not used: the step size and mass matrix are adapted."""
     key_warmup, key_sample = jax.random.split(rng_key)
     warmup = blackjax.window_adaptation(
         blackjax.nuts,
@@ -41,7 +52,7 @@ def sample_chain(rng_key, logdensity_fn, z0, settings: NUTSSettings = DEFAULT):
 
     keys = jax.random.split(key_sample, settings.n_draws)
     _, (positions, acceptance, divergent, steps) = jax.lax.scan(step, state, keys)
-    return positions, {
+    return output_fn(positions.T), {
         "acceptance_rate": jnp.mean(acceptance),
         "n_divergent": jnp.sum(divergent),
         "mean_tree_size": jnp.mean(steps),

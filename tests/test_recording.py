@@ -1,4 +1,4 @@
-"""The fit pipeline: multi-start LS, identifiability, B-IK with the real engine, outputs.
+"""Fitting a recording: multi-start LS, identifiability, B-IK with the real engine, outputs.
 
 B-IK runs the real engine on small inputs with the ``imh`` sampler (the
 default sampler without its NUTS fallback, whose recompiles would dominate the
@@ -13,17 +13,21 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bayesik import fitting, io, ls
+from bayesik import io, ls, recording
 from bayesik.bayes import Posterior
+from bayesik.bayes.settings import FLAT_PRIOR_DRAWS
 from bayesik.cli import main
 from bayesik.kinematics import chain_markers, rotate_about
 from bayesik.observation import ChainObservation
+from bayesik.recording import status as flags
+from bayesik.recording.run import _record_bayes
+from bayesik.recording.table import FrameTable
 from bayesik.simulate import simulate
 
 EXAMPLES = pathlib.Path(__file__).parents[1] / "examples"
 CHAIN_TOML = EXAMPLES / "chain2.toml"
-IMH = fitting.FitOptions(sampler="imh", seed=0)
-LS_ONLY = fitting.FitOptions(bayes_every=0)
+IMH = recording.FitOptions(sampler="imh", seed=0)
+LS_ONLY = recording.FitOptions(bayes_every=0)
 
 
 @pytest.fixture(scope="module")
@@ -31,9 +35,10 @@ def chain2():
     return io.read_model(CHAIN_TOML)
 
 
-def recording(model_file, markers_m, time=None) -> io.Recording:
+def make_recording(model_file, markers_m, time=None) -> io.Recording:
     data = io.MarkerData(np.array(markers_m, dtype=float), time, "test")
-    return io.Recording(model_file, data, "m", None, io.marker_spacing_ratio(model_file, data))
+    ratio = io.marker_spacing_ratio(model_file.model, data)
+    return io.Recording(model_file, data, "m", None, ratio)
 
 
 def status(table, frame) -> str:
@@ -44,9 +49,7 @@ def status(table, frame) -> str:
 
 
 def rss_gradient(obs, q):
-    from bayesik.ls.chain import _chain_residuals
-
-    residual_and_jacobian, _ = _chain_residuals(obs)
+    residual_and_jacobian, _ = ls.chain_residuals(obs)
     residual, jacobian, _ = residual_and_jacobian(q, np.arange(len(q)))
     return np.einsum("nmp,nm->np", jacobian, residual)
 
@@ -63,13 +66,13 @@ def local_minimum_case(model):
 
 
 def test_plate_fit_local_minimum_is_detected_and_the_global_one_kept(chain2):
-    q_true, markers = local_minimum_case(chain2.chain)
-    obs = ChainObservation(chain2.chain, markers)
+    q_true, markers = local_minimum_case(chain2.model)
+    obs = ChainObservation(chain2.model, markers)
     plate = ls.fit_chain_ls(obs)
     # the premise: plain `ls` really is stuck in a local minimum here
     assert plate.rss[0] > 1e-2
     assert np.abs(rss_gradient(obs, plate.q)).max() < 1e-10
-    fit = fitting.multistart_chain_ls(obs)
+    fit = ls.fit_chain_multistart(obs)
     assert fit.local_minimum.tolist() == [True] and fit.stalled.tolist() == [False]
     assert fit.result.rss[0] < 1e-20
     np.testing.assert_allclose(fit.result.q, q_true, atol=1e-9)
@@ -77,9 +80,9 @@ def test_plate_fit_local_minimum_is_detected_and_the_global_one_kept(chain2):
 
 
 def test_local_minimum_reaches_the_status_and_bayes_never_silently_sits_there(chain2):
-    _, markers = local_minimum_case(chain2.chain)
+    _, markers = local_minimum_case(chain2.model)
     noisy = markers + 5e-4 * np.random.default_rng(0).standard_normal(markers.shape)
-    table = fitting.fit_recording(recording(chain2, noisy), IMH).table
+    table = recording.fit_recording(make_recording(chain2, noisy), IMH).table
     assert "ls-local-minimum(" in status(table, 0)
     assert table.loc[0, "phi1_ls"] == pytest.approx(np.radians(-30), abs=np.radians(1))
     mean, sd = table.loc[0, "phi1_mean"], table.loc[0, "phi1_sd"]
@@ -92,7 +95,7 @@ def test_local_minimum_reaches_the_status_and_bayes_never_silently_sits_there(ch
 
 def test_multistart_changes_nothing_on_clean_data():
     truth, obs = simulate(fitting_model(), "paper-2019", 300, seed=4)
-    fit = fitting.multistart_chain_ls(obs)
+    fit = ls.fit_chain_multistart(obs)
     plate = ls.fit_chain_ls(obs)
     # with every marker present at paper noise, the plate-fit start is always best
     assert not fit.local_minimum.any() and not fit.stalled.any()
@@ -111,13 +114,13 @@ def fitting_model():
 
 def test_unidentifiable_frames_get_nan_and_a_status_saying_why(chain2):
     q = np.array([[0.01, 0.9, -1.4, -0.6]] * 6)
-    markers = chain_markers(q, chain2.chain)
+    markers = chain_markers(q, chain2.model)
     markers += 5e-4 * np.random.default_rng(1).standard_normal(markers.shape)
     markers[1, 4:] = np.nan  # no shank marker: phi2 free
     markers[2] = np.nan  # nothing at all
     markers[3, [1, 2, 3, 5, 6, 7]] = np.nan  # one marker per segment: 4 coordinates, 4 parameters
     markers[4, [1, 2, 3]] = np.nan  # one thigh marker, full shank: still identifiable
-    table = fitting.fit_recording(recording(chain2, markers), IMH).table
+    table = recording.fit_recording(make_recording(chain2, markers), IMH).table
 
     assert "unidentifiable(phi2 not determined: markers present: thigh 4/4 shank 0/4)" in status(
         table, 1
@@ -143,7 +146,7 @@ def test_a_swapped_marker_is_flagged_as_a_poor_fit(chain2):
     truth, obs = simulate(fitting_model(), "code-2021", 40, seed=5)
     markers = np.array(obs.markers_m)
     markers[17, [0, 4]] = markers[17, [4, 0]]  # thigh1 and shank1 labels swapped
-    table = fitting.fit_recording(recording(chain2, markers), LS_ONLY).table
+    table = recording.fit_recording(make_recording(chain2, markers), LS_ONLY).table
     flagged = table.index[table["status"].str.contains("poor-fit")].tolist()
     assert flagged == [17]
 
@@ -156,9 +159,9 @@ def full_and_missing(chain2):
     truth, obs = simulate(fitting_model(), "code-2021", 200, seed=7)
     markers = np.array(obs.markers_m)
     gapped = markers.copy()
-    gapped[:, chain2.marker_names.index("shank4")] = np.nan
-    full = fitting.fit_recording(recording(chain2, markers), IMH).table
-    missing = fitting.fit_recording(recording(chain2, gapped), IMH).table
+    gapped[:, chain2.model.marker_names.index("shank4")] = np.nan
+    full = recording.fit_recording(make_recording(chain2, markers), IMH).table
+    missing = recording.fit_recording(make_recording(chain2, gapped), IMH).table
     return truth, full, missing
 
 
@@ -189,13 +192,18 @@ def test_a_missing_marker_widens_the_intervals_and_they_still_cover(full_and_mis
 
 
 def test_posterior_mean_sits_on_the_ls_estimate_under_the_vague_prior(full_and_missing):
+    # Under a flat pose prior the posterior of a linear Gaussian model is a
+    # multivariate t centred on the LS estimate, so the posterior mean differs
+    # from LS by its Monte Carlo error, sd / sqrt(ESS), and by the kinematics'
+    # curvature, of order sigma / L ~ 0.003 sd here. Over 200 frames x 4
+    # parameters, |z| > 4.5 has probability ~800 x 7e-6 = 0.5% by chance.
+    # What FAR_FROM_LS_SD relies on: 1 sd is far beyond both.
     _, full, _ = full_and_missing
-    # what FAR_FROM_LS_SD relies on: here the largest gap is ~0.1 sd
-    worst = max(
-        ((full[f"{n}_mean"] - full[f"{n}_ls"]).abs() / full[f"{n}_sd"]).max()
-        for n in ("rx", "ry", "phi1", "phi2")
-    )
-    assert worst < 0.3 < fitting.FAR_FROM_LS_SD
+    for name in ("rx", "ry", "phi1", "phi2"):
+        gap = (full[f"{name}_mean"] - full[f"{name}_ls"]).abs() / full[f"{name}_sd"]
+        bound = 4.5 / np.sqrt(full[f"{name}_ess_bulk"]) + 0.01
+        assert (gap < bound).all(), (name, (gap / bound).max())
+    assert bound.max() < flags.FAR_FROM_LS_SD
 
 
 # ----------------------------------------------------------------------------- chains
@@ -219,13 +227,13 @@ def two_mode_posterior(n_poses=3):
 
 def test_chains_that_disagree_are_flagged_and_not_averaged():
     posterior = two_mode_posterior()
-    table = fitting._Table(3, posterior.param_names)
-    fitting._record_bayes(table, np.arange(3), posterior, np.zeros((3, 4)), "vague")
+    table = FrameTable(3, posterior.param_names)
+    _record_bayes(table, np.arange(3), posterior, np.zeros((3, 4)), "vague")
     frame = table.frame(None)
     assert status(frame, 1).startswith("bayes-chains-disagree(R-hat")
     assert "on phi2" in status(frame, 1)
     assert frame.loc[1].filter(regex="_(mean|sd|ci_low|ci_high)$").isna().all()
-    assert frame.loc[1, "phi2_rhat"] > fitting.RHAT_DISAGREE  # the diagnostic stays
+    assert frame.loc[1, "phi2_rhat"] > flags.RHAT_DISAGREE  # the diagnostic stays
     for pose in (0, 2):
         assert status(frame, pose) == "ok"
         assert np.isfinite(frame.loc[pose, "phi2_mean"])
@@ -236,10 +244,10 @@ def test_chains_that_disagree_are_flagged_and_not_averaged():
 
 def test_results_do_not_depend_on_chunking(tmp_path, chain2):
     truth, obs = simulate(fitting_model(), "code-2021", 20, seed=2)
-    rec = recording(chain2, obs.markers_m)
-    one = fitting.write_fit(rec, tmp_path / "one", fitting.FitOptions(sampler="imh"))
-    chunked = fitting.write_fit(
-        rec, tmp_path / "chunked", fitting.FitOptions(sampler="imh", chunk_frames=7)
+    rec = make_recording(chain2, obs.markers_m)
+    one = recording.write_fit(rec, tmp_path / "one", recording.FitOptions(sampler="imh"))
+    chunked = recording.write_fit(
+        rec, tmp_path / "chunked", recording.FitOptions(sampler="imh", chunk_frames=7)
     )
     pd.testing.assert_frame_equal(one.table, chunked.table)
     import arviz as az
@@ -248,7 +256,8 @@ def test_results_do_not_depend_on_chunking(tmp_path, chain2):
         warnings.simplefilter("ignore", FutureWarning)
         a = az.from_netcdf(tmp_path / "one" / "posterior.nc")
         b = az.from_netcdf(tmp_path / "chunked" / "posterior.nc")
-    assert a.posterior["phi2"].shape == (4, 400, 20) or a.posterior["phi2"].shape[2] == 20
+    # 4 chains of the flat prior's draws per chain, 20 frames
+    assert a.posterior["phi2"].shape == (4, FLAT_PRIOR_DRAWS, 20)
     np.testing.assert_array_equal(b.posterior["frame"].values, np.arange(20))
     np.testing.assert_array_equal(a.posterior["phi2"].values, b.posterior["phi2"].values)
     np.testing.assert_array_equal(
@@ -259,27 +268,27 @@ def test_results_do_not_depend_on_chunking(tmp_path, chain2):
 
 def test_a_failure_leaves_nothing_half_written(tmp_path, chain2, monkeypatch):
     truth, obs = simulate(fitting_model(), "code-2021", 5, seed=2)
-    rec = recording(chain2, obs.markers_m)
+    rec = make_recording(chain2, obs.markers_m)
 
     def broken(*args, **kwargs):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(fitting, "plot_estimates", broken)
+    monkeypatch.setattr("bayesik.recording.write.plot_estimates", broken)
     with pytest.raises(RuntimeError):
-        fitting.write_fit(rec, tmp_path / "new", LS_ONLY)
+        recording.write_fit(rec, tmp_path / "new", LS_ONLY)
     assert not (tmp_path / "new").exists()
     old = tmp_path / "old"
     old.mkdir()
     (old / "estimates.csv").write_text("previous results\n")
     with pytest.raises(RuntimeError):
-        fitting.write_fit(rec, old, LS_ONLY)
+        recording.write_fit(rec, old, LS_ONLY)
     assert sorted(p.name for p in old.iterdir()) == ["estimates.csv"]
     assert (old / "estimates.csv").read_text() == "previous results\n"
 
 
 def test_rotation_recording_pairs_every_frame_with_the_reference(tmp_path):
     rec = io.load_recording(EXAMPLES / "rotation.toml", EXAMPLES / "rotation_markers.csv")
-    result = fitting.write_fit(rec, tmp_path / "rot", IMH)
+    result = recording.write_fit(rec, tmp_path / "rot", IMH)
     table = result.table
     assert status(table, 0) == "reference-frame" and np.isnan(table.loc[0, "dphi_ls"])
     dphi = np.radians(np.linspace(0, 50, 41))
@@ -302,8 +311,8 @@ def test_a_frame_without_rotation_has_no_centre(tmp_path):
     turned = rotate_about(markers[0], np.array([0.10, -0.05]), np.radians(0.02))
     markers[2] = turned + 1e-4 * np.random.default_rng(0).standard_normal(turned.shape)
     data = io.MarkerData(markers, None, "test")
-    rec = io.Recording(rec.model, data, "m", 0, rec.spacing_ratio)
-    table = fitting.fit_recording(rec, LS_ONLY).table
+    rec = io.Recording(rec.model_file, data, "m", 0, rec.spacing_ratio)
+    table = recording.fit_recording(rec, LS_ONLY).table
     assert status(table, 1) == (
         "unidentifiable(rx ry not determined: no rotation to locate a centre by)"
     )
@@ -434,4 +443,23 @@ def test_cli_custom_prior_needs_a_priors_table(tmp_path, chain2, capsys):
             str(tmp_path / "o"),
         ]
     )
-    assert code == 2 and "has no [priors] table" in capsys.readouterr().err
+    assert code == 2 and "has none" in capsys.readouterr().err
+
+
+def test_the_readme_flag_table_is_the_registry():
+    readme = (pathlib.Path(__file__).parents[1] / "README.md").read_text()
+    assert flags.readme_table() in readme
+
+
+def test_every_flag_a_status_can_carry_is_registered(chain2):
+    # a recording that trips many flags: every name in its statuses is a registered flag
+    q = np.array([[0.01, 0.9, -1.4, -0.6]] * 8)
+    markers = chain_markers(q, chain2.model)
+    markers += 5e-4 * np.random.default_rng(3).standard_normal(markers.shape)
+    markers[1, 4:] = np.nan
+    markers[2, [1, 2, 3, 5, 6, 7]] = np.nan
+    markers[3, [0, 4]] = markers[3, [4, 0]]
+    table = recording.fit_recording(make_recording(chain2, markers), LS_ONLY).table
+    seen = {name for value in table["status"] for name in flags.flag_names(value)}
+    assert seen and seen <= set(flags.FLAGS), seen - set(flags.FLAGS)
+    assert {"unidentifiable", "noise-undetermined", "missing", "poor-fit"} <= seen

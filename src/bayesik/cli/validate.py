@@ -1,20 +1,17 @@
 """``bayesik validate``: run the statistical-validity checks and write ``validate.md``.
 
-A thin layer over :func:`bayesik.validate.report.run_validation`; bad arguments
-exit 2 with one line (through the CLI's ``_Parser``), an unwritable folder too
-(``StudyInputError``), and nothing is written unless every check ran.
+A thin layer over :func:`bayesik.validate.report.run_validation`: nothing is
+written unless every check ran.
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
 
+from bayesik.cli._common import positive_int
 
-def add_validate_command(subparsers) -> argparse.ArgumentParser:
-    """Add the ``validate`` subcommand to the ``bayesik`` parser's ``subparsers``."""
-    from bayesik.cli import _positive_int
 
+def add_command(subparsers) -> None:
     validate = subparsers.add_parser(
         "validate",
         help="check that the numbers are right: efficiency, calibration, SBC, samplers, geometry",
@@ -23,27 +20,19 @@ def add_validate_command(subparsers) -> argparse.ArgumentParser:
     validate.add_argument("--out", required=True, help="output folder (created if needed)")
     validate.add_argument(
         "--n",
-        type=_positive_int,
+        type=positive_int,
         default=None,
         help="simulations per model for calibration, SBC and priors (default 1000; quick 40)",
     )
     validate.add_argument("--seed", type=int, default=0)
     validate.add_argument("--quick", action="store_true", help="small sizes: a smoke run")
     validate.add_argument("--quiet", action="store_true", help="no progress messages")
-    validate.set_defaults(run=run_validate)
-    return validate
+    validate.set_defaults(run=run)
 
 
-def run_validate(args) -> int:
-    """Run ``bayesik validate``; prints the summary table."""
-    from bayesik.study.files import markdown_table, read_csv
+def run(args) -> int:
+    from bayesik.io.tables import markdown_table, read_csv
     from bayesik.validate.report import run_validation
-
-    from_shell = sys.argv[1:2] == ["validate"]
-    command = "bayesik " + " ".join(sys.argv[1:]) if from_shell else "bayesik validate"
-
-    def log(message):
-        print(message, file=sys.stderr)
 
     written = run_validation(
         args.out,
@@ -51,8 +40,8 @@ def run_validate(args) -> int:
         seed=args.seed,
         quick=args.quick,
         progress=not args.quiet,
-        command=command,
-        log=log,
+        command=args.command_line,
+        log=lambda message: print(message, file=sys.stderr),
     )
     verdicts = read_csv(written["verdicts.csv"])
     print(markdown_table(verdicts[["check", "result", "passed"]]))

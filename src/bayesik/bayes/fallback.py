@@ -1,0 +1,57 @@
+"""The default sampler's fallback: poses whose diagnostics fail are drawn again.
+
+First with the same IMH chain four times as long (``imh-extended``,
+``sample_stats["extended"]``), then, where that fails too, with NUTS
+(``nuts-fallback``, ``sample_stats["fallback"]``). Resampled poses run in
+batches of exactly :data:`RESAMPLE_BATCH` (padded), so each model compiles one
+program per resampler, whatever the number of failed poses.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bayesik.bayes.posterior import RHAT_MAX, Posterior
+from bayesik.bayes.prior_density import prior_parts
+from bayesik.bayes.program import ProgramSpec
+from bayesik.bayes.schedule import SamplerInputs, run_sampler
+from bayesik.bayes.settings import FALLBACK_ESS
+
+RESAMPLE_BATCH = {"imh-extended": 8, "nuts-fallback": 8}
+"""Poses per resampling batch. Small, as a few poses in a thousand fail: each
+padded slot costs a pose's sampling."""
+
+STEPS = (("imh-extended", "extended"), ("nuts-fallback", "fallback"))
+"""The resamplers in order, and the statistic that marks the poses each drew."""
+
+
+def fall_back(
+    posterior: Posterior,
+    spec: ProgramSpec,
+    inputs: SamplerInputs,
+    chunk_size: int,
+    progress: bool = False,
+) -> Posterior:
+    """``posterior`` with every pose that fails R-hat or ESS drawn again, step by step.
+
+    ``spec`` and ``inputs`` are those of the first pass (its sampler is
+    replaced by each step's); a pose the standardisation found unusable is
+    never resampled.
+    """
+    for sampler, mark in STEPS:
+        failed = ~posterior.converged(RHAT_MAX, FALLBACK_ESS) & inputs.standard.ok
+        if not failed.any():
+            continue
+        index = np.flatnonzero(failed)
+        rows = inputs.subset(index)
+        step = spec._replace(sampler=sampler, prior_terms=prior_parts(rows.prior_rows))
+        theta, stats, duration, compile_s = run_sampler(
+            step, rows, chunk_size, progress, fixed_batch=RESAMPLE_BATCH[sampler]
+        )
+        n_draws = posterior.draws.shape[2]
+        if theta.shape[-1] < n_draws:
+            raise RuntimeError(f"the {sampler} resampling drew fewer draws than the first pass")
+        posterior = posterior.with_resampled(
+            index, theta[..., -n_draws:], stats, duration, compile_s, mark
+        )
+    return posterior

@@ -1,0 +1,174 @@
+"""The compiled program: every pose's chains in one jitted, vmapped call.
+
+:func:`build_program` writes the exact log density of a pose's posterior in
+standardised coordinates (likelihood from per-plate sufficient statistics,
+:mod:`bayesik.bayes.likelihood`; prior from :mod:`bayesik.bayes.priors`),
+runs ``n_chains`` chains of a sampler on it (the interface of
+:mod:`bayesik.bayes.samplers.base`) and maps their draws back to the model's
+parameters, vmapped over poses; it is compiled once per :class:`ProgramSpec`
+and batch shape (:func:`compiled`). :func:`configure_compilation_cache`
+makes compiled programs persist across runs.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import pathlib
+import time
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from bayesik import kinematics
+from bayesik.bayes import likelihood
+from bayesik.bayes._broadcast import along
+from bayesik.bayes.prior_density import PRIOR_PARTS, log_prior
+from bayesik.bayes.samplers.base import ProposalShape
+from bayesik.bayes.settings import settings_for
+
+CACHE_VARIABLE = "BAYESIK_JAX_CACHE"
+"""Names the folder of the persistent compilation cache, or ``off``."""
+
+
+@functools.cache
+def configure_compilation_cache() -> str | None:
+    """Turn on JAX's persistent compilation cache in ``~/.cache/bayesik/jax``, once.
+
+    ``BAYESIK_JAX_CACHE`` names another folder, or ``off`` (also ``0``,
+    ``none``, empty); a cache JAX already has (``JAX_COMPILATION_CACHE_DIR``,
+    or set by the caller) is left as it is. Returns the folder in use, if any.
+    Called by :func:`bayesik.bayes.fit_posterior`, not at import: importing
+    bayesik changes no JAX setting.
+    """
+    folder = os.environ.get(CACHE_VARIABLE, str(pathlib.Path.home() / ".cache/bayesik/jax"))
+    if jax.config.jax_compilation_cache_dir:
+        return jax.config.jax_compilation_cache_dir
+    if folder.lower() in ("", "0", "off", "none"):
+        return None
+    jax.config.update("jax_compilation_cache_dir", folder)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    return folder
+
+
+class ProgramSpec(NamedTuple):
+    """What fixes a compiled program (its cache key).
+
+    ``kind``, ``lengths_m``: the model; ``sampler``: a name for
+    :func:`~bayesik.bayes.settings.settings_for`; ``use_likelihood``: False
+    samples the prior alone; ``cor_params``: a rotation's prior and draws are
+    on its CoR (else on the translation); ``prior_terms``: the prior's terms
+    the poses use (:func:`~bayesik.bayes.prior_density.prior_parts`), the only ones
+    the log density computes; ``n_draws``: the draws per chain of the default
+    sampler and its resamplings, if not their settings' own.
+    """
+
+    kind: str
+    lengths_m: tuple
+    sampler: str
+    n_chains: int
+    use_likelihood: bool = True
+    cor_params: bool = False
+    prior_terms: tuple = PRIOR_PARTS
+    n_draws: int | None = None
+
+
+@functools.lru_cache(maxsize=32)
+def build_program(spec: ProgramSpec):
+    """The jitted program of ``spec``: (keys, data) -> (draws, stats).
+
+    The draws, (n_poses, p + 1, n_chains, n_draws) (the layout the diagnostics
+    read), are of ``theta = mu + L z`` (pose in sampler coordinates, then
+    sigma, not its log), the rotation's translation coordinates turned back
+    into the CoR when the prior is on it (``cor_params``).
+
+    Rotations are always sampled in translation coordinates ``(u, dphi)``,
+    where the likelihood is Gaussian in ``u`` given the angle: the image of the
+    origin is ``d = u + (I - R) a`` for the pose's anchor ``a``. With
+    ``cor_params`` the prior is on the CoR ``r = a + (I - R)^-1 u`` and the
+    target carries the Jacobian ``|dr/du| = 1 / (4 sin^2(dphi / 2))``.
+    """
+    kind, _, sampler, n_chains, use_likelihood, cor_params, prior_terms, n_draws = spec
+    module, settings = settings_for(sampler, kind, n_draws)
+    lengths = jnp.asarray(spec.lengths_m)
+
+    def log_prior_and_rss(u, log_sigma, stats_row, prior_row, anchor):
+        # u (p, ...): components first, further axes are batch axes
+        if kind == "chain":
+            lp = log_prior(u, log_sigma, prior_row, prior_terms)
+            return lp, likelihood.chain_rss(u, stats_row, lengths)
+        angle = u[2]
+        image = u[:2] + jnp.moveaxis(kinematics.translation_from_cor(anchor, angle, xp=jnp), -1, 0)
+        rss = likelihood.rotation_rss_translation(jnp.concatenate([image, u[2:]]), stats_row)
+        if not cor_params:
+            return log_prior(u, log_sigma, prior_row, prior_terms), rss
+        offset = kinematics.cor_from_translation(jnp.moveaxis(u[:2], 0, -1), angle, xp=jnp)
+        cor = jnp.moveaxis(anchor + offset, -1, 0)
+        log_jacobian = -jnp.log(4 * jnp.sin(0.5 * angle) ** 2)
+        lp = log_prior(jnp.concatenate([cor, u[2:]]), log_sigma, prior_row, prior_terms)
+        lp = lp + log_jacobian
+        return lp, rss
+
+    def one_pose(
+        key, stats_row, prior_row, mu, chol, n_coords, anchor, coupling, shift, noise_shape
+    ):
+        p = mu.shape[-1] - 1
+
+        def to_theta(z):
+            # z (p + 1,) or points components first (p + 1, m)
+            return along(mu, z) + jnp.tensordot(chol, z, axes=1)
+
+        def logdensity(z):
+            # z (p + 1,) or, for IMH, every proposal at once (p + 1, n_steps)
+            theta = to_theta(z)
+            lp, rss = log_prior_and_rss(theta[:p], theta[p], stats_row, prior_row, anchor)
+            if not use_likelihood:
+                return lp
+            return lp + likelihood.gaussian_loglik(rss, theta[p], n_coords)
+
+        def to_params(z):
+            # points (p + 1, ...) -> the parameters and sigma, components first
+            theta = to_theta(z)
+            pose = theta[:p]
+            if cor_params:  # the CoR a + (I - R)^-1 u
+                offset = kinematics.cor_from_translation(
+                    jnp.moveaxis(pose[:2], 0, -1), pose[2], xp=jnp
+                )
+                cor = jnp.moveaxis(anchor + offset, -1, 0)
+                pose = jnp.concatenate([cor, pose[2:]])
+            return jnp.concatenate([pose, jnp.exp(theta[p:])])
+
+        keys = jax.random.split(key, n_chains)
+        z0 = jnp.zeros(p + 1)
+        shape = ProposalShape(coupling * chol[p, p], shift, noise_shape)
+        # (p + 1, n_chains, n_draws): the parameters of every chain's draws
+        return jax.vmap(
+            lambda k: module.sample_chain(k, logdensity, z0, settings, shape, to_params),
+            out_axes=(1, 0),
+        )(keys)
+
+    return jax.jit(jax.vmap(one_pose))
+
+
+_COMPILED: dict = {}
+
+
+def compiled(program, args):
+    """The compiled executable of ``program`` for these argument shapes, and its compile time."""
+    # keyed on the program itself, not its id: the key keeps it alive, so an id
+    # freed by build_program's cache can never bring back another program's code
+    signature = (program,) + tuple((leaf.shape, leaf.dtype) for leaf in jax.tree.leaves(args))
+    if signature in _COMPILED:
+        return _COMPILED[signature], 0.0
+    start = time.perf_counter()
+    executable = program.lower(*args).compile()
+    _COMPILED[signature] = executable
+    return executable, time.perf_counter() - start
+
+
+def pose_keys(seed: int, pose_ids: np.ndarray) -> jax.Array:
+    """One key per pose, ``fold_in(PRNGKey(seed), pose_id)``."""
+    base = jax.random.PRNGKey(seed)
+    return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.asarray(pose_ids, dtype=jnp.uint32))

@@ -1,0 +1,58 @@
+"""The samplers by name, and the settings each runs with."""
+
+from __future__ import annotations
+
+from bayesik.bayes.posterior import ESS_MIN
+from bayesik.bayes.samplers import imh, metropolis, nuts
+
+SAMPLER_NAMES = ("default", "imh", "nuts", "metropolis-paper")
+"""What ``fit_posterior(sampler=...)`` takes."""
+
+DEFAULT_SAMPLER = "imh"
+"""The sampler ``default`` runs, then resamples from (see :mod:`bayesik.bayes.fallback`)."""
+
+FALLBACK_ESS = ESS_MIN
+"""The default sampler resamples a pose whose bulk or tail ESS is below this."""
+
+EXTENDED_IMH = imh.IMHSettings(n_warmup=4 * imh.DEFAULT.n_warmup, thin=4)
+"""The first resampling of a pose that failed: the same IMH chain four times as
+long, thinned to the same number of draws (cheap: no gradient, no tree)."""
+
+FALLBACK_NUTS = nuts.NUTSSettings(n_warmup=500, n_draws=imh.DEFAULT.n_draws)
+"""The last resampling: NUTS, adapted in the standardised coordinates (where
+500 warm-up steps suffice) and drawing as many draws as the default sampler."""
+
+FLAT_PRIOR_DRAWS = 500
+"""Draws per chain of the default sampler when the pose prior is flat (uniform
+families only, no joint factor). There the likelihood shapes the posterior and
+the IMH proposal's log-gamma noise component fits it, so 500 draws per chain
+reach bulk ESS >= 1000 in as many poses as 600 did with the logistic alone
+(``benchmarks/bench_proposal.py`` measures both). Under other priors the chain
+keeps ``imh.DEFAULT.n_draws``. The few flat-prior poses where the logistic
+stays (dof < 2, or a noise prior that excludes sigma-hat) draw 500 too; the
+fallback resamples those that fall below :data:`FALLBACK_ESS`."""
+
+FLAT_PRIOR_SAMPLERS = ("imh", "imh-extended", "nuts-fallback")
+"""The default sampler and its resamplings: they draw as many draws as each other."""
+
+
+def settings_for(sampler: str, kind: str, n_draws: int | None = None):
+    """The sampler module and settings of ``sampler`` (a name of :data:`SAMPLER_NAMES`,
+    less ``default``, or a resampling: ``imh-extended``, ``nuts-fallback``) for a model
+    of ``kind``; ``n_draws`` replaces the draws per chain of :data:`FLAT_PRIOR_SAMPLERS`."""
+    if sampler == "imh":
+        module, settings = imh, imh.IMHSettings()
+    elif sampler == "imh-extended":
+        module, settings = imh, EXTENDED_IMH
+    elif sampler == "nuts":
+        module, settings = nuts, nuts.NUTSSettings()
+    elif sampler == "nuts-fallback":
+        module, settings = nuts, FALLBACK_NUTS
+    elif sampler == "metropolis-paper":
+        budget = metropolis.ROTATION_BUDGET if kind == "rotation" else metropolis.POSTURE_BUDGET
+        module, settings = metropolis, budget
+    else:
+        raise ValueError(f"unknown sampler {sampler!r}; choose one of {', '.join(SAMPLER_NAMES)}")
+    if sampler in FLAT_PRIOR_SAMPLERS and n_draws is not None:
+        settings = settings._replace(n_draws=n_draws)
+    return module, settings

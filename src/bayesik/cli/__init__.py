@@ -1,0 +1,32 @@
+"""The ``bayesik`` command: thin subcommands over the library.
+
+One module per subcommand (``demo``, ``study`` and ``reproduce``, ``fit``,
+``bench``, ``validate``), each adding its parser and running one library
+call; :mod:`._common` holds the argument types and the one error path (exit 2
+with one line on bad usage or input). Only argument parsing happens at
+import: each subcommand loads what it needs when it runs, so ``bayesik
+--help`` loads no JAX, pandas or SciPy.
+"""
+
+from __future__ import annotations
+
+from bayesik.cli import bench, demo, fit, study, validate
+from bayesik.cli._common import Parser, UsageError, run
+
+__all__ = ["UsageError", "build_parser", "main"]
+
+
+def build_parser() -> Parser:
+    parser = Parser(prog="bayesik", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+    demo.add_command(sub)
+    study.add_commands(sub)
+    fit.add_command(sub)
+    bench.add_command(sub)
+    validate.add_command(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``bayesik`` with ``argv`` (default: the process's arguments); returns the exit code."""
+    return run(build_parser(), argv)

@@ -1,0 +1,7 @@
+"""``python -m bayesik.cli``."""
+
+import sys
+
+from bayesik.cli import main
+
+sys.exit(main())

@@ -1,0 +1,45 @@
+"""``bayesik bench``: every LS method and B-IK sampler side by side on the same poses."""
+
+from __future__ import annotations
+
+import sys
+
+from bayesik.cli._common import positive_int
+from bayesik.models import MODEL_NAMES
+
+
+def add_command(subparsers) -> None:
+    bench = subparsers.add_parser(
+        "bench", help="time every LS method and B-IK sampler on the same simulated poses"
+    )
+    bench.add_argument("--model", choices=MODEL_NAMES, required=True)
+    bench.add_argument("--n", type=positive_int, default=1000, help="poses")
+    bench.add_argument("--out", required=True, help="output folder (gets bench.csv)")
+    bench.add_argument("--repeats", type=positive_int, default=3, help="timed repeats (median)")
+    bench.add_argument(
+        "--subset",
+        type=positive_int,
+        default=100,
+        help=(
+            "poses for the slow references: ls-bfgs, ls-bfgs-from-truth, bayes-nuts, "
+            "bayes-metropolis-paper"
+        ),
+    )
+    bench.add_argument("--seed", type=int, default=0)
+    bench.add_argument("--quiet", action="store_true", help="no progress messages")
+    bench.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from bayesik.bench import format_bench, run_bench
+    from bayesik.io.output import prepare_output_folder, write_text_atomic
+
+    out = prepare_output_folder(args.out)
+    say = None if args.quiet else (lambda message: print(message, file=sys.stderr, flush=True))
+    table = run_bench(
+        args.model, args.n, repeats=args.repeats, subset=args.subset, seed=args.seed, progress=say
+    )
+    write_text_atomic(out / "bench.csv", table.to_csv(index=False, float_format="%.6g"))
+    print(format_bench(table))
+    print(f"wrote {out / 'bench.csv'}")
+    return 0

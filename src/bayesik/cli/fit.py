@@ -1,0 +1,99 @@
+"""``bayesik fit``: LS-IK and B-IK on a user's own model file and marker data.
+
+A thin layer over :func:`bayesik.io.load_recording` and
+:func:`bayesik.recording.write_fit`: nothing is written unless the whole fit
+succeeds.
+"""
+
+from __future__ import annotations
+
+from bayesik.cli._common import add_quiet, non_negative_int, positive_int
+from bayesik.recording.options import PRIOR_CHOICES
+
+
+def add_command(subparsers) -> None:
+    fit = subparsers.add_parser(
+        "fit",
+        help="fit your own recording: LS-IK and B-IK per frame, with a status per frame",
+        description="Fit MODEL.toml to DATA.csv; see README, 'Fitting your own data'.",
+    )
+    fit.add_argument("--model", required=True, help="MODEL.toml: a chain or a rotation")
+    fit.add_argument("--markers", required=True, help="DATA.csv: <marker>_x,<marker>_y[,time]")
+    fit.add_argument("--out", required=True, help="folder for the results (created if needed)")
+    fit.add_argument("--units", choices=("m", "mm"), default="m", help="units of DATA.csv")
+    fit.add_argument(
+        "--sampler",
+        default="default",
+        help="B-IK sampler: default, imh, nuts or metropolis-paper (default: default)",
+    )
+    fit.add_argument(
+        "--prior",
+        choices=PRIOR_CHOICES,
+        default="vague",
+        help="vague (default), ls-normal, or custom (the [priors] table of MODEL.toml)",
+    )
+    fit.add_argument("--seed", type=int, default=0, help="B-IK seed (default 0)")
+    fit.add_argument(
+        "--reference-frame",
+        type=non_negative_int,
+        default=None,
+        metavar="K",
+        help="rotation only: the 'before' frame, counted from 0 (default 0)",
+    )
+    fit.add_argument(
+        "--bayes-every",
+        type=non_negative_int,
+        default=1,
+        metavar="K",
+        help="B-IK on every K-th frame only (default 1: all; 0: LS only)",
+    )
+    fit.add_argument("--ls-only", action="store_true", help="skip B-IK (same as --bayes-every 0)")
+    fit.add_argument(
+        "--chunk-frames",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="frames per chunk (default 2000): bounds memory",
+    )
+    add_quiet(fit)
+    fit.set_defaults(run=run)
+
+
+def run(args) -> int:
+    """Run ``bayesik fit``; bad input raises :class:`~bayesik.io.BadInput` (exit 2)."""
+    from bayesik.io import BadInput, load_recording
+    from bayesik.recording import CHUNK_FRAMES, FitOptions, prior_for, write_fit
+
+    recording = load_recording(args.model, args.markers, args.units, args.reference_frame)
+    bayes = args.bayes_every > 0 and not args.ls_only
+    if bayes:
+        from bayesik.bayes.settings import SAMPLER_NAMES
+
+        if args.sampler not in SAMPLER_NAMES:
+            raise BadInput(
+                f"unknown sampler {args.sampler!r}; choose one of {', '.join(SAMPLER_NAMES)}",
+                argument="sampler",
+            )
+    options = FitOptions(
+        prior=prior_for(args.prior, recording.model_file),
+        sampler=args.sampler,
+        seed=args.seed,
+        bayes_every=args.bayes_every if bayes else 0,
+        chunk_frames=args.chunk_frames or CHUNK_FRAMES,
+        progress=not args.quiet,
+    )
+    config = {
+        "command": "bayesik fit",
+        "model": str(args.model),
+        "markers": str(args.markers),
+        "units": args.units,
+        "prior_spec": recording.model_file.priors if args.prior == "custom" else None,
+    }
+    result = write_fit(recording, args.out, options, config)
+    if not args.quiet:
+        counts = result.table["status"].eq("ok").sum()
+        print(
+            f"{len(result.table)} frames ({counts} ok); wrote estimates.csv, estimates.png, "
+            f"config.json{', posterior.nc' if result.posterior_path else ''} to {args.out}"
+        )
+    return 0

@@ -1,0 +1,71 @@
+"""``bayesik study`` and ``bayesik reproduce``: the Monte Carlo studies and the paper's report."""
+
+from __future__ import annotations
+
+from bayesik.cli._common import add_quiet, positive_int
+from bayesik.models import MODEL_NAMES
+from bayesik.study.configs import CONFIG_NAMES
+
+
+def _add_study_options(parser, config_help: str, config_default) -> None:
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--n", type=positive_int, default=1000, help="simulations per model")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--config", choices=CONFIG_NAMES, default=config_default, help=config_help)
+    parser.add_argument(
+        "--resume", action="store_true", help="continue a killed run in the same folder"
+    )
+    add_quiet(parser)
+
+
+def add_commands(subparsers) -> None:
+    study = subparsers.add_parser("study", help="Monte Carlo study of one model: LS-IK vs B-IK")
+    study.add_argument("--model", choices=MODEL_NAMES, required=True)
+    _add_study_options(study, "what the estimators may take from the truth", "truth-blind")
+    study.set_defaults(run=run_study)
+    reproduce = subparsers.add_parser(
+        "reproduce", help="every model under every configuration: the paper's tables and figures"
+    )
+    _add_study_options(reproduce, "run only this configuration (default: all three)", None)
+    reproduce.add_argument(
+        "--workers",
+        type=positive_int,
+        default=None,
+        help="studies run at once, one process each (default: one per core, at most 2)",
+    )
+    reproduce.set_defaults(run=run_reproduce)
+
+
+def run_study(args) -> int:
+    from bayesik.study.runner import run_study as study
+
+    written = study(
+        args.model,
+        args.config,
+        args.n,
+        args.seed,
+        args.out,
+        resume=args.resume,
+        progress=not args.quiet,
+    )
+    print(written["table1"].with_suffix(".md").read_text(), end="")
+    print(f"wrote {', '.join(path.name for path in written.values())} in {args.out}")
+    return 0
+
+
+def run_reproduce(args) -> int:
+    from bayesik.report import write_report
+    from bayesik.study.reproduce import run_reproduction
+
+    run_reproduction(
+        args.out,
+        n=args.n,
+        seed=args.seed,
+        configs=(args.config,) if args.config else CONFIG_NAMES,
+        resume=args.resume,
+        progress=not args.quiet,
+        workers=args.workers,
+    )
+    written = write_report(args.out)
+    print(f"wrote {written['report']} and its tables and figures")
+    return 0

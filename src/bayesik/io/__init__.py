@@ -1,0 +1,65 @@
+"""Users' files in, results out.
+
+=====================  ======================================================
+module                 what it holds
+=====================  ======================================================
+:mod:`.errors`         :class:`BadInput` and one subclass per kind of problem
+:mod:`.text`           opening a text file, its failures handled once
+:mod:`.model_file`     the model file (TOML): a chain or a rotation
+:mod:`.markers`        the marker file (CSV)
+:mod:`.checks`         the data against the model: units, the reference frame
+:mod:`.recording`      a model and its data, cross-checked: :class:`Recording`
+:mod:`.output`         atomic writes, output folders, figures
+:mod:`.tables`         tidy tables as CSV and Markdown
+=====================  ======================================================
+
+Every problem a user's input can cause raises a subclass of
+:class:`BadInput` with a one-line message.
+"""
+
+from bayesik.io.checks import check_rotation_reference, check_units, marker_spacing_ratio
+from bayesik.io.errors import (
+    BadInput,
+    ColumnCountError,
+    ColumnNameError,
+    EmptyFileError,
+    InfiniteValueError,
+    InputFileError,
+    ModelFileError,
+    NonNumericError,
+    OutputFolderError,
+    ReferenceFrameError,
+    UnidentifiableRotationError,
+    UnitsError,
+    UnknownMarkerError,
+)
+from bayesik.io.markers import MISSING_TOKENS, MarkerData, read_markers
+from bayesik.io.model_file import COINCIDENT_M, ModelFile, read_model
+from bayesik.io.recording import Recording, load_recording
+
+__all__ = [
+    "COINCIDENT_M",
+    "MISSING_TOKENS",
+    "BadInput",
+    "ColumnCountError",
+    "ColumnNameError",
+    "EmptyFileError",
+    "InfiniteValueError",
+    "InputFileError",
+    "MarkerData",
+    "ModelFile",
+    "ModelFileError",
+    "NonNumericError",
+    "OutputFolderError",
+    "Recording",
+    "ReferenceFrameError",
+    "UnidentifiableRotationError",
+    "UnitsError",
+    "UnknownMarkerError",
+    "check_rotation_reference",
+    "check_units",
+    "load_recording",
+    "marker_spacing_ratio",
+    "read_markers",
+    "read_model",
+]

@@ -1,0 +1,158 @@
+"""Writing results so that nothing half-written is ever left.
+
+Every file is written to a hidden temporary file in its own folder and then
+moved into place with :func:`os.replace`, so a killed run leaves the old
+file, the new one, or nothing, never half of one. :func:`staged_output`
+writes a set of files the same way, all or nothing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from bayesik.io.errors import OutputFolderError
+
+TEMP_SUFFIX = ".tmp"
+STAGING_PREFIX = ".bayesik-staging-"
+
+
+def _file_mode() -> int:
+    """Permissions of a new ordinary file under the current umask (mkstemp makes 0600)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+def write_bytes_atomic(path: Path | str, write) -> Path:
+    """Call ``write(temp_path)`` to make a file, then move it to ``path`` atomically.
+
+    For writers that want a file name (e.g. ``Figure.savefig``); the temporary
+    name keeps ``path``'s suffix so format detection still works.
+    """
+    path = Path(path)
+    handle, temp_name = tempfile.mkstemp(
+        prefix=f".{path.stem}.", suffix=TEMP_SUFFIX + path.suffix, dir=path.parent
+    )
+    os.close(handle)
+    try:
+        write(temp_name)
+        os.chmod(temp_name, _file_mode())
+        os.replace(temp_name, path)
+    except BaseException:
+        Path(temp_name).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def write_text_atomic(path: Path | str, text: str) -> Path:
+    """Write ``text`` (UTF-8, line endings as given) to ``path`` atomically."""
+
+    def write(name):
+        with open(name, "w", encoding="utf-8", newline="") as stream:
+            stream.write(text)
+
+    return write_bytes_atomic(path, write)
+
+
+def write_json_atomic(data, path: Path | str) -> Path:
+    """``data`` as indented JSON (NumPy scalars and arrays, paths allowed), atomically."""
+    return write_text_atomic(path, json.dumps(data, indent=2, default=_json_default) + "\n")
+
+
+def _json_default(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"cannot write {type(value).__name__} to JSON")
+
+
+def save_figure(fig, path: Path | str, dpi: int = 120) -> Path:
+    """Save a matplotlib ``Figure`` atomically, in the format of ``path``'s suffix."""
+    path = Path(path)
+    return write_bytes_atomic(
+        path, lambda name: fig.savefig(name, dpi=dpi, format=path.suffix.lstrip(".") or "png")
+    )
+
+
+def remove_stale_temporaries(folder: Path | str) -> None:
+    """Delete temporary files a killed run left in ``folder`` (hidden, ending in .tmp...)."""
+    for path in Path(folder).glob(f".*{TEMP_SUFFIX}*"):
+        if path.is_file():
+            path.unlink()
+
+
+def prepare_output_folder(path: Path | str) -> Path:
+    """Make ``path`` a folder and check that files can be written in it.
+
+    A probe file is created and removed. On failure every folder this call
+    created is removed again, so a refused folder leaves nothing behind.
+
+    Raises
+    ------
+    OutputFolderError
+        With a one-line reason when the folder cannot be made or written.
+    """
+    path = Path(path).expanduser().absolute()
+    created = []
+    try:
+        if path.exists() and not path.is_dir():
+            raise OutputFolderError(f"output folder {path} exists and is not a folder")
+        missing = [folder for folder in (path, *path.parents) if not folder.exists()]
+        for folder in reversed(missing):
+            folder.mkdir()
+            created.append(folder)
+        handle, probe = tempfile.mkstemp(prefix=".write-probe.", suffix=TEMP_SUFFIX, dir=path)
+        os.close(handle)
+        os.unlink(probe)
+    except (OSError, OutputFolderError) as problem:
+        for folder in reversed(created):
+            folder.rmdir()
+        if isinstance(problem, OutputFolderError):
+            raise
+        reason = problem.strerror or type(problem).__name__
+        raise OutputFolderError(f"cannot write to output folder {path}: {reason}") from None
+    return path
+
+
+@contextlib.contextmanager
+def staged_output(out_dir):
+    """Yield a temporary folder inside ``out_dir``; on success move its files into it.
+
+    Each file lands by ``os.replace`` (atomic); on any failure the temporary
+    folder is removed, and ``out_dir`` too if this call created it, so
+    nothing half-written is ever left.
+
+    Raises
+    ------
+    OutputFolderError
+        When ``out_dir`` cannot be made or written.
+    """
+    out = Path(out_dir)
+    created = not out.exists()
+    out = prepare_output_folder(out)
+    try:
+        staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out))
+    except OSError as problem:
+        raise OutputFolderError(
+            f"cannot write to output folder {out}: {problem.strerror}"
+        ) from None
+    try:
+        yield staging
+        for path in sorted(staging.iterdir()):
+            os.replace(path, out / path.name)
+    except BaseException:
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)

@@ -1,0 +1,43 @@
+"""Opening a user's text file: every way it can fail, handled once."""
+
+from __future__ import annotations
+
+import contextlib
+
+from bayesik.io.errors import InputFileError
+
+
+@contextlib.contextmanager
+def open_text(path, newline: str | None = ""):
+    """``path`` opened as UTF-8 text, a byte-order mark skipped.
+
+    ``newline=""`` (the default) keeps line endings for the ``csv`` module;
+    ``None`` translates every ending to ``\\n``.
+
+    Raises
+    ------
+    InputFileError
+        A missing file, a directory, a file that cannot be read, or one that
+        is not UTF-8 (also when that shows only while reading it).
+    """
+    try:
+        handle = open(path, newline=newline, encoding="utf-8-sig")  # noqa: SIM115
+    except FileNotFoundError:
+        raise InputFileError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise InputFileError(f"{path}: is a directory, expected a file") from None
+    except OSError as problem:
+        raise InputFileError(f"{path}: cannot read ({problem.strerror})") from None
+    with handle:
+        try:
+            yield handle
+        except UnicodeDecodeError:
+            raise InputFileError(f"{path}: not UTF-8 text") from None
+        except OSError as problem:
+            raise InputFileError(f"{path}: cannot read ({problem.strerror})") from None
+
+
+def read_text(path) -> str:
+    """The whole of a UTF-8 text file, line endings as ``\\n`` (see :func:`open_text`)."""
+    with open_text(path, newline=None) as handle:
+        return handle.read()

@@ -1,0 +1,40 @@
+"""Fitting a user's recording: every frame by LS and B-IK, with a status per frame.
+
+=========================  ====================================================
+module                     what it holds
+=========================  ====================================================
+:mod:`.options`            :class:`FitOptions`, and the prior a model file asks
+                           for (:func:`prior_for`)
+:mod:`.run`                the pipeline, :func:`fit_recording`, chunk by chunk
+:mod:`.status`             the registry of per-frame status flags
+:mod:`.table`              the per-frame table, ``estimates.csv``
+:mod:`.posterior_file`     ``posterior.nc``, appended chunk by chunk
+:mod:`.figure`             ``estimates.png``
+:mod:`.write`              :func:`write_fit`: all of it into a folder, all or
+                           nothing
+=========================  ====================================================
+
+The names below are loaded on first use (the command line reads the options
+without loading the pipeline).
+"""
+
+import importlib
+
+_EXPORTS = {
+    "CHUNK_FRAMES": "bayesik.recording.options",
+    "PRIOR_CHOICES": "bayesik.recording.options",
+    "FitOptions": "bayesik.recording.options",
+    "prior_for": "bayesik.recording.options",
+    "FitResult": "bayesik.recording.run",
+    "fit_recording": "bayesik.recording.run",
+    "status_counts": "bayesik.recording.write",
+    "write_fit": "bayesik.recording.write",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'bayesik.recording' has no attribute {name!r}")

@@ -1,0 +1,97 @@
+"""How a recording is fitted: :class:`FitOptions`, and the prior a model file asks for."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from bayesik.io import BadInput, ModelFile
+
+CHUNK_FRAMES = 2000
+"""Frames per chunk: working memory is proportional to it, not to the recording."""
+
+BAYES_BATCH = 512
+"""Frames per compiled B-IK call."""
+
+PRIOR_CHOICES = ("vague", "ls-normal", "custom")
+"""Priors usable on real data (the others need the truth)."""
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    """How :func:`~bayesik.recording.fit_recording` runs.
+
+    Parameters
+    ----------
+    prior : str or prior object
+        ``"vague"`` (default), ``"ls-normal"`` or a :class:`bayesik.bayes.Custom`
+        (see :func:`prior_for`).
+    sampler : str
+        A name of :data:`bayesik.bayes.SAMPLER_NAMES`.
+    seed : int
+        B-IK seed; frame ``f`` draws from its own stream, so results do not
+        depend on chunking.
+    bayes_every : int
+        B-IK on frames ``0, k, 2k, ...`` (rotation: counted among all frames);
+        0 for LS only.
+    chunk_frames : int
+        Frames per chunk.
+    n_chains : int
+    progress : bool
+        A progress bar on stderr.
+    """
+
+    prior: object = "vague"
+    sampler: str = "default"
+    seed: int = 0
+    bayes_every: int = 1
+    chunk_frames: int = CHUNK_FRAMES
+    n_chains: int = 4
+    progress: bool = False
+
+    def __post_init__(self):
+        if self.bayes_every < 0:
+            raise BadInput(f"bayes_every must be >= 0, got {self.bayes_every}")
+        if self.chunk_frames < 1:
+            raise BadInput(f"chunk_frames must be positive, got {self.chunk_frames}")
+
+    @property
+    def prior_name(self) -> str:
+        prior = self.prior
+        return prior if isinstance(prior, str) else getattr(prior, "name", type(prior).__name__)
+
+
+DEFAULT_OPTIONS = FitOptions()
+
+
+def prior_for(name: str, model_file: ModelFile):
+    """The prior of ``name`` (one of :data:`PRIOR_CHOICES`) for a recording of ``model_file``.
+
+    ``custom`` is built from the model file's ``[priors]`` table; the others
+    are passed on by name.
+
+    Raises
+    ------
+    BadInput
+        An unknown name, or ``custom`` for a model file without ``[priors]``.
+    """
+    if name not in PRIOR_CHOICES:
+        raise BadInput(
+            f"unknown prior {name!r}; choose one of {', '.join(PRIOR_CHOICES)}", argument="prior"
+        )
+    if name != "custom":
+        return name
+    from bayesik.bayes import Custom, Normal, StudentT, Uniform
+
+    if not model_file.priors:
+        raise BadInput(
+            f"the custom prior is read from a [priors] table, and {model_file.source} has none",
+            argument="prior",
+        )
+    families = {"uniform": Uniform, "normal": Normal, "student_t": StudentT}
+    params = {
+        param: families[family](*values)
+        for param, (family, *values) in model_file.priors.items()
+        if param != "sigma"
+    }
+    sigma = model_file.priors.get("sigma")
+    return Custom(params, sigma_range_m=None if sigma is None else tuple(sigma[1:]))

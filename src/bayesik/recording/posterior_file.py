@@ -1,0 +1,92 @@
+"""The posterior file, ``posterior.nc``: ArviZ InferenceData written chunk by chunk."""
+
+from __future__ import annotations
+
+import pathlib
+import warnings
+
+import numpy as np
+
+
+class PosteriorWriter:
+    """Append posteriors of successive chunks to one InferenceData netCDF file.
+
+    The first chunk creates the file (groups ``posterior``, ``sample_stats``,
+    ``observed_data``; the ``frame`` dimension unlimited); later chunks extend
+    ``frame``. Read it with ``arviz.from_netcdf(path)``.
+    """
+
+    def __init__(self, path, marker_names=None):
+        self.path = pathlib.Path(path)
+        self.marker_names = marker_names
+        self._created = False
+        self._frames = 0
+
+    def _datasets(self, posterior, frames, observed):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            idata = posterior.to_inference_data(observed)
+        for group in idata.groups():
+            dataset = idata[group].rename({"pose": "frame"})
+            dataset = dataset.assign_coords(frame=np.asarray(frames, dtype=np.int64))
+            if group == "observed_data":
+                dataset = self._name_marker_dims(dataset)
+            yield group, dataset
+
+    def _name_marker_dims(self, dataset):
+        renames, coords = {}, {}
+        for name in dataset.data_vars:
+            renames[f"{name}_dim_1"] = "marker"
+            renames[f"{name}_dim_2"] = "axis"
+        renames = {k: v for k, v in renames.items() if k in dataset.dims}
+        dataset = dataset.drop_vars([k for k in renames if k in dataset.coords]).rename(renames)
+        if self.marker_names is not None and "marker" in dataset.dims:
+            coords["marker"] = list(self.marker_names)
+        if "axis" in dataset.dims:
+            coords["axis"] = list("xyz"[: dataset.sizes["axis"]])
+        return dataset.assign_coords(coords)
+
+    def append(self, posterior, frames, observed: dict[str, np.ndarray]) -> None:
+        if not self._created:
+            for i, (group, dataset) in enumerate(self._datasets(posterior, frames, observed)):
+                # Compressed: per-chain sample statistics are broadcast over draws.
+                encoding = {
+                    name: {
+                        "chunksizes": tuple(
+                            min(64, max(len(frames), 1)) if d == "frame" else size
+                            for d, size in zip(var.dims, var.shape, strict=True)
+                        ),
+                        "zlib": True,
+                        "complevel": 1,
+                        "shuffle": True,
+                    }
+                    for name, var in dataset.variables.items()
+                    if "frame" in var.dims
+                }
+                dataset.to_netcdf(
+                    self.path,
+                    mode="w" if i == 0 else "a",
+                    group=group,
+                    engine="h5netcdf",
+                    unlimited_dims=["frame"],
+                    encoding=encoding,
+                )
+            self._created = True
+            self._frames = len(frames)
+            return
+        import h5netcdf
+
+        datasets = dict(self._datasets(posterior, frames, observed))
+        start, stop = self._frames, self._frames + len(frames)
+        with h5netcdf.File(self.path, "a") as handle:
+            for group, dataset in datasets.items():
+                target = handle[group]
+                target.resize_dimension("frame", stop)
+                for name, variable in dataset.variables.items():
+                    if "frame" not in variable.dims:
+                        continue
+                    axis = variable.dims.index("frame")
+                    where = [slice(None)] * variable.ndim
+                    where[axis] = slice(start, stop)
+                    target.variables[name][tuple(where)] = np.asarray(variable.values)
+        self._frames = stop

@@ -1,0 +1,392 @@
+"""A frame's ``status``: the registry of flags, each a name, a test and its message.
+
+Every flag is registered once here with its name, the meaning the README's
+table gives it (a test keeps the two equal), the stage of the fit it judges
+(``recording``, ``ls``, ``bayes`` or ``after``: the whole recording, once
+fitted), and a test. A test takes the stage's :class:`LSFrames`,
+:class:`BayesFrames` or other context and returns where the flag applies and
+its reason per frame (or None: a flag without a reason). A frame's status is
+``ok`` or its flags joined by ``"; "``, in the order registered here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from bayesik.kinematics import angle_difference
+from bayesik.ls import LSFit, undetermined_parameters
+
+SECOND_MINIMUM_CHI2 = 9.0
+"""A distinct LS minimum with ``Delta RSS / sigma_hat^2`` below this is flagged: its
+likelihood is within ``exp(-4.5) ~ 1/90`` of the best, enough to hold posterior mass."""
+
+RHAT_DISAGREE = 1.1
+"""R-hat above this means chains sit in different places (Gelman and Rubin's classic
+threshold): summaries are withheld. Between 1.01 and this, a frame is only flagged."""
+
+FAR_FROM_LS_SD = 1.0
+"""Vague prior only: a posterior mean this many posterior sd from the LS estimate is
+flagged. Under a flat pose prior the posterior of a linear Gaussian model is a
+multivariate t centred on the LS estimate, so the two differ by the mean's Monte
+Carlo error, sd / sqrt(ESS) (0.05 sd at ESS 400), and by the kinematics'
+curvature, of order sigma / L; a gap of 1 sd means the chains sit elsewhere."""
+
+POOR_FIT_FACTOR = 3.0
+"""sigma_hat above this multiple of the recording's median sigma_hat flags a frame
+(for 12 degrees of freedom, chance gives that once in ~10^9 frames)."""
+
+SEPARATOR = "; "
+"""Between the flags of one status."""
+
+Reason = Callable[[int], str] | None
+Test = Callable[[object], tuple[np.ndarray, Reason]]
+
+
+@dataclass(frozen=True)
+class Flag:
+    """One status flag.
+
+    Parameters
+    ----------
+    name : str
+    shown : str
+        How the README's table shows it (e.g. ``missing(names)``).
+    meaning : str
+        The README's explanation of it.
+    stage : {"recording", "ls", "bayes", "after"}
+    test : callable
+        ``test(context) -> (where, reason)``: a boolean per frame of the
+        context, and ``reason(i)`` for frame ``i`` (None: no reason).
+    in_figure : bool
+        Marked under the curves of ``estimates.png``.
+    """
+
+    name: str
+    shown: str
+    meaning: str
+    stage: str
+    test: Test
+    in_figure: bool = False
+
+    def message(self, reason: Reason, i: int) -> str:
+        return self.name if reason is None else f"{self.name}({reason(i)})"
+
+
+FLAGS: dict[str, Flag] = {}
+"""Every flag, by name, in the order a status lists them."""
+
+
+def register(name: str, shown: str, meaning: str, stage: str, in_figure: bool = False):
+    """Decorator: register ``test`` as the test of flag ``name``."""
+
+    def add(test: Test) -> Test:
+        if name in FLAGS:
+            raise ValueError(f"flag {name!r} is registered twice")
+        FLAGS[name] = Flag(name, shown, meaning, stage, test, in_figure)
+        return test
+
+    return add
+
+
+def flags_of(stage: str) -> list[Flag]:
+    return [flag for flag in FLAGS.values() if flag.stage == stage]
+
+
+def readme_table() -> str:
+    """The Markdown table of every flag, as the README shows it."""
+    lines = ["| flag | meaning |", "|---|---|"]
+    lines += [f"| `{flag.shown}` | {flag.meaning} |" for flag in FLAGS.values()]
+    return "\n".join(lines)
+
+
+def flag_names(status: str) -> list[str]:
+    """The flag names in a status (``ok`` has none)."""
+    if status == "ok":
+        return []
+    return [token.split("(", 1)[0] for token in status.split(SEPARATOR)]
+
+
+# ---------------------------------------------------------------------------
+# The contexts the tests read
+
+
+@dataclass(frozen=True, eq=False)
+class LSFrames:
+    """What the LS stage knows of a chunk of frames.
+
+    ``present`` (n, markers): markers seen; ``singular`` (n,): ``J^T J`` singular
+    at the estimate; ``dof`` (n,): coordinates less parameters; ``groups``: the
+    model's rigid marker groups ``(name, indices)``.
+    """
+
+    fit: LSFit
+    kind: str
+    marker_names: np.ndarray
+    present: np.ndarray
+    singular: np.ndarray
+    dof: np.ndarray
+    groups: list
+
+    @property
+    def ok(self) -> np.ndarray:
+        return ~self.singular
+
+
+@dataclass(frozen=True, eq=False)
+class BayesFrames:
+    """What the B-IK stage knows of the frames it sampled (see :func:`bayes_frames`)."""
+
+    diagnostic_names: tuple
+    failed: np.ndarray
+    disagree: np.ndarray
+    max_rhat: np.ndarray
+    worst: np.ndarray
+    min_ess: np.ndarray
+    far_sd: np.ndarray | None
+
+
+def bayes_frames(posterior, ls_q: np.ndarray, prior_name: str) -> BayesFrames:
+    """The per-frame verdicts on ``posterior``: failed, chains disagreeing, worst R-hat..."""
+    rhat, ess = posterior.rhat, posterior.ess_bulk
+    # R-hat is undefined (NaN) when chains do not move at all: a failed run.
+    failed = ~np.all(np.isfinite(rhat), axis=-1)
+    max_rhat = np.max(np.where(np.isfinite(rhat), rhat, -np.inf), axis=-1)
+    ess_tail = np.nanmin(posterior.ess_tail, axis=-1)
+    far = None
+    if prior_name == "vague":
+        gap = angle_difference(posterior.mean, ls_q, posterior.angle_mask)
+        far = np.nanmax(np.abs(gap) / posterior.sd, axis=-1)
+    return BayesFrames(
+        diagnostic_names=posterior.diagnostic_names,
+        failed=failed,
+        disagree=~failed & (max_rhat > RHAT_DISAGREE),
+        max_rhat=max_rhat,
+        worst=np.argmax(np.where(np.isfinite(rhat), rhat, -np.inf), axis=-1),
+        min_ess=np.minimum(np.nanmin(ess, axis=-1), ess_tail),
+        far_sd=far,
+    )
+
+
+# ---------------------------------------------------------------------------
+# The flags, in the order a status lists them
+
+
+@register(
+    "reference-frame",
+    "reference-frame",
+    "rotation: the frame every other frame is estimated against; no estimates of its own",
+    "recording",
+)
+def _reference_frame(_):
+    return np.array([True]), None
+
+
+@register(
+    "missing",
+    "missing(names)",
+    "these markers drop out of this frame's LS and likelihood",
+    "ls",
+)
+def _missing(c: LSFrames):
+    where = ~c.present.all(axis=-1)
+    return where, lambda i: " ".join(c.marker_names[~c.present[i]])
+
+
+@register(
+    "unidentifiable",
+    "unidentifiable(params not determined: ...)",
+    "too few markers (or, for a rotation, no turn): every estimate NaN",
+    "ls",
+    in_figure=True,
+)
+def _unidentifiable(c: LSFrames):
+    names = c.fit.result.param_names
+
+    def reason(i):
+        lacking = " ".join(undetermined_parameters(c.fit.jtj[i], names))
+        if c.kind == "rotation" and c.present[i].sum() >= 2:
+            why = "no rotation to locate a centre by"
+        else:
+            counts = " ".join(f"{g} {c.present[i, idx].sum()}/{len(idx)}" for g, idx in c.groups)
+            why = f"markers present: {counts}"
+        return f"{lacking} not determined: {why}"
+
+    return c.singular, reason
+
+
+@register(
+    "noise-undetermined",
+    "noise-undetermined(...)",
+    "as many coordinates as parameters: the LS pose, no σ̂, no B-IK",
+    "ls",
+)
+def _noise_undetermined(c: LSFrames):
+    n_params = len(c.fit.result.param_names)
+    return c.ok & (
+        c.dof <= 0
+    ), lambda i: f"{int(c.fit.n_coords[i])} coordinates for {n_params} parameters"
+
+
+@register(
+    "ls-not-converged",
+    "ls-not-converged",
+    "the LS solver stopped at its iteration limit",
+    "ls",
+)
+def _ls_not_converged(c: LSFrames):
+    return c.ok & ~c.fit.result.converged, None
+
+
+@register(
+    "ls-local-minimum",
+    "ls-local-minimum(...)",
+    "the plate-fit start ended in a worse minimum; another start's lower one is reported",
+    "ls",
+    in_figure=True,
+)
+def _ls_local_minimum(c: LSFrames):
+    fit = c.fit
+    return (
+        c.ok & fit.local_minimum,
+        lambda i: (
+            f"plate-fit start reached RSS {fit.rss_plate_fit[i]:.3g} "
+            f"m^2; start {fit.start[i]} reached {fit.result.rss[i]:.3g} m^2 and was kept"
+        ),
+    )
+
+
+@register(
+    "ls-stalled",
+    "ls-stalled(...)",
+    "the plate-fit start stopped at a worse point that is not a minimum; another start's is "
+    "reported",
+    "ls",
+    in_figure=True,
+)
+def _ls_stalled(c: LSFrames):
+    fit = c.fit
+    return (
+        c.ok & fit.stalled,
+        lambda i: (
+            f"plate-fit start stopped short at RSS {fit.rss_plate_fit[i]:.3g} "
+            f"m^2, not a minimum; start {fit.start[i]} reached {fit.result.rss[i]:.3g} m^2, kept"
+        ),
+    )
+
+
+@register(
+    "ls-second-minimum",
+    "ls-second-minimum(Delta chi2 ...)",
+    "another distinct minimum within Δχ² = ΔRSS/σ̂² < 9: the pose is ambiguous",
+    "ls",
+    in_figure=True,
+)
+def _ls_second_minimum(c: LSFrames):
+    fit = c.fit
+    return c.ok & (
+        fit.second_chi2 < SECOND_MINIMUM_CHI2
+    ), lambda i: f"Delta chi2 {fit.second_chi2[i]:.2g} from start {fit.second_start[i]}"
+
+
+@register(
+    "small-rotation",
+    "small-rotation(...)",
+    "rotation: \\|Δφ\\| < 3 sd, the centre is poorly determined",
+    "ls",
+)
+def _small_rotation(c: LSFrames):
+    if c.kind != "rotation":
+        return np.zeros(len(c.singular), dtype=bool), None
+    result = c.fit.result
+    dphi, dphi_sd = np.abs(result.q[:, 2]), result.sd[:, 2]
+    return c.ok & (
+        dphi < 3 * dphi_sd
+    ), lambda i: f"|dphi| {dphi[i]:.2g} rad < 3 sd: centre poorly determined"
+
+
+@register(
+    "bayes-failed",
+    "bayes-failed(...)",
+    "the chains did not move; summaries withheld",
+    "bayes",
+    in_figure=True,
+)
+def _bayes_failed(c: BayesFrames):
+    return c.failed, lambda i: "R-hat undefined: the chains did not move; summaries withheld"
+
+
+@register(
+    "bayes-chains-disagree",
+    "bayes-chains-disagree(...)",
+    "R-hat > 1.1: chains sit in different places; posterior summaries are withheld, not "
+    "averaged (the draws stay in `posterior.nc`)",
+    "bayes",
+    in_figure=True,
+)
+def _bayes_chains_disagree(c: BayesFrames):
+    return (
+        c.disagree,
+        lambda i: (
+            f"R-hat {c.max_rhat[i]:.3g} on {c.diagnostic_names[c.worst[i]]}: summaries withheld"
+        ),
+    )
+
+
+@register(
+    "bayes-not-converged",
+    "bayes-not-converged(...)",
+    "R-hat > 1.01: summaries kept, to be read with care",
+    "bayes",
+)
+def _bayes_not_converged(c: BayesFrames):
+    from bayesik.bayes.posterior import RHAT_MAX
+
+    kept = ~(c.failed | c.disagree)
+    return kept & (c.max_rhat > RHAT_MAX), lambda i: f"R-hat {c.max_rhat[i]:.3g}"
+
+
+@register(
+    "bayes-low-ess",
+    "bayes-low-ess(...)",
+    "bulk or tail ESS < 400: summaries kept, to be read with care",
+    "bayes",
+)
+def _bayes_low_ess(c: BayesFrames):
+    from bayesik.bayes.posterior import ESS_MIN
+
+    kept = ~(c.failed | c.disagree)
+    return kept & (c.min_ess < ESS_MIN), lambda i: f"{c.min_ess[i]:.0f}"
+
+
+@register(
+    "bayes-far-from-ls",
+    "bayes-far-from-ls(...)",
+    "vague prior only: the posterior mean is over 1 sd from the LS estimate (normally within "
+    "its Monte Carlo error, about 1/√ESS sd)",
+    "bayes",
+)
+def _bayes_far_from_ls(c: BayesFrames):
+    if c.far_sd is None:
+        return np.zeros(len(c.failed), dtype=bool), None
+    kept = ~(c.failed | c.disagree)
+    return kept & (c.far_sd > FAR_FROM_LS_SD), lambda i: f"{c.far_sd[i]:.2g} sd"
+
+
+@register(
+    "poor-fit",
+    "poor-fit(...)",
+    "σ̂ over 3× the recording's median (a swapped or mislabelled marker?)",
+    "after",
+    in_figure=True,
+)
+def _poor_fit(sigma_ls: np.ndarray):
+    if not np.isfinite(sigma_ls).any():
+        return np.zeros(len(sigma_ls), dtype=bool), None
+    median = np.nanmedian(sigma_ls)
+    return (
+        sigma_ls > POOR_FIT_FACTOR * median,
+        lambda i: f"sigma_hat {sigma_ls[i] / median:.3g}x the median",
+    )
