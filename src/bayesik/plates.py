@@ -6,9 +6,10 @@ squares of a pose that puts the plate at origin ``t`` and angle ``psi`` is
     sum_k |y_k - t - R(psi) l_k|^2
         = E + 4 rho sin^2((psi - psi*) / 2) + k |ybar - t - R(psi) lbar|^2
 
-(see :mod:`bayesik.bayes.likelihood`). These statistics are computed once per
-observation; the B-IK likelihood and the paper's BFGS objective both use them.
-Missing markers (NaN) drop out of the sums.
+These statistics are computed once per observation, and :func:`plate_rss`
+evaluates the sum from them, for the B-IK likelihood (in JAX) and the paper's
+BFGS objective (in plain floats) alike. Missing markers (NaN) drop out of the
+sums.
 """
 
 from __future__ import annotations
@@ -19,6 +20,28 @@ import numpy as np
 
 from bayesik.kinematics import rotation_matrix
 from bayesik.observation import ChainObservation, RotationObservation
+
+
+def plate_rss(plate, origin_x, origin_y, angle, xp=np):
+    """``E + 4 rho sin^2((psi - psi*) / 2) + k |ybar - t - R(psi) lbar|^2`` of one plate.
+
+    Parameters
+    ----------
+    plate : sequence
+        The plate's ``(count, best_rss, rho, best_angle, ybar, lbar)``, as one
+        pose's fields of :class:`PlateStats` for one plate (``ybar`` and
+        ``lbar`` indexable by 0 and 1).
+    origin_x, origin_y, angle : float or array
+        Where the plate's frame is put (m, rad); arrays broadcast alike.
+    xp : module
+        ``math`` for plain floats, ``jax.numpy`` or ``numpy`` for arrays.
+    """
+    count, best_rss, rho, best_angle, ybar, lbar = plate
+    c, s = xp.cos(angle), xp.sin(angle)
+    offset_x = ybar[0] - origin_x - (c * lbar[0] - s * lbar[1])
+    offset_y = ybar[1] - origin_y - (s * lbar[0] + c * lbar[1])
+    spin = xp.sin(0.5 * (angle - best_angle))
+    return best_rss + 4.0 * rho * spin * spin + count * (offset_x * offset_x + offset_y * offset_y)
 
 
 class PlateStats(NamedTuple):

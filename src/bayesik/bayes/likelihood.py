@@ -26,17 +26,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from bayesik.kinematics import translation_from_cor
-from bayesik.plates import PlateStats, chain_plate_stats, rotation_plate_stats
+from bayesik.plates import PlateStats, chain_plate_stats, plate_rss, rotation_plate_stats
 
 
 def _plate_rss(stats_row, j, origin_x, origin_y, angle):
     """RSS of plate ``j`` placed at ``(origin_x, origin_y)`` with ``angle`` (arrays alike)."""
-    count, best_rss, rho, best_angle, measured_mean, local_mean = stats_row
-    c, s = jnp.cos(angle), jnp.sin(angle)
-    offset_x = measured_mean[j, 0] - origin_x - (c * local_mean[j, 0] - s * local_mean[j, 1])
-    offset_y = measured_mean[j, 1] - origin_y - (s * local_mean[j, 0] + c * local_mean[j, 1])
-    spin = jnp.sin(0.5 * (angle - best_angle[j]))
-    return best_rss[j] + 4.0 * rho[j] * spin**2 + count[j] * (offset_x**2 + offset_y**2)
+    return plate_rss(tuple(field[j] for field in stats_row), origin_x, origin_y, angle, xp=jnp)
 
 
 def chain_rss(q, stats_row, lengths_m):

@@ -28,7 +28,7 @@ from bayesik.ls.result import LSResult
 from bayesik.ls.rotation import ROTATION_STARTS
 from bayesik.ls.start import resolve_start
 from bayesik.observation import ChainObservation, RotationObservation
-from bayesik.plates import PlateStats, chain_plate_stats, rotation_plate_stats
+from bayesik.plates import PlateStats, chain_plate_stats, plate_rss, rotation_plate_stats
 
 PAPER_BFGS_OPTIONS = {"gtol": 1e-6, "eps": 1.5e-8, "norm": np.inf}
 PAPER_BFGS_TOL = 1e-6
@@ -48,8 +48,10 @@ def _minimise_each(objective_for, q0: np.ndarray):
     return q, rss, converged, n_iter
 
 
-def _plates_of(stats: PlateStats, i: int) -> list[tuple[float, ...]]:
-    """Pose ``i``'s plates as float tuples ``(count, rho, best angle, ybar x, y, lbar x, y)``."""
+def _plates_of(stats: PlateStats, i: int) -> list[tuple]:
+    """Pose ``i``'s plates as plain floats for :func:`~bayesik.plates.plate_rss`, each
+    ``(count, 0, rho, best angle, ybar, lbar)``: the best-fit residuals ``E`` are
+    summed once, apart (the floor of the objective)."""
     rows = zip(
         stats.count[i].tolist(),
         stats.rho[i].tolist(),
@@ -58,17 +60,7 @@ def _plates_of(stats: PlateStats, i: int) -> list[tuple[float, ...]]:
         stats.local_mean[i].tolist(),
         strict=True,
     )
-    return [(n, rho, star, y[0], y[1], lb[0], lb[1]) for n, rho, star, y, lb in rows]
-
-
-def _plate_term(plate, origin_x, origin_y, angle) -> float:
-    """``4 rho sin^2((psi - psi*) / 2) + k |ybar - origin - R(psi) lbar|^2`` of one plate."""
-    count, rho, star, ybar_x, ybar_y, lbar_x, lbar_y = plate
-    c, s = math.cos(angle), math.sin(angle)
-    half = math.sin(0.5 * (angle - star))
-    dx = ybar_x - origin_x - (c * lbar_x - s * lbar_y)
-    dy = ybar_y - origin_y - (s * lbar_x + c * lbar_y)
-    return 4.0 * rho * half * half + count * (dx * dx + dy * dy)
+    return [(n, 0.0, rho, star, tuple(y), tuple(lb)) for n, rho, star, y, lb in rows]
 
 
 def chain_objective(stats: PlateStats, i: int, lengths_m):
@@ -82,7 +74,7 @@ def chain_objective(stats: PlateStats, i: int, lengths_m):
         total, psi = floor, 0.0
         for plate, angle, length in zip(plates, angles, lengths, strict=True):
             psi += angle
-            total += _plate_term(plate, x, y, psi)
+            total += plate_rss(plate, x, y, psi, xp=math)
             x += length * math.cos(psi)
             y += length * math.sin(psi)
         return total
@@ -99,7 +91,7 @@ def rotation_objective(stats: PlateStats, i: int):
         x, y, angle = q.tolist()
         c, s = math.cos(angle), math.sin(angle)
         # the before-frame is a plate whose origin is the image of the global origin
-        return floor + _plate_term(plate, x - (c * x - s * y), y - (s * x + c * y), angle)
+        return floor + plate_rss(plate, x - (c * x - s * y), y - (s * x + c * y), angle, xp=math)
 
     return rss
 

@@ -13,6 +13,7 @@ from dataclasses import replace
 import numpy as np
 
 from bayesik.kinematics import (
+    cor_from_translation,
     rotate_about,
     rotation_matrix,
     translation_from_cor,
@@ -33,16 +34,6 @@ def _paired(obs: RotationObservation):
     weight = np.all(np.isfinite(before), axis=-1) & np.all(np.isfinite(after), axis=-1)
     keep = weight[..., None]
     return np.where(keep, before, 0.0), np.where(keep, after, 0.0), weight.astype(float)
-
-
-def _cor_from_transform(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
-    """Fixed point ``r = (I - R)^-1 d`` of ``x -> R x + d`` (NaN when R = I)."""
-    a = np.eye(2) - rotation
-    det = a[..., 0, 0] * a[..., 1, 1] - a[..., 0, 1] * a[..., 1, 0]
-    ok = np.abs(det) > 1e-300
-    cor = np.full(translation.shape, np.nan)
-    cor[ok] = np.linalg.solve(a[ok], translation[ok][..., None])[..., 0]
-    return cor
 
 
 def _rss(obs_before, obs_after, weight, q):
@@ -95,7 +86,10 @@ def soderkvist_estimate(obs: RotationObservation) -> np.ndarray:
     """CoR and angle from the Soderkvist & Wedin (1993) SVD fit, shape (n, 3)."""
     rotation, translation = soderkvist_transform(obs)
     dphi = np.arctan2(rotation[:, 1, 0], rotation[:, 0, 0])
-    return np.concatenate([_cor_from_transform(rotation, translation), dphi[:, None]], axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):  # no turn: no centre (NaN or inf)
+        cor = cor_from_translation(translation, dphi)
+    cor = np.where(np.isfinite(cor), cor, np.nan)
+    return np.concatenate([cor, dphi[:, None]], axis=-1)
 
 
 def fit_soderkvist(obs: RotationObservation) -> LSResult:
