@@ -1,7 +1,34 @@
 """Fixtures shared by the test modules."""
 
+import ctypes
+import gc
+import sys
+
 import jax
 import pytest
+
+try:  # glibc: fewer malloc arenas, so the many threads of XLA fragment the heap less
+    _LIBC = ctypes.CDLL("libc.so.6")
+    _LIBC.mallopt(-8, 2)  # M_ARENA_MAX
+except (OSError, AttributeError):
+    _LIBC = None
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_memory_after_each_module():
+    """After each test module: forget its compiled programs and give freed heap back.
+
+    One process runs the whole suite, and every module compiles programs of its
+    own shapes (reloaded from the persistent cache if met again); without this
+    the process keeps every module's programs and freed heap to the end.
+    """
+    yield
+    if "bayesik.bayes.program" in sys.modules:
+        sys.modules["bayesik.bayes.program"].clear_compiled()
+        jax.clear_caches()
+    gc.collect()
+    if _LIBC is not None:
+        _LIBC.malloc_trim(0)
 
 
 @pytest.fixture

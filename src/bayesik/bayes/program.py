@@ -16,6 +16,7 @@ import functools
 import os
 import pathlib
 import time
+from collections import OrderedDict
 from typing import NamedTuple
 
 import jax
@@ -152,7 +153,11 @@ def build_program(spec: ProgramSpec):
     return jax.jit(jax.vmap(one_pose))
 
 
-_COMPILED: dict = {}
+COMPILED_KEPT = 64
+"""Compiled executables kept (least recently used dropped): a long session that
+meets many batch shapes does not hold every program it ever compiled."""
+
+_COMPILED: OrderedDict = OrderedDict()
 
 
 def compiled(program, args):
@@ -161,11 +166,21 @@ def compiled(program, args):
     # freed by build_program's cache can never bring back another program's code
     signature = (program,) + tuple((leaf.shape, leaf.dtype) for leaf in jax.tree.leaves(args))
     if signature in _COMPILED:
+        _COMPILED.move_to_end(signature)
         return _COMPILED[signature], 0.0
     start = time.perf_counter()
     executable = program.lower(*args).compile()
     _COMPILED[signature] = executable
+    while len(_COMPILED) > COMPILED_KEPT:
+        _COMPILED.popitem(last=False)
     return executable, time.perf_counter() - start
+
+
+def clear_compiled() -> None:
+    """Forget every compiled program (they are rebuilt, or loaded from the persistent
+    cache, when next needed)."""
+    _COMPILED.clear()
+    build_program.cache_clear()
 
 
 def pose_keys(seed: int, pose_ids: np.ndarray) -> jax.Array:
