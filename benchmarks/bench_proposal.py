@@ -5,7 +5,8 @@ data, the ``vague`` prior), the default IMH chain runs with no resampling in
 three variants, side by side in one run:
 
 - ``gamma, 500``: the default (the gamma noise component where the likelihood
-  alone sets the spread, :data:`bayesik.bayes.settings.FLAT_PRIOR_DRAWS` draws);
+  alone sets the spread, :data:`bayesik.bayes.settings.FLAT_PRIOR_DRAWS` draws, patched here in
+  ``bayesik.bayes.fit``, which reads it);
 - ``logistic, 500``: the same draws with the logistic noise component only;
 - ``logistic, 600``: the proposal and draw count before the gamma component.
 

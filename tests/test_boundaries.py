@@ -125,3 +125,35 @@ def test_the_invariant_can_fail_an_oracle_configuration_sees_the_truth():
     first = run_ls(obs, truth, config, methods=("ls-bfgs",))["ls-bfgs"]
     second = run_ls(obs, swapped_truth(truth), config, methods=("ls-bfgs",))["ls-bfgs"]
     assert not np.array_equal(first.q, second.q)
+
+
+LEVELS = {
+    "cli": 5,
+    "report": 4,
+    "validate": 4,
+    "study": 3,
+    "recording": 3,
+    "bench": 3,
+    "demo": 3,
+    "bayes": 2,
+    "ls": 1,
+    "io": 1,
+}
+"""The layers of docs/architecture.md, by top-level module; the rest is level 0."""
+
+
+def level(module: str) -> int:
+    parts = module.split(".")
+    return LEVELS.get(parts[1], 0) if len(parts) > 1 else 0
+
+
+def test_every_import_goes_down_the_layers_of_the_architecture_map():
+    modules = package_modules(".")
+    assert len(modules) > 60
+    upward = [
+        f"{module} -> {imported}"
+        for module in modules
+        for imported in imported_modules(module)
+        if imported != "bayesik" and level(imported) > level(module)
+    ]
+    assert not upward, upward

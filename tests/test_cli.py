@@ -9,7 +9,7 @@ from bayesik.cli import main
 from bayesik.io.tables import read_csv
 from bayesik.study.tables import TABLE1_COLUMNS, TABLE2_COLUMNS
 
-N_SIMS = 6  # as in test_study.py, so the sampler's compiled programs are shared
+N_SIMS = 6  # as in test_study.py: the same batch shapes, reloaded from the compile cache
 README = pathlib.Path(__file__).parents[1] / "README.md"
 CONTRACT_HEADER = (
     "config,model,sim,sigma,param,truth,method,estimate,ci_low,ci_high,duration_s,rhat,ess_bulk"

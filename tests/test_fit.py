@@ -11,7 +11,7 @@ from bayesik.bayes import fit_posterior, prior_by_name
 from bayesik.kinematics import chain_markers, nearest_branch
 from bayesik.models import ChainModel, RotationModel, paper_chain
 from bayesik.observation import ChainObservation
-from bayesik.oracle import OracleNoise, OraclePose
+from bayesik.oracle import KEYWORDS, OracleNoise, OraclePose
 from bayesik.simulate import simulate
 from bayesik.study.scoring import errors
 from bayesik.truth import Truth, from_truth
@@ -121,15 +121,14 @@ def test_a_prior_is_truth_blind_exactly_when_it_says_it_takes_nothing(prior, ora
     # the same observation under a different truth (poses and sigma both differ):
     # bit-identical draws if and only if the prior states no use of the truth
     truth, obs = simulate(paper_chain(2), "code-2021", 6, seed=8)
-    keywords = {OracleNoise: "oracle_noise", OraclePose: "oracle_pose"}
 
     def run(t):
-        given = {keywords[kind]: from_truth(t, kind) for kind in oracles}
+        given = {KEYWORDS[kind]: from_truth(t, kind) for kind in oracles}
         # the invariant is about what reaches the prior: the IMH sampler alone
         # (no NUTS fallback) is enough to show it
         return fit_posterior(obs, prior=prior, sampler="imh", seed=4, **given).draws
 
-    uses = prior_by_name(prior).truth_uses(**{keywords[kind]: True for kind in oracles})
+    uses = prior_by_name(prior).truth_uses(**{KEYWORDS[kind]: True for kind in oracles})
     assert np.array_equal(run(truth), run(swapped(truth))) == (uses == ())
 
 

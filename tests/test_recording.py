@@ -284,6 +284,11 @@ def test_a_failure_leaves_nothing_half_written(tmp_path, chain2, monkeypatch):
         recording.write_fit(rec, old, LS_ONLY)
     assert sorted(p.name for p in old.iterdir()) == ["estimates.csv"]
     assert (old / "estimates.csv").read_text() == "previous results\n"
+    # ... also when the folder is named through ~ (it exists: it must survive)
+    monkeypatch.setenv("HOME", str(tmp_path))
+    with pytest.raises(RuntimeError):
+        recording.write_fit(rec, "~/old", LS_ONLY)
+    assert (old / "estimates.csv").read_text() == "previous results\n"
 
 
 def test_rotation_recording_pairs_every_frame_with_the_reference(tmp_path):
@@ -463,3 +468,36 @@ def test_every_flag_a_status_can_carry_is_registered(chain2):
     seen = {name for value in table["status"] for name in flags.flag_names(value)}
     assert seen and seen <= set(flags.FLAGS), seen - set(flags.FLAGS)
     assert {"unidentifiable", "noise-undetermined", "missing", "poor-fit"} <= seen
+
+
+def test_the_posterior_file_takes_statistics_a_later_chunk_adds(tmp_path):
+    # the NUTS fallback adds statistics (n_divergent, ...) to the chunks where it
+    # ran: a later chunk may bring variables the file does not have yet
+    import arviz as az
+
+    from bayesik.recording.posterior_file import PosteriorWriter
+
+    rng = np.random.default_rng(4)
+
+    def posterior(n, stats):
+        draws = rng.normal(size=(n, 4, 20, 3))
+        sigma = np.exp(rng.normal(size=(n, 4, 20)))
+        mask = np.array([False, False, True])
+        return Posterior("imh", "vague", ("rx", "ry", "dphi"), mask, draws, sigma, 1.0, 0.0, stats)
+
+    first = posterior(3, {"fallback": np.zeros(3, dtype=bool)})
+    second = posterior(2, {"fallback": np.array([True, False]), "n_divergent": np.array([2.0, 0])})
+    writer = PosteriorWriter(tmp_path / "p.nc")
+    writer.append(first, np.arange(3), {"markers": np.zeros((3, 2, 2))})
+    writer.append(second, np.arange(3, 5), {"markers": np.zeros((2, 2, 2))})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        idata = az.from_netcdf(tmp_path / "p.nc")
+    assert idata.posterior["rx"].shape == (4, 20, 5)
+    np.testing.assert_array_equal(
+        idata.sample_stats["fallback"].values[0, 0], [False, False, False, True, False]
+    )
+    np.testing.assert_array_equal(idata.sample_stats["n_divergent"].values[0, 0], [0, 0, 0, 2, 0])
+    np.testing.assert_array_equal(
+        idata.posterior["dphi"].values[..., 3:], np.moveaxis(second.draws[..., 2], 0, -1)
+    )

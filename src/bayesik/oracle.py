@@ -89,6 +89,9 @@ class OraclePose:
 
 ORACLE_TYPES = (OracleStart, OracleNoise, OraclePose)
 
+KEYWORDS = {OracleStart: "init", OracleNoise: "oracle_noise", OraclePose: "oracle_pose"}
+"""The keyword each oracle is passed as: ``init`` to LS, the others to ``fit_posterior``."""
+
 
 def _issue(kind: type, values: np.ndarray):
     """An oracle of ``kind`` holding ``values``: for :func:`bayesik.truth.from_truth` only."""

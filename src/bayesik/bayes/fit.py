@@ -156,7 +156,9 @@ def fit_posterior(
         if oracle_pose is not None:
             oracle_pose = oracle_pose.transformed(ls.translation_pose)
     angle_mask = obs.model.angle_mask
-    prior.truth_uses(oracle_noise, oracle_pose)  # refuses a missing or unused oracle
+    truth_uses = getattr(prior, "truth_uses", None)  # a user's own prior may not say
+    if truth_uses is not None:
+        truth_uses(oracle_noise, oracle_pose)  # refuses a missing or unused oracle
     prior_rows = prior.arrays(angle_mask, centre, laplace, oracle_noise, oracle_pose)
     stats = (
         likelihood.chain_plate_stats(obs)

@@ -5,18 +5,36 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
-from types import MappingProxyType
 
 import numpy as np
 
 from bayesik.bayes import diagnostics
-from bayesik.kinematics import wrap_angle
+from bayesik.kinematics import wrap_angles
 
 RHAT_MAX = 1.01
 """R-hat above this flags a pose (Vehtari et al. 2021)."""
 
 ESS_MIN = 400
 """Bulk or tail ESS below this flags a pose (100 per chain for 4 chains)."""
+
+
+class ReadOnlyDict(dict):
+    """A dict that refuses changes (and pickles, unlike ``types.MappingProxyType``)."""
+
+    def _refuse(self, *args, **kwargs):
+        raise TypeError("a Posterior's sample_stats cannot be changed; build a new Posterior")
+
+    __setitem__ = __delitem__ = clear = pop = popitem = setdefault = update = _refuse
+
+    def __reduce__(self):
+        return ReadOnlyDict, (dict(self),)
+
+
+def _read_only(value, copy: bool = True) -> np.ndarray:
+    """``value`` as an array that cannot be written (a copy unless ``copy`` is False)."""
+    array = np.array(value) if copy else np.asarray(value).view()
+    array.flags.writeable = False
+    return array
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,12 +89,15 @@ class Posterior:
     diagnostics: tuple | None = None
 
     def __post_init__(self):
-        stats = {name: np.asarray(value) for name, value in dict(self.sample_stats).items()}
-        object.__setattr__(self, "sample_stats", MappingProxyType(stats))
+        stats = {name: _read_only(value) for name, value in dict(self.sample_stats).items()}
+        object.__setattr__(self, "sample_stats", ReadOnlyDict(stats))
+        for name in ("draws", "sigma_draws"):
+            object.__setattr__(self, name, _read_only(getattr(self, name), copy=False))
         if self.diagnostics is None:
-            object.__setattr__(self, "diagnostics", self._compute_diagnostics())
+            diagnostics_found = self._compute_diagnostics()
         else:
-            object.__setattr__(self, "diagnostics", tuple(self.diagnostics))
+            diagnostics_found = self.diagnostics
+        object.__setattr__(self, "diagnostics", tuple(_read_only(v) for v in diagnostics_found))
 
     @property
     def n_poses(self) -> int:
@@ -94,8 +115,7 @@ class Posterior:
     @cached_property
     def mean(self) -> np.ndarray:
         """Posterior means, the B-IK estimate, shape (n, p); angles wrapped to [-pi, pi)."""
-        mean = self.draws.mean(axis=(1, 2))
-        return np.where(self.angle_mask, wrap_angle(mean), mean)
+        return wrap_angles(self.draws.mean(axis=(1, 2)), self.angle_mask)
 
     @cached_property
     def sd(self) -> np.ndarray:

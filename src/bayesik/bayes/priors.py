@@ -145,11 +145,6 @@ class _TakesFromTruth:
     accepts: ClassVar[tuple[type, ...]] = ()
     built_in: ClassVar[tuple[str, ...]] = ()
 
-    @property
-    def uses_truth(self) -> bool:
-        """Whether this prior takes something from the truth whatever it is passed."""
-        return bool(self.requires or self.built_in)
-
     def truth_uses(self, oracle_noise=None, oracle_pose=None) -> tuple[str, ...]:
         """In words, everything this prior takes from the truth when passed these oracles.
 

@@ -7,6 +7,7 @@ stderr and no traceback; 130 on Ctrl-C, with a line saying what it left.
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 
 
@@ -77,7 +78,7 @@ def run(parser: argparse.ArgumentParser, argv: list[str] | None) -> int:
     args = None
     try:
         args = parser.parse_args(argv)
-        args.command_line = "bayesik " + " ".join(sys.argv[1:] if argv is None else argv)
+        args.command_line = shlex.join(["bayesik", *(sys.argv[1:] if argv is None else argv)])
         return args.run(args)
     except UsageError as problem:
         print(str(problem).splitlines()[0], file=sys.stderr)

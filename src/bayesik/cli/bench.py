@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from bayesik.cli._common import positive_int
+from bayesik.cli._common import add_quiet, positive_int
 from bayesik.models import MODEL_NAMES
 
 
@@ -26,7 +26,7 @@ def add_command(subparsers) -> None:
         ),
     )
     bench.add_argument("--seed", type=int, default=0)
-    bench.add_argument("--quiet", action="store_true", help="no progress messages")
+    add_quiet(bench, "no progress messages")
     bench.set_defaults(run=run)
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from bayesik.cli._common import add_quiet, non_negative_int, positive_int
 from bayesik.recording.options import PRIOR_CHOICES
+from bayesik.units import LENGTH_UNITS
 
 
 def add_command(subparsers) -> None:
@@ -20,7 +21,7 @@ def add_command(subparsers) -> None:
     fit.add_argument("--model", required=True, help="MODEL.toml: a chain or a rotation")
     fit.add_argument("--markers", required=True, help="DATA.csv: <marker>_x,<marker>_y[,time]")
     fit.add_argument("--out", required=True, help="folder for the results (created if needed)")
-    fit.add_argument("--units", choices=("m", "mm"), default="m", help="units of DATA.csv")
+    fit.add_argument("--units", choices=tuple(LENGTH_UNITS), default="m", help="units of DATA.csv")
     fit.add_argument(
         "--sampler",
         default="default",

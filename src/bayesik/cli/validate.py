@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 
-from bayesik.cli._common import positive_int
+from bayesik.cli._common import add_quiet, positive_int
 
 
 def add_command(subparsers) -> None:
@@ -26,7 +26,7 @@ def add_command(subparsers) -> None:
     )
     validate.add_argument("--seed", type=int, default=0)
     validate.add_argument("--quick", action="store_true", help="small sizes: a smoke run")
-    validate.add_argument("--quiet", action="store_true", help="no progress messages")
+    add_quiet(validate, "no progress messages")
     validate.set_defaults(run=run)
 
 

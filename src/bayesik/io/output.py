@@ -137,7 +137,7 @@ def staged_output(out_dir):
     OutputFolderError
         When ``out_dir`` cannot be made or written.
     """
-    out = Path(out_dir)
+    out = Path(out_dir).expanduser().absolute()
     created = not out.exists()
     out = prepare_output_folder(out)
     try:

@@ -85,8 +85,34 @@ class PosteriorWriter:
                 for name, variable in dataset.variables.items():
                     if "frame" not in variable.dims:
                         continue
+                    if name not in target.variables:
+                        self._add_variable(target, name, variable, start)
                     axis = variable.dims.index("frame")
                     where = [slice(None)] * variable.ndim
                     where[axis] = slice(start, stop)
                     target.variables[name][tuple(where)] = np.asarray(variable.values)
         self._frames = stop
+
+    @staticmethod
+    def _add_variable(target, name: str, variable, n_before: int) -> None:
+        """A variable an earlier chunk lacked (e.g. the NUTS fallback's statistics, when
+        only a later chunk fell back): created with 0 for the frames before, which is
+        what the posterior itself gives the poses a statistic does not apply to."""
+        import xarray as xr
+
+        encoded = xr.conventions.encode_cf_variable(variable)
+        chunks = tuple(
+            min(64, max(n_before, 1)) if d == "frame" else size
+            for d, size in zip(variable.dims, variable.shape, strict=True)
+        )
+        created = target.create_variable(
+            name,
+            dimensions=variable.dims,
+            dtype=encoded.dtype,
+            fillvalue=np.zeros((), dtype=encoded.dtype)[()],
+            chunks=chunks,
+            compression="gzip",
+            compression_opts=1,
+            shuffle=True,
+        )
+        created.attrs.update(encoded.attrs)

@@ -39,7 +39,7 @@ from bayesik.recording.posterior_file import PosteriorWriter
 from bayesik.recording.table import FrameTable
 
 
-@dataclass
+@dataclass(frozen=True)
 class FitResult:
     """What :func:`fit_recording` produced.
 

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import json
+import dataclasses
 import pathlib
 import time
 
 import pandas as pd
 
 from bayesik.io import Recording
-from bayesik.io.output import save_figure, staged_output
+from bayesik.io.output import save_figure, staged_output, write_json_atomic
 from bayesik.recording.figure import plot_estimates
 from bayesik.recording.options import DEFAULT_OPTIONS, FitOptions
 from bayesik.recording.run import FitResult, fit_recording
@@ -75,9 +75,10 @@ def write_fit(recording: Recording, out_dir, options: FitOptions = DEFAULT_OPTIO
                 "timings_s": result.timings_s,
             }
         )
-        (staging / "config.json").write_text(json.dumps(document, indent=2, default=str) + "\n")
+        write_json_atomic(document, staging / "config.json")
     if result.posterior_path is not None:
-        result.posterior_path = pathlib.Path(out_dir) / "posterior.nc"
+        out = pathlib.Path(out_dir).expanduser().absolute()
+        result = dataclasses.replace(result, posterior_path=out / "posterior.nc")
     return result
 
 

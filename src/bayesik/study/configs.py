@@ -55,17 +55,14 @@ class StudyConfig:
         they are passed as (``init`` to LS; ``oracle_noise``, ``oracle_pose`` to B-IK).
         Empty for a truth-blind configuration."""
         from bayesik.bayes.priors import prior_by_name
-        from bayesik.oracle import OracleNoise, OraclePose, OracleStart
+        from bayesik.oracle import KEYWORDS, OracleNoise, OracleStart
 
-        prior = prior_by_name(self.prior)
-        oracles = {}
+        built = set(prior_by_name(self.prior).requires)
         if self.ls_start == "truth":
-            oracles["init"] = OracleStart
-        if self.noise_prior_from_truth or OracleNoise in prior.requires:
-            oracles["oracle_noise"] = OracleNoise
-        if OraclePose in prior.requires:
-            oracles["oracle_pose"] = OraclePose
-        return oracles
+            built.add(OracleStart)
+        if self.noise_prior_from_truth:
+            built.add(OracleNoise)
+        return {keyword: kind for kind, keyword in KEYWORDS.items() if kind in built}
 
     @property
     def truth_uses(self) -> tuple[str, ...]:

@@ -21,7 +21,7 @@ REFERENCE_ORDER = ("halvorsen", "soderkvist", "ls", "ls-bfgs")
 METHOD_ORDER = REFERENCE_ORDER + ("bayes",)
 
 TABLE1_COLUMNS = ("config", "model", "reference", "param", "pct_bayes_better", "n")
-"""The contract's columns of ``table1.csv`` (DESIGN.md), first; others follow."""
+"""The output contract's columns of ``table1.csv``, first; others follow."""
 TABLE2_COLUMNS = ("config", "model", "method", "mean_duration_s", "n")
 """The contract's columns of ``table2.csv``, first."""
 

@@ -11,11 +11,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from bayesik import ls
-from bayesik.bayes import Posterior, fit_posterior
+from bayesik.bayes import Posterior, fit_posterior, prior_by_name
 from bayesik.ls.result import LSResult
 from bayesik.models import MODEL_NAMES, model_by_name
 from bayesik.observation import ChainObservation, RotationObservation
-from bayesik.oracle import OracleNoise, OraclePose
+from bayesik.oracle import KEYWORDS
 from bayesik.simulate import simulate
 from bayesik.truth import Truth, from_truth
 from bayesik.validate.stats import check_seed
@@ -80,12 +80,11 @@ def fit_study(
     ls_results = {method: ls.estimate(method, obs) for method in methods}
     posteriors = {}
     for prior in priors:
-        oracles = {}
-        if prior == "oracle":
-            oracles = {
-                "oracle_noise": from_truth(truth, OracleNoise),
-                "oracle_pose": from_truth(truth, OraclePose),
-            }
+        # the oracles the prior cannot be built without (the oracle prior's: the 2019
+        # leak, built here explicitly from the truth)
+        oracles = {
+            KEYWORDS[kind]: from_truth(truth, kind) for kind in prior_by_name(prior).requires
+        }
         posteriors[prior] = fit_posterior(
             obs,
             prior=prior,

@@ -22,7 +22,7 @@ import pandas as pd
 from scipy import stats
 
 from bayesik.bayes import Custom, Normal, StudentT, Uniform, fit_posterior
-from bayesik.kinematics import chain_markers, rotate_about, rotation_matrix
+from bayesik.kinematics import chain_markers, nearest_branch, rotate_about, rotation_matrix
 from bayesik.models import MODEL_NAMES, model_by_name
 from bayesik.observation import ChainObservation, RotationObservation
 from bayesik.units import DEG
@@ -159,9 +159,7 @@ def sbc_ranks(
     draws = thinned(posterior.draws)
     # angle draws are contiguous about their mean: put the truth on that branch
     centre = posterior.draws.mean(axis=(1, 2))
-    on_branch = np.where(
-        model.angle_mask, centre + (q_true - centre + np.pi) % (2 * np.pi) - np.pi, q_true
-    )
+    on_branch = np.where(model.angle_mask, nearest_branch(q_true, centre), q_true)
     ranks = np.sum(draws < on_branch[:, None, :], axis=1)
     sigma_ranks = np.sum(thinned(posterior.sigma_draws) < sigma_true[:, None], axis=1)
     names = model.param_names + ("sigma",)
