@@ -184,6 +184,16 @@ def test_a_posterior_cannot_be_changed_once_built():
         post.sample_stats["fallback"] = np.ones(3, dtype=bool)
     with pytest.raises(AttributeError):
         post.diagnostics = None
+    with pytest.raises(ValueError, match="read-only"):
+        post.draws[0, 0, 0, 0] = 1.0
+    # ... and it travels: pickled (as multiprocessing does) it comes back the same
+    import pickle
+
+    again = pickle.loads(pickle.dumps(post))
+    np.testing.assert_array_equal(again.draws, post.draws)
+    assert again.sample_stats.keys() == post.sample_stats.keys()
+    with pytest.raises(TypeError):
+        again.sample_stats["fallback"] = None
 
 
 def test_results_and_export():

@@ -336,22 +336,14 @@ def tiny_csv(tmp_path, chain2) -> pathlib.Path:
     return path
 
 
+def fit_argv(markers, out, *options, model=CHAIN_TOML) -> list[str]:
+    """``bayesik fit`` arguments for ``markers`` into ``out``, with further ``options``."""
+    return ["fit", "--model", str(model), "--markers", str(markers), "--out", str(out), *options]
+
+
 def test_cli_fit_end_to_end(tmp_path, chain2, capsys):
     out = tmp_path / "fit"
-    code = main(
-        [
-            "fit",
-            "--model",
-            str(CHAIN_TOML),
-            "--markers",
-            str(tiny_csv(tmp_path, chain2)),
-            "--units",
-            "mm",
-            "--out",
-            str(out),
-            "--quiet",
-        ]
-    )
+    code = main(fit_argv(tiny_csv(tmp_path, chain2), out, "--units", "mm", "--quiet"))
     assert code == 0, capsys.readouterr().err
     assert sorted(p.name for p in out.iterdir()) == [
         "config.json",
@@ -396,19 +388,7 @@ def test_cli_bad_input_exits_2_with_one_line_and_writes_nothing(
     path = tiny_csv(tmp_path, chain2)
     path.write_text(edit(path.read_text()))
     out = tmp_path / "fit"
-    code = main(
-        [
-            "fit",
-            "--model",
-            str(CHAIN_TOML),
-            "--markers",
-            str(path),
-            "--units",
-            "mm",
-            "--out",
-            str(out),
-        ]
-    )
+    code = main(fit_argv(path, out, "--units", "mm"))
     err = capsys.readouterr().err
     assert code == 2
     assert err.count("\n") == 1 and err.startswith("bayesik fit: ") and words in err
@@ -416,17 +396,7 @@ def test_cli_bad_input_exits_2_with_one_line_and_writes_nothing(
 
 
 def test_cli_units_mix_up_suggests_the_flag(tmp_path, chain2, capsys):
-    code = main(
-        [
-            "fit",
-            "--model",
-            str(CHAIN_TOML),
-            "--markers",
-            str(tiny_csv(tmp_path, chain2)),
-            "--out",
-            str(tmp_path / "o"),
-        ]
-    )
+    code = main(fit_argv(tiny_csv(tmp_path, chain2), tmp_path / "o"))
     assert code == 2 and "pass --units mm" in capsys.readouterr().err
 
 
@@ -434,19 +404,15 @@ def test_cli_custom_prior_needs_a_priors_table(tmp_path, chain2, capsys):
     model = tmp_path / "m.toml"
     model.write_text(CHAIN_TOML.read_text().split("# Used only with --prior custom")[0])
     code = main(
-        [
-            "fit",
-            "--model",
-            str(model),
-            "--markers",
-            str(tiny_csv(tmp_path, chain2)),
+        fit_argv(
+            tiny_csv(tmp_path, chain2),
+            tmp_path / "o",
             "--units",
             "mm",
             "--prior",
             "custom",
-            "--out",
-            str(tmp_path / "o"),
-        ]
+            model=model,
+        )
     )
     assert code == 2 and "has none" in capsys.readouterr().err
 

@@ -24,7 +24,7 @@ The names below are loaded on first use, so that importing a module of this
 package that needs no JAX (e.g. :mod:`.diagnostics`) does not load JAX.
 """
 
-import importlib
+from bayesik._lazy import lazy_exports
 
 _EXPORTS = {
     "SAMPLER_NAMES": "bayesik.bayes.settings",
@@ -41,11 +41,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module 'bayesik.bayes' has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(list(globals()) + list(_EXPORTS))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -18,7 +18,7 @@ The names below are loaded on first use (the command line reads the options
 without loading the pipeline).
 """
 
-import importlib
+from bayesik._lazy import lazy_exports
 
 _EXPORTS = {
     "CHUNK_FRAMES": "bayesik.recording.options",
@@ -34,7 +34,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module 'bayesik.recording' has no attribute {name!r}")
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -14,14 +14,11 @@
 that :mod:`~bayesik.study.configs` can be read without the rest.
 """
 
-import importlib
+from bayesik._lazy import lazy_exports
 
 _EXPORTS = {"run_reproduction": "bayesik.study.reproduce", "run_study": "bayesik.study.runner"}
 
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module 'bayesik.study' has no attribute {name!r}")
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
