@@ -8,7 +8,11 @@ module                 what it holds
 :mod:`.model_file`     the model file (TOML): a chain or a rotation
 :mod:`.markers`        the marker file (CSV)
 :mod:`.checks`         the data against the model: units, the reference frame
+:mod:`.marker_table`   a lab file's labelled 3D trajectories: :class:`MarkerTable`
+:mod:`.trc`, :mod:`.c3d`  reading TRC (OpenSim's) and C3D (through ezc3d) files
+:mod:`.mapping`        a file's labels matched to a model's markers, on its plane
 :mod:`.recording`      a model and its data, cross-checked: :class:`Recording`
+:mod:`.opensim`        OpenSim Storage files (``.mot``, ``.sto``) written and read
 :mod:`.output`         atomic writes, output folders, figures
 :mod:`.tables`         tidy tables as CSV and Markdown
 =====================  ======================================================
@@ -25,6 +29,7 @@ from bayesik.io.errors import (
     EmptyFileError,
     InfiniteValueError,
     InputFileError,
+    LabFileError,
     ModelFileError,
     NonNumericError,
     OutputFolderError,
@@ -33,8 +38,10 @@ from bayesik.io.errors import (
     UnitsError,
     UnknownMarkerError,
 )
+from bayesik.io.mapping import match_labels, planar_data
+from bayesik.io.marker_table import MarkerTable, read_marker_table
 from bayesik.io.markers import MISSING_TOKENS, MarkerData, read_markers
-from bayesik.io.model_file import COINCIDENT_M, ModelFile, read_model
+from bayesik.io.model_file import COINCIDENT_M, ModelFile, NamedCoordinate, Plane, read_model
 from bayesik.io.recording import Recording, load_recording
 
 __all__ = [
@@ -46,11 +53,15 @@ __all__ = [
     "EmptyFileError",
     "InfiniteValueError",
     "InputFileError",
+    "LabFileError",
     "MarkerData",
+    "MarkerTable",
     "ModelFile",
     "ModelFileError",
+    "NamedCoordinate",
     "NonNumericError",
     "OutputFolderError",
+    "Plane",
     "Recording",
     "ReferenceFrameError",
     "UnidentifiableRotationError",
@@ -60,6 +71,9 @@ __all__ = [
     "check_units",
     "load_recording",
     "marker_spacing_ratio",
+    "match_labels",
+    "planar_data",
+    "read_marker_table",
     "read_markers",
     "read_model",
 ]

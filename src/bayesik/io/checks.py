@@ -58,7 +58,7 @@ def check_units(model, data: MarkerData, units: str, model_source: str = "the mo
         return ratio
     spacing = (
         f"{data.source}: markers are {ratio:.4g} times as far apart as {model_source} places "
-        f"them (data read in {units})"
+        f"them (data read in {'its own units' if units == 'file' else units})"
     )
     if 300 <= ratio <= 3000 and units == "m":
         raise UnitsError(
@@ -68,6 +68,8 @@ def check_units(model, data: MarkerData, units: str, model_source: str = "the mo
         raise UnitsError(f"{spacing}: the data look like metres", argument="units", suggestion="m")
     if 1 / 3000 <= ratio <= 1 / 300:
         raise UnitsError(f"{spacing}: is {model_source} in millimetres? it must be in metres")
+    if units == "file":  # a TRC or C3D file states its units: no other to suggest
+        raise UnitsError(f"{spacing}: check the file's units and the model file's (metres)")
     raise UnitsError(
         f"{spacing}: check the units (data in m or mm, model file in metres)", argument="units"
     )

@@ -73,5 +73,9 @@ class ReferenceFrameError(BadInput):
     """The rotation's reference frame does not exist, or the model is not a rotation."""
 
 
+class LabFileError(BadInput):
+    """A lab file (TRC, C3D, OpenSim Storage) that is malformed or cannot be read as one."""
+
+
 class OutputFolderError(BadInput):
     """An output folder that cannot be made or written, or a run that cannot start in it."""

@@ -33,7 +33,7 @@ MISSING_TOKENS = frozenset({"", "nan", "na"})
 
 @dataclass(frozen=True, eq=False)
 class MarkerData:
-    """Marker coordinates of a recording, in SI units.
+    """Marker coordinates of a recording, in the model's plane and marker order (SI units).
 
     Parameters
     ----------
@@ -41,13 +41,26 @@ class MarkerData:
         Positions (m) in the model's marker order; NaN where missing (both
         coordinates, whenever either is missing).
     time : ndarray, shape (n_frames,), or None
-        The ``time`` column as given (its unit is the user's), if present.
+        Time of each frame (s for a lab file; a CSV's ``time`` column as given).
     source : str
+    rate_hz : float or None
+        The file's frame rate, when it states one.
+    file_labels : tuple of str
+        The file's label of each model marker (a lab file's may carry a prefix).
+    ignored_labels : tuple of str
+        The file's labels that no model marker reads.
+    out_of_plane_m : ndarray, shape (n_frames, n_markers), or None
+        For a 3D file read into a planar model: each marker's coordinate along
+        the axis the plane leaves out, less its median over the recording (m).
     """
 
     markers_m: np.ndarray
     time: np.ndarray | None
     source: str
+    rate_hz: float | None = None
+    file_labels: tuple = ()
+    ignored_labels: tuple = ()
+    out_of_plane_m: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:

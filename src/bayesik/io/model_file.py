@@ -23,12 +23,84 @@ from bayesik.io.text import read_text
 from bayesik.models import ChainModel, RotationModel
 from bayesik.units import ANGLE_UNITS, LENGTH_UNITS, UNITS
 
+AXES = "XYZ"
+"""The lab's axes, by the names a model file's ``plane`` uses."""
+
+LENGTH_SCALE_LIMIT = 30.0
+"""A segment's length and its markers' distance from its proximal joint may differ by
+at most this factor: beyond it one of them is in other units (mm against m)."""
+
 COINCIDENT_M = 1e-6
 """Markers closer than this to each other coincide (m): 1 um, far below any
 motion-capture resolution."""
 
 PRIOR_FAMILIES = {"uniform": 2, "normal": 2, "student_t": 3}
 """The families of a ``[priors]`` entry and how many numbers each takes."""
+
+
+@dataclass(frozen=True)
+class Plane:
+    """The lab plane a planar model lives in: the lab axes of its x and y.
+
+    ``axes`` are indices into (X, Y, Z) and ``signs`` +1 or -1: the model's x is
+    ``signs[0] * lab[axes[0]]``, its y ``signs[1] * lab[axes[1]]``; the lab axis
+    left out is :attr:`normal`, and counter-clockwise about ``x cross y`` is
+    positive.
+    """
+
+    axes: tuple[int, int]
+    signs: tuple[int, int]
+
+    @property
+    def normal(self) -> int:
+        """The index of the lab axis the plane leaves out."""
+        return ({0, 1, 2} - set(self.axes)).pop()
+
+    @property
+    def names(self) -> tuple[str, str]:
+        return tuple(("-" if sign < 0 else "") + AXES[axis] for axis, sign in self)
+
+    def __iter__(self):
+        return iter(zip(self.axes, self.signs, strict=True))
+
+    def project(self, positions: np.ndarray) -> np.ndarray:
+        """Lab positions (..., 3) as the model's (..., 2)."""
+        return np.stack([sign * positions[..., axis] for axis, sign in self], axis=-1)
+
+
+@dataclass(frozen=True)
+class NamedCoordinate:
+    """A coordinate as a biomechanist reads it: ``sign * (parameter - zero)``.
+
+    Parameters
+    ----------
+    name : str
+        E.g. ``knee_flexion``.
+    parameter : str
+        The model parameter it is read from (e.g. ``phi2``).
+    sign : int
+        +1 or -1 (``knee_flexion = -phi2``).
+    zero : float
+        The parameter's value where the coordinate is 0 (SI: m or rad), e.g.
+        its value in the static trial.
+    is_angle : bool
+        Shown in degrees (``<name>_deg``) when True, in metres (``<name>_m``) otherwise.
+    """
+
+    name: str
+    parameter: str
+    sign: int
+    zero: float
+    is_angle: bool
+
+    @property
+    def column(self) -> str:
+        return f"{self.name}_{'deg' if self.is_angle else 'm'}"
+
+    def of(self, values: np.ndarray) -> np.ndarray:
+        """The coordinate (deg or m) of parameter values (rad or m)."""
+        value = self.sign * (np.asarray(values, dtype=float) - self.zero)
+        return np.degrees(value) if self.is_angle else value
 
 
 @dataclass(frozen=True, eq=False)
@@ -48,11 +120,18 @@ class ModelFile:
         ``name -> ("uniform", low, high)``, ``("normal", mean, sd)``,
         ``("student_t", location, scale, dof)``, and ``"sigma" -> ("range",
         low, high)`` for the noise sd.
+    plane : Plane or None
+        The lab plane of the model (``plane = ["X", "Y"]``); needed to read a
+        3D marker file, None for a CSV of planar coordinates.
+    coordinates : tuple of NamedCoordinate
+        The named, signed coordinates of the ``[coordinates]`` table, in file order.
     """
 
     model: ChainModel | RotationModel
     source: str
     priors: dict = field(default_factory=dict)
+    plane: Plane | None = None
+    coordinates: tuple = ()
 
 
 def _strip_comment(line: str) -> str:
@@ -70,7 +149,23 @@ def _strip_comment(line: str) -> str:
 
 
 def _key_parts(text: str) -> tuple[str, ...]:
-    return tuple(part.strip().strip("'\"") for part in text.split("."))
+    """The parts of a dotted TOML key, dots inside quotes kept (``"R.Knee".x``)."""
+    parts, current, quote = [], "", None
+    for char in text:
+        if quote:
+            if char == quote:
+                quote = None
+            else:
+                current += char
+        elif char in "'\"":
+            quote = char
+        elif char == ".":
+            parts.append(current.strip())
+            current = ""
+        else:
+            current += char
+    parts.append(current.strip())
+    return tuple(parts)
 
 
 def key_lines(text: str) -> dict[tuple, int]:
@@ -111,7 +206,7 @@ def key_lines(text: str) -> dict[tuple, int]:
     return lines
 
 
-class _ModelReader:
+class ModelReader:
     """Validates a parsed model file, naming the line and key of each problem."""
 
     def __init__(self, source: str, text: str):
@@ -139,11 +234,12 @@ class _ModelReader:
                 )
 
     def name(self, value, path: tuple, what: str) -> str:
-        if not isinstance(value, str) or not re.fullmatch(r"[A-Za-z0-9_.\-]+", value):
+        allowed = r"[^\s,\"'](?:[^,\"']*[^\s,\"'])?"
+        if not isinstance(value, str) or not re.fullmatch(allowed, value):
             self.fail(
                 path,
-                f"{what} must be a non-empty name of letters, digits, '_', '.' or '-', "
-                f"got {value!r}",
+                f"{what} must be a non-empty name without commas, quotes or white space at "
+                f"either end, got {value!r}",
             )
         return value
 
@@ -176,12 +272,30 @@ class _ModelReader:
             kind = "a table of name = [x, y]" + ("" if positions_required else " or a list")
             self.fail(path, f"markers of {where} must be {kind}, got {type(value).__name__}")
         names, positions = [], []
-        for name, position in value.items():
-            names.append(self.name(name, path + (name,), f"marker name in {where}"))
-            positions.append(
-                self.position(position, path + (name,), f"position of marker {name!r}")
-            )
+        for name, position, key_path in _marker_entries(value, path):
+            names.append(self.name(name, key_path, f"marker name in {where}"))
+            positions.append(self.position(position, key_path, f"position of marker {name!r}"))
         return names, np.array(positions, dtype=float).reshape(-1, 2)
+
+    def check_length_scale(self, length: float, plate: np.ndarray, path: tuple, where: str):
+        """Refuse a length that is not in the units of its markers' positions."""
+        reach = float(np.max(np.linalg.norm(plate, axis=-1)))
+        if reach <= COINCIDENT_M:
+            return
+        ratio = length / reach
+        if ratio > LENGTH_SCALE_LIMIT:
+            self.fail(
+                path,
+                f"length of {where} is {length:g}, {ratio:.0f} times its markers' distance "
+                f"from the joint ({reach:g}): is the length in millimetres? the file is in metres",
+            )
+        if ratio < 1 / LENGTH_SCALE_LIMIT:
+            self.fail(
+                path,
+                f"length of {where} is {length:g}, 1/{1 / ratio:.0f} of its markers' distance "
+                f"from the joint ({reach:g}): are the marker positions in millimetres? the file "
+                "is in metres",
+            )
 
     def check_distinct_positions(self, names, positions, path: tuple, where: str):
         for b in range(len(names)):
@@ -192,6 +306,53 @@ class _ModelReader:
                         f"markers {names[a]!r} and {names[b]!r} of {where} coincide "
                         f"at {positions[b].tolist()}: coincident markers cannot orient it",
                     )
+
+
+def _marker_entries(table: dict, path: tuple, prefix: str = ""):
+    """``(name, position, key path)`` of a markers table, in file order.
+
+    TOML reads an unquoted dotted key (``R.Knee.Lat = [x, y]``) as nested
+    tables; a table whose values are tables is taken as such a name, its parts
+    joined by dots, so marker names with dots need no quotes.
+    """
+    for key, value in table.items():
+        name = f"{prefix}.{key}" if prefix else key
+        if isinstance(value, dict) and value:
+            yield from _marker_entries(value, path + (key,), name)
+        else:
+            yield name, value, path + (key,)
+
+
+def _toml_hint(text: str, problem: tomllib.TOMLDecodeError) -> str:
+    """A hint for a TOML error on a line whose key needs quotes (a colon, a space...)."""
+    match = re.search(r"line (\d+)", str(problem))
+    if not match:
+        return ""
+    lines = text.splitlines()
+    number = int(match.group(1))
+    if not 1 <= number <= len(lines) or "=" not in lines[number - 1]:
+        return ""
+    key = lines[number - 1].split("=", 1)[0].strip()
+    if key and not re.fullmatch(r"[A-Za-z0-9_.\-]+|\"[^\"]*\"|'[^']*'", key):
+        return f' (a key such as {key!r} must be quoted: "{key.strip(chr(34))}" = ...)'
+    return ""
+
+
+def read_toml(path) -> tuple[dict, ModelReader]:
+    """Parse a model file or a calibration template: its document and a reader for its errors.
+
+    Raises
+    ------
+    InputFileError, ModelFileError
+    """
+    source = str(path)
+    text = read_text(path)
+    try:
+        document = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as problem:
+        hint = _toml_hint(text, problem)
+        raise ModelFileError(f"{source}: not valid TOML: {problem}{hint}") from None
+    return document, ModelReader(source, text)
 
 
 def read_model(path) -> ModelFile:
@@ -209,13 +370,7 @@ def read_model(path) -> ModelFile:
     ------
     InputFileError, ModelFileError
     """
-    source = str(path)
-    text = read_text(path)
-    try:
-        document = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as problem:
-        raise ModelFileError(f"{source}: not valid TOML: {problem}") from None
-    reader = _ModelReader(source, text)
+    document, reader = read_toml(path)
     kind = document.get("kind")
     if kind not in ("chain", "rotation"):
         reader.fail(("kind",), f'key \'kind\' must be "chain" or "rotation", got {kind!r}')
@@ -224,10 +379,8 @@ def read_model(path) -> ModelFile:
     return _read_rotation(document, reader)
 
 
-def _read_chain(document: dict, reader: _ModelReader) -> ModelFile:
-    reader.no_unknown_keys(
-        document, ("kind", "name", "description", "segments", "priors"), (), "the file"
-    )
+def _read_chain(document: dict, reader: ModelReader) -> ModelFile:
+    reader.no_unknown_keys(document, (*TOP_KEYS, "segments"), (), "the file")
     segments = document.get("segments")
     if not isinstance(segments, list) or not segments:
         reader.fail(("segments",), "a chain needs [[segments]] tables, proximal to distal")
@@ -255,6 +408,7 @@ def _read_chain(document: dict, reader: _ModelReader) -> ModelFile:
                 f"{where} needs at least 2 markers to be oriented, has {len(plate_names)}",
             )
         reader.check_distinct_positions(plate_names, plate, path + ("markers",), where)
+        reader.check_length_scale(lengths[-1], plate, path + ("length",), where)
         for marker in plate_names:
             if marker in seen:
                 reader.fail(
@@ -271,14 +425,11 @@ def _read_chain(document: dict, reader: _ModelReader) -> ModelFile:
         segment_names=tuple(names),
         marker_names=tuple(marker_names),
     )
-    priors = _read_priors(document.get("priors", {}), chain.param_names, chain.angle_mask, reader)
-    return ModelFile(chain, reader.source, priors)
+    return model_from_document(chain, document, reader)
 
 
-def _read_rotation(document: dict, reader: _ModelReader) -> ModelFile:
-    reader.no_unknown_keys(
-        document, ("kind", "name", "description", "markers", "priors"), (), "the file"
-    )
+def _read_rotation(document: dict, reader: ModelReader) -> ModelFile:
+    reader.no_unknown_keys(document, (*TOP_KEYS, "markers"), (), "the file")
     if "markers" not in document:
         reader.fail((), "a rotation needs a 'markers' list or table")
     names, positions = reader.markers(
@@ -292,13 +443,90 @@ def _read_rotation(document: dict, reader: _ModelReader) -> ModelFile:
     if positions is not None:
         reader.check_distinct_positions(names, positions, ("markers",), "the rotating body")
     rotation = RotationModel(plate_m=positions, marker_names=tuple(names))
-    priors = _read_priors(
-        document.get("priors", {}), rotation.param_names, rotation.angle_mask, reader
-    )
-    return ModelFile(rotation, reader.source, priors)
+    return model_from_document(rotation, document, reader)
 
 
-def _read_priors(table, param_names, angle_mask, reader: _ModelReader) -> dict:
+TOP_KEYS = ("kind", "name", "description", "priors", "plane", "coordinates")
+"""Keys every model file may have; a chain adds ``segments``, a rotation ``markers``."""
+
+
+def model_from_document(model, document: dict, reader: ModelReader) -> ModelFile:
+    priors = _read_priors(document.get("priors", {}), model.param_names, model.angle_mask, reader)
+    plane = read_plane(document["plane"], reader) if "plane" in document else None
+    coordinates = _read_coordinates(document.get("coordinates", {}), model, reader)
+    return ModelFile(model, reader.source, priors, plane, coordinates)
+
+
+def read_plane(value, reader: ModelReader) -> Plane:
+    """``plane = ["X", "Y"]``: the lab axes of the model's x and y, ``-`` flipping one."""
+    example = 'e.g. plane = ["X", "Y"] or ["Z", "-Y"]'
+    if not isinstance(value, list) or len(value) != 2 or not all(isinstance(v, str) for v in value):
+        reader.fail(("plane",), f"plane must name two lab axes, {example}; got {value!r}")
+    axes, signs = [], []
+    for text in value:
+        match = re.fullmatch(r"\s*([+-]?)\s*([XYZxyz])\s*", text)
+        if not match:
+            reader.fail(("plane",), f"plane axis {text!r} is not X, Y or Z ({example})")
+        signs.append(-1 if match.group(1) == "-" else 1)
+        axes.append(AXES.index(match.group(2).upper()))
+    if axes[0] == axes[1]:
+        reader.fail(("plane",), f"plane names the same axis twice: {value!r}")
+    return Plane(tuple(axes), tuple(signs))
+
+
+def _read_coordinates(table, model, reader: ModelReader) -> tuple:
+    """The ``[coordinates]`` table: ``name = "-phi2"`` or ``name = { parameter = "phi2",
+    sign = -1, zero = 5.0, unit = "deg" }``; ``zero`` in ``unit`` (deg or rad for an
+    angle, m or mm for a position; deg and m by default)."""
+    table = reader.table(table, ("coordinates",), "[coordinates]")
+    names = list(model.param_names)
+    coordinates = []
+    for name, spec in table.items():
+        path = ("coordinates", name)
+        if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name):
+            reader.fail(
+                path, f"a coordinate's name must be a word (letters, digits, _), got {name!r}"
+            )
+        if isinstance(spec, str):
+            match = re.fullmatch(r"\s*([+-]?)\s*(\w+)\s*", spec)
+            spec = (
+                {"parameter": match.group(2), "sign": -1 if match.group(1) == "-" else 1}
+                if match
+                else {"parameter": spec}
+            )
+        spec = reader.table(spec, path, f"coordinate {name}")
+        reader.no_unknown_keys(
+            spec, ("parameter", "sign", "zero", "unit"), path, f"coordinate {name}"
+        )
+        parameter = spec.get("parameter")
+        if parameter not in names:
+            reader.fail(
+                path,
+                f"coordinate {name} reads parameter {parameter!r}; the parameters are "
+                f"{', '.join(names)}",
+            )
+        is_angle = bool(model.angle_mask[names.index(parameter)])
+        sign = spec.get("sign", 1)
+        if sign not in (1, -1) or isinstance(sign, bool):
+            reader.fail(path, f"sign of coordinate {name} must be 1 or -1, got {sign!r}")
+        units = ANGLE_UNITS if is_angle else LENGTH_UNITS
+        unit = spec.get("unit", "deg" if is_angle else "m")
+        if unit not in units:
+            reader.fail(
+                path, f"unit of coordinate {name} must be {' or '.join(units)}, got {unit!r}"
+            )
+        zero = spec.get("zero", 0.0)
+        if isinstance(zero, bool) or not isinstance(zero, int | float) or not math.isfinite(zero):
+            reader.fail(path, f"zero of coordinate {name} must be a number, got {zero!r}")
+        if any(c.name == name for c in coordinates) or name in names:
+            reader.fail(path, f"coordinate name {name!r} is used twice (or is a parameter's)")
+        coordinates.append(
+            NamedCoordinate(name, parameter, int(sign), zero * units[unit], is_angle)
+        )
+    return tuple(coordinates)
+
+
+def _read_priors(table, param_names, angle_mask, reader: ModelReader) -> dict:
     """The ``[priors]`` table in SI units; see :class:`ModelFile`."""
     table = reader.table(table, ("priors",), "[priors]")
     priors = {}

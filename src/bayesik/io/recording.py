@@ -7,12 +7,16 @@ Rotation frames pair as follows: one frame (the first, or the one chosen by
 
 from __future__ import annotations
 
+import pathlib
 from dataclasses import dataclass
 
 import numpy as np
 
 from bayesik.io.checks import check_rotation_reference, check_units
-from bayesik.io.errors import ReferenceFrameError
+from bayesik.io.errors import ModelFileError, ReferenceFrameError, UnitsError
+from bayesik.io.mapping import planar_data
+from bayesik.io.marker_table import MARKER_TABLE_SUFFIXES as LAB_FORMATS
+from bayesik.io.marker_table import read_marker_table
 from bayesik.io.markers import MarkerData, read_markers
 from bayesik.io.model_file import ModelFile, read_model
 from bayesik.observation import ChainObservation, RotationObservation
@@ -27,7 +31,8 @@ class Recording:
     model_file : ModelFile
     data : MarkerData
     units : str
-        Unit the data file was read in.
+        Unit the data file was read in (``m``, ``mm``; ``file`` for a TRC or C3D,
+        which states its own).
     reference_frame : int or None
         The rotation's "before" frame; None for a chain.
     spacing_ratio : float
@@ -69,16 +74,45 @@ class Recording:
         return RotationObservation(self.model, before, markers)
 
 
+def read_recording_markers(
+    model_file: ModelFile, data_path, units: str | None = None
+) -> MarkerData:
+    """The marker data of ``data_path`` for ``model_file``: a CSV of planar coordinates,
+    or a TRC or C3D file of labelled 3D trajectories projected on the model's plane.
+
+    ``units`` is the CSV's (default ``"m"``); a TRC or C3D file states its own,
+    and a ``units`` that contradicts it is refused.
+    """
+    suffix = pathlib.Path(data_path).suffix.lower()
+    if suffix not in LAB_FORMATS:
+        return read_markers(
+            data_path, model_file.model, units or "m", model_source=model_file.source
+        )
+    if model_file.plane is None:
+        raise ModelFileError(
+            f"{model_file.source}: {data_path} holds 3D trajectories and the model is planar: "
+            'say which lab axes span its plane, e.g. plane = ["X", "Y"] (first: the model\'s '
+            "x; a leading - flips an axis)"
+        )
+    table = read_marker_table(data_path)
+    if units is not None and units != table.units_in:
+        raise UnitsError(
+            f"{data_path}: the file is in {table.units_in}, not {units}; its own units are used",
+            argument="units",
+        )
+    return planar_data(table, model_file.model, model_file.plane, model_file.source)
+
+
 def load_recording(
-    model_path, data_path, units: str = "m", reference_frame: int | None = None
+    model_path, data_path, units: str | None = None, reference_frame: int | None = None
 ) -> Recording:
-    """Read and cross-check a model file and its marker CSV file.
+    """Read and cross-check a model file and its marker file (CSV, TRC or C3D).
 
     Parameters
     ----------
     model_path, data_path : str or path-like
-    units : ``"m"`` or ``"mm"``
-        Unit of the data's coordinates.
+    units : ``"m"`` or ``"mm"``, optional
+        Unit of a CSV's coordinates (default m); a TRC or C3D file states its own.
     reference_frame : int, optional
         Rotation only: the "before" frame (default 0, the first data row).
 
@@ -93,7 +127,8 @@ def load_recording(
     """
     model_file = read_model(model_path)
     model = model_file.model
-    data = read_markers(data_path, model, units, model_source=model_file.source)
+    data = read_recording_markers(model_file, data_path, units)
+    units = units or ("m" if pathlib.Path(data_path).suffix.lower() not in LAB_FORMATS else "file")
     ratio = check_units(model, data, units, model_file.source)
     if model.kind == "rotation":
         reference_frame = 0 if reference_frame is None else reference_frame

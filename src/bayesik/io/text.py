@@ -8,6 +8,19 @@ from bayesik.io.errors import InputFileError
 
 
 @contextlib.contextmanager
+def os_errors_named(source: str):
+    """A missing file, a directory or an unreadable one as an InputFileError naming ``source``."""
+    try:
+        yield
+    except FileNotFoundError:
+        raise InputFileError(f"{source}: no such file") from None
+    except IsADirectoryError:
+        raise InputFileError(f"{source}: is a directory, expected a file") from None
+    except OSError as problem:
+        raise InputFileError(f"{source}: cannot read ({problem.strerror})") from None
+
+
+@contextlib.contextmanager
 def open_text(path, newline: str | None = ""):
     """``path`` opened as UTF-8 text, a byte-order mark skipped.
 
@@ -20,21 +33,13 @@ def open_text(path, newline: str | None = ""):
         A missing file, a directory, a file that cannot be read, or one that
         is not UTF-8 (also when that shows only while reading it).
     """
-    try:
+    with os_errors_named(str(path)):
         handle = open(path, newline=newline, encoding="utf-8-sig")  # noqa: SIM115
-    except FileNotFoundError:
-        raise InputFileError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise InputFileError(f"{path}: is a directory, expected a file") from None
-    except OSError as problem:
-        raise InputFileError(f"{path}: cannot read ({problem.strerror})") from None
-    with handle:
+    with handle, os_errors_named(str(path)):
         try:
             yield handle
         except UnicodeDecodeError:
             raise InputFileError(f"{path}: not UTF-8 text") from None
-        except OSError as problem:
-            raise InputFileError(f"{path}: cannot read ({problem.strerror})") from None
 
 
 def read_text(path) -> str:
