@@ -372,3 +372,70 @@ def test_the_gamma_noise_proposal_is_used_where_the_likelihood_shapes_the_poster
     assert np.all(shape(tight)[0] == 0)
     # a noise prior that excludes sigma-hat (the true sigma taken 100 times too large)
     assert np.all(shape("paper-uniform", 100 * truth.sigma_m)[0] == 0)
+
+
+def _one_link_missing_two(n, seed):
+    """A 1-link chain whose frames each miss two of their four markers: one residual
+    degree of freedom (4 coordinates, 3 parameters), as in a recording with occlusions."""
+    truth, obs = simulate(paper_chain(1), "code-2021", n, seed=seed)
+    markers = np.array(obs.markers_m)
+    rng = np.random.default_rng(seed)
+    for i in range(n):
+        markers[i, rng.choice(4, 2, replace=False)] = np.nan
+    return ChainObservation(obs.model, markers)
+
+
+def test_one_residual_degree_of_freedom_gets_the_gamma_noise_proposal():
+    # the Wilson-Hilferty proposal's density is exact and its tails heavier than
+    # the gamma's for any k > 1/3: at k = 1/2 it fits better than the logistic
+    # (issue 15: such frames failed the first pass 86% of the time, 34% with it)
+    from bayesik.bayes import likelihood
+    from bayesik.bayes.standardise import standardise
+
+    obs = _one_link_missing_two(8, seed=2)
+    laplace = ls.estimate("ls", obs)
+    rows = prior_by_name("vague").arrays(obs.model.angle_mask, laplace, laplace)
+    n_coords = likelihood.chain_plate_stats(obs).n_coords.astype(float)
+    np.testing.assert_array_equal(n_coords, 4)
+    standard = standardise(laplace, rows, n_coords)
+    # (a pose whose position sd is a third of the box's half-width is standardised
+    # on the box, its k from the marginal's curvature there)
+    plain = standard.fold_index < 0
+    assert plain.sum() >= 6 and np.all(standard.noise_shape > 0)
+    np.testing.assert_array_equal(standard.noise_shape[plain], 0.5)
+
+
+def test_the_nuts_fallback_skips_poses_it_does_not_converge(monkeypatch):
+    # one residual degree of freedom: sigma's posterior falls off as 1 / sigma up to
+    # the noise prior's bound, a funnel NUTS does not converge either; such poses
+    # keep the longer IMH chain's draws (and fail their diagnostics), and no NUTS
+    # program is built for them (issue 15: 4x slower per frame)
+    from bayesik.bayes import fallback
+
+    ran = []
+    resample = fallback.run_sampler
+
+    def traced(spec, rows, *args, **kwargs):
+        ran.append((spec.sampler, rows.n_poses))
+        return resample(spec, rows, *args, **kwargs)
+
+    monkeypatch.setattr(fallback, "run_sampler", traced)
+    obs = _one_link_missing_two(24, seed=2)
+    post = fit_posterior(obs, seed=0)
+    stats = post.sample_stats
+    assert (~post.converged()).any()  # some fail after the longer chain...
+    assert ran and all(sampler == "imh-extended" for sampler, _ in ran)  # ...no NUTS
+    assert not stats["fallback"].any()
+    np.testing.assert_array_equal(stats["extended"] | post.converged(), True)
+    # and a recording's status says why they were left as they are
+    from bayesik.bayes.posterior import RHAT_MAX
+    from bayesik.bayes.settings import FALLBACK_ESS
+    from bayesik.recording import status
+
+    verdict = status.bayes_frames(post, ls.estimate("ls", obs).q, "vague")
+    np.testing.assert_array_equal(verdict.nuts_skipped, ~post.converged(RHAT_MAX, FALLBACK_ESS))
+    flagged, reason = status._bayes_low_ess(verdict)
+    assert flagged.any()
+    assert all(
+        reason(i).endswith("1 residual dof: NUTS not tried") for i in np.flatnonzero(flagged)
+    )

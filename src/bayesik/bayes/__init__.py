@@ -7,6 +7,7 @@ module                   what it holds
 :mod:`.priors`           the priors, each stating what it uses
 :mod:`.likelihood`       the Gaussian marker likelihood, per plate
 :mod:`.standardise`      the coordinates the samplers move in
+:mod:`.bounds`           the Laplace fit where a prior's bound excludes the LS
 :mod:`.program`          the compiled program over poses and chains
 :mod:`.schedule`         batches, padding, pipelining
 :mod:`.fallback`         the default sampler's resampling of failed poses

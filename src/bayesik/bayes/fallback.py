@@ -2,9 +2,12 @@
 
 First with the same IMH chain four times as long (``imh-extended``,
 ``sample_stats["extended"]``), then, where that fails too, with NUTS
-(``nuts-fallback``, ``sample_stats["fallback"]``). Resampled poses run in
-batches of exactly :data:`RESAMPLE_BATCH` (padded), so each model compiles one
-program per resampler, whatever the number of failed poses.
+(``nuts-fallback``, ``sample_stats["fallback"]``), except poses with fewer
+than :data:`~bayesik.bayes.settings.NUTS_MIN_DOF` residual degrees of freedom,
+which NUTS does not converge either (they keep the longer IMH chain's draws,
+and their diagnostics say they failed). Resampled poses run in batches of
+exactly :data:`RESAMPLE_BATCH` (padded), so each model compiles one program
+per resampler, whatever the number of failed poses.
 """
 
 from __future__ import annotations
@@ -15,14 +18,21 @@ from bayesik.bayes.posterior import RHAT_MAX, Posterior
 from bayesik.bayes.prior_density import prior_parts
 from bayesik.bayes.program import ProgramSpec
 from bayesik.bayes.schedule import SamplerInputs, run_sampler
-from bayesik.bayes.settings import FALLBACK_ESS
+from bayesik.bayes.settings import FALLBACK_ESS, NUTS_MIN_DOF
+from bayesik.bayes.standardise import residual_dof
 
 RESAMPLE_BATCH = {"imh-extended": 8, "nuts-fallback": 8}
 """Poses per resampling batch. Small, as a few poses in a thousand fail: each
 padded slot costs a pose's sampling."""
 
-STEPS = (("imh-extended", "extended"), ("nuts-fallback", "fallback"))
-"""The resamplers in order, and the statistic that marks the poses each drew."""
+STEPS = (
+    ("imh-extended", "extended", 0, True),
+    ("nuts-fallback", "fallback", NUTS_MIN_DOF, False),
+)
+"""The resamplers in order: the statistic that marks the poses each drew, the
+fewest residual degrees of freedom of a pose it resamples, and whether it folds
+its proposal across a cutting bound (NUTS has no proposal: given the fold it
+would only compile a second program)."""
 
 
 def fall_back(
@@ -38,13 +48,19 @@ def fall_back(
     replaced by each step's); a pose the standardisation found unusable is
     never resampled.
     """
-    for sampler, mark in STEPS:
+    dof = residual_dof(inputs.n_coords, posterior.draws.shape[-1], inputs.prior_rows)
+    for sampler, mark, min_dof, folds in STEPS:
         failed = ~posterior.converged(RHAT_MAX, FALLBACK_ESS) & inputs.standard.ok
+        failed &= dof >= min_dof
         if not failed.any():
             continue
         index = np.flatnonzero(failed)
         rows = inputs.subset(index)
-        step = spec._replace(sampler=sampler, prior_terms=prior_parts(rows.prior_rows))
+        step = spec._replace(
+            sampler=sampler,
+            prior_terms=prior_parts(rows.prior_rows),
+            folded=folds and rows.standard.folded,
+        )
         theta, stats, duration, compile_s = run_sampler(
             step, rows, chunk_size, progress, fixed_batch=RESAMPLE_BATCH[sampler]
         )

@@ -5,14 +5,18 @@ For every pose it
 1. takes the ``ls`` fit (estimate, sigma-hat, Laplace covariance), combines it
    with the Gaussian parts of the prior, and standardises the parameters
    ``theta = (q, log sigma) = mu + L z`` so that the posterior of ``z`` is close
-   to N(0, I) (:mod:`bayesik.bayes.standardise`);
+   to N(0, I) (:mod:`bayesik.bayes.standardise`); where a bounded uniform
+   prior cuts the Laplace fit, on the posterior restricted to the box, with
+   the fit taken again at the LS estimate held at the bound
+   (:mod:`bayesik.bayes.bounds`), and the IMH proposal folded across it;
 2. runs ``n_chains`` chains of the chosen sampler on the exact posterior of
    ``z`` in one compiled program over poses and chains
    (:mod:`bayesik.bayes.program`), in batches whose diagnostics are computed
    while the next batch samples (:mod:`bayesik.bayes.schedule`);
 3. for the default sampler, resamples any pose whose R-hat or ESS fails,
    first with an IMH chain four times as long, then, if that fails too, with
-   NUTS, recording which it did (:mod:`bayesik.bayes.fallback`).
+   NUTS (poses with at least two residual degrees of freedom), recording which
+   it did (:mod:`bayesik.bayes.fallback`).
 
 Every pose's random key is ``fold_in(PRNGKey(seed), pose_id)``, so its draws
 do not depend on the batch it was fitted in.
@@ -32,6 +36,7 @@ import numpy as np
 
 from bayesik import ls
 from bayesik.bayes import diagnostics, likelihood
+from bayesik.bayes.bounds import relinearised
 from bayesik.bayes.fallback import fall_back
 from bayesik.bayes.posterior import Posterior
 from bayesik.bayes.prior_density import prior_parts
@@ -108,7 +113,8 @@ def fit_posterior(
         For the default sampler: resample every pose whose R-hat exceeds 1.01
         or whose bulk or tail ESS is below 400 with a four times longer IMH
         chain (``sample_stats["extended"]``), and with NUTS where that fails
-        too (``sample_stats["fallback"]``); see :mod:`bayesik.bayes.fallback`.
+        too (``sample_stats["fallback"]``), unless the pose has a single
+        residual degree of freedom; see :mod:`bayesik.bayes.fallback`.
     progress : bool
         Show a progress bar on stderr.
     use_likelihood : bool
@@ -150,6 +156,7 @@ def fit_posterior(
     laplace = centre if has_laplace else ls.estimate("ls", obs)
     centre = laplace if centre is None else centre
     param_names = obs.model.param_names
+    own_laplace = laplace  # in the model's own parameters (a rotation's CoR)
     if translation:
         laplace, centre = ls.as_translation(laplace), ls.as_translation(centre)
         param_names = ls.TRANSLATION_PARAM_NAMES
@@ -166,11 +173,19 @@ def fit_posterior(
         else likelihood.rotation_plate_stats(obs)
     )
     n_coords = stats.n_coords.astype(float)
+    # a bound is a plane of the sampler's coordinates except on a rotation's CoR
+    foldable = np.arange(obs.model.n_params) >= 2 if cor_params else None
     standard = (
-        standardise(laplace, prior_rows, n_coords)
+        standardise(laplace, prior_rows, n_coords, foldable)
         if use_likelihood
         else prior_standardisation(prior_rows)
     )
+    if use_likelihood and standard.folded:
+        # where a bound excludes the LS estimate: the Laplace fit taken where the
+        # posterior's mass is, at the LS fit restricted to the bound
+        moved = relinearised(obs, own_laplace, standard, translation)
+        if moved is not None:
+            standard = standardise(moved, prior_rows, n_coords, foldable)
     if cor_params:
         standard = to_translation_coordinates(standard)
     pose_ids = np.arange(obs.n_poses) if pose_ids is None else np.asarray(pose_ids)
@@ -191,6 +206,7 @@ def fit_posterior(
         cor_params=cor_params,
         prior_terms=terms,
         n_draws=FLAT_PRIOR_DRAWS if flat else None,
+        folded=standard.folded,
     )
     p = obs.model.n_params
     found = np.empty((3, obs.n_poses, p + 1))  # R-hat, bulk ESS, tail ESS

@@ -63,7 +63,11 @@ class ProgramSpec(NamedTuple):
     on its CoR (else on the translation); ``prior_terms``: the prior's terms
     the poses use (:func:`~bayesik.bayes.prior_density.prior_parts`), the only ones
     the log density computes; ``n_draws``: the draws per chain of the default
-    sampler and its resamplings, if not their settings' own.
+    sampler and its resamplings, if not their settings' own; ``folded``: some
+    pose has a prior's bound to fold the IMH proposal across
+    (:meth:`~bayesik.bayes.standardise.Standardisation.fold_plane`), so the
+    program takes the bounds as four more arguments (a program without them is
+    the one it always was, op for op).
     """
 
     kind: str
@@ -74,6 +78,7 @@ class ProgramSpec(NamedTuple):
     cor_params: bool = False
     prior_terms: tuple = PRIOR_PARTS
     n_draws: int | None = None
+    folded: bool = False
 
 
 @functools.lru_cache(maxsize=32)
@@ -91,7 +96,7 @@ def build_program(spec: ProgramSpec):
     ``cor_params`` the prior is on the CoR ``r = a + (I - R)^-1 u`` and the
     target carries the Jacobian ``|dr/du| = 1 / (4 sin^2(dphi / 2))``.
     """
-    kind, _, sampler, n_chains, use_likelihood, cor_params, prior_terms, n_draws = spec
+    kind, _, sampler, n_chains, use_likelihood, cor_params, prior_terms, n_draws, folded = spec
     module, settings = settings_for(sampler, kind, n_draws)
     lengths = jnp.asarray(spec.lengths_m)
 
@@ -113,8 +118,9 @@ def build_program(spec: ProgramSpec):
         return lp, rss
 
     def one_pose(
-        key, stats_row, prior_row, mu, chol, n_coords, anchor, coupling, shift, noise_shape
+        key, stats_row, prior_row, mu, chol, n_coords, anchor, coupling, shift, noise_shape, *fold
     ):
+        # fold: the pose's bound (normal, offset, scale, power) when ``folded``, else nothing
         p = mu.shape[-1] - 1
 
         def to_theta(z):
@@ -143,7 +149,7 @@ def build_program(spec: ProgramSpec):
 
         keys = jax.random.split(key, n_chains)
         z0 = jnp.zeros(p + 1)
-        shape = ProposalShape(coupling * chol[p, p], shift, noise_shape)
+        shape = ProposalShape(coupling * chol[p, p], shift, noise_shape, fold or None)
         # (p + 1, n_chains, n_draws): the parameters of every chain's draws
         return jax.vmap(
             lambda k: module.sample_chain(k, logdensity, z0, settings, shape, to_params),

@@ -46,10 +46,12 @@ class SamplerInputs(NamedTuple):
         """The inputs of poses ``index`` (an index array)."""
         return jax.tree.map(lambda x: np.asarray(x)[index], self)
 
-    def program_args(self, index: slice) -> tuple:
-        """The program's arguments for poses ``index``, in its order."""
+    def program_args(self, index: slice, folded: bool = False) -> tuple:
+        """The program's arguments for poses ``index``, in its order; with ``folded``,
+        the planes of the poses' bounds last (see :class:`~bayesik.bayes.program.ProgramSpec`)."""
         rows = self.subset(index)
         standard = rows.standard
+        fold = standard.fold_plane() if folded else ()
         return (
             rows.keys,
             rows.stats,
@@ -61,6 +63,7 @@ class SamplerInputs(NamedTuple):
             standard.coupling,
             standard.shift,
             standard.noise_shape,
+            *fold,
         )
 
 
@@ -137,7 +140,7 @@ def run_sampler(
     start = time.perf_counter()
     for lo in batches:
         index = slice(lo, min(lo + size, n))
-        args = pad_rows(inputs.program_args(index), size)
+        args = pad_rows(inputs.program_args(index, spec.folded), size)
         executable, seconds = compiled(program, args)
         compile_s += seconds
         dispatched = (*executable(*args), index)  # returns at once; the work runs behind

@@ -22,6 +22,14 @@ FALLBACK_NUTS = nuts.NUTSSettings(n_warmup=500, n_draws=imh.DEFAULT.n_draws)
 """The last resampling: NUTS, adapted in the standardised coordinates (where
 500 warm-up steps suffice) and drawing as many draws as the default sampler."""
 
+NUTS_MIN_DOF = 2
+"""The NUTS fallback resamples only poses with at least this many residual degrees
+of freedom (observed coordinates less parameters less the noise prior's slope).
+With one (a 4-marker body missing two markers), sigma's posterior falls off
+only as 1 / sigma up to the noise prior's bound, and the pose spreads with it:
+a funnel that NUTS converged in none of 84 such poses, drawing no better than
+the extended IMH chain, at the price of its own program (``benchmarks/bench_low_dof.py``)."""
+
 FLAT_PRIOR_DRAWS = 500
 """Draws per chain of the default sampler when the pose prior is flat (uniform
 families only, no joint factor). There the likelihood shapes the posterior and
@@ -29,8 +37,8 @@ the IMH proposal's log-gamma noise component fits it, so 500 draws per chain
 reach bulk ESS >= 1000 in as many poses as 600 did with the logistic alone
 (``benchmarks/bench_proposal.py`` measures both). Under other priors the chain
 keeps ``imh.DEFAULT.n_draws``. The few flat-prior poses where the logistic
-stays (dof < 2, or a noise prior that excludes sigma-hat) draw 500 too; the
-fallback resamples those that fall below :data:`FALLBACK_ESS`."""
+stays (a noise prior that excludes sigma-hat) draw 500 too; the fallback
+resamples those that fall below :data:`FALLBACK_ESS`."""
 
 FLAT_PRIOR_SAMPLERS = ("imh", "imh-extended", "nuts-fallback")
 """The default sampler and its resamplings: they draw as many draws as each other."""

@@ -26,12 +26,17 @@ class ProposalShape(NamedTuple):
     ``sd_s``: how the pose's spread scales with sigma (``exp(sd_s z_s)``);
     ``shift`` (dim - 1,): how the pose's mean moves with ``z_s``;
     ``noise_shape``: the ``k`` of ``sigma^-2 ~ Gamma(k)`` where the likelihood
-    alone sets the noise (0: none). See :mod:`bayesik.bayes.standardise`.
+    alone sets the noise (0: none); ``fold``: None, or ``(normal, offset,
+    scale, power)``, a prior's bound as the half-space ``normal . z <= offset``
+    across which the IMH proposal is folded (a zero normal: no bound), with the
+    scale of its spread across the bound (see
+    :meth:`~bayesik.bayes.standardise.Standardisation.fold_plane`).
     """
 
     sd_s: object = 0.0
     shift: object = 0.0
     noise_shape: object = 0.0
+    fold: object = None
 
 
 NO_SHAPE = ProposalShape()

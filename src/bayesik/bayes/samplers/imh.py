@@ -22,6 +22,20 @@ pose's only departures from the proposal are then the kinematics' curvature
 a noise prior that excludes the mode) the logistic stays: it is symmetric
 and heavier-tailed than any of these.
 
+Where a prior's bound cuts the posterior (``shape.fold``, from
+:meth:`~bayesik.bayes.standardise.Standardisation.fold_plane`), the
+standardisation is centred on the mode restricted to the box and the proposal
+is folded across the bound, a half-space ``n . z <= h`` of ``z``: a draw
+beyond it is reflected back, ``z - 2 (n . z - h) n``, so every proposal lies in
+the support, and the proposal's density at ``z`` is ``q(z) + q(R z)``, exact
+(the reflection is an isometry). For a Gaussian truncated at a bound through
+the centre this is the truncated Gaussian itself; inside, the importance
+weight is at most that of the unfolded proposal. Where the Gaussian's mean
+lies beyond the bound (the mode rests on it), the posterior across the bound
+is nearer an exponential than a half normal: the proposal's component along
+``n`` is then a Laplace (the quantile of the same normal) of the truncated
+normal's mean distance, scaled with sigma as that distance is.
+
 Its marginal in ``z_q`` has the Student-t-like tails of the posterior,
 acceptance is high, and each step costs one log-density evaluation, a few
 random numbers and no gradient. As the proposal does not depend on the
@@ -68,15 +82,32 @@ def _log_sigma_from_uniform(uniform, noise_shape, s_scale):
     k = jnp.where(noise_shape > 0, noise_shape, 1.0)
     root = 3 * jnp.sqrt(k)
     cube_root = 1 - 1 / (9 * k) + jax.scipy.special.ndtri(uniform) / root
-    # cube_root <= 0 has no sigma: NaN, rejected (probability 0.4% at k = 1, the
-    # least k fit_posterior uses it with, 3e-6 at k = 2.5)
+    # cube_root <= 0 has no sigma: NaN, rejected (probability 4.9% at k = 1/2, the
+    # least k fit_posterior uses it with, 0.4% at k = 1, 3e-6 at k = 2.5)
     gamma = -root * jnp.log(jnp.where(cube_root > 0, cube_root, jnp.nan))
     return jnp.where(noise_shape > 0, gamma, logistic)
 
 
-def proposal_from_noise(normals, uniforms, sd_s, settings: IMHSettings, shift=0.0, noise_shape=0.0):
+def _reflected(z, fold):
+    """``z`` (dim, ...) reflected across the plane ``n . z = h`` of ``fold = (n, h, ...)``."""
+    normal, offset = fold[:2]
+    excess = jnp.tensordot(normal, z, axes=1) - offset
+    return z - 2 * excess * along(normal, z)
+
+
+def _folded(z, fold):
+    """``z`` beyond the bound of ``fold`` reflected back inside; the rest as they are."""
+    normal, offset = fold[:2]
+    return jnp.where(jnp.tensordot(normal, z, axes=1) > offset, _reflected(z, fold), z)
+
+
+def proposal_from_noise(
+    normals, uniforms, sd_s, settings: IMHSettings, shift=0.0, noise_shape=0.0, fold=None
+):
     """Proposals from their randomness: ``normals`` (dim - 1, ...) standard normal,
-    ``uniforms`` (2, ...) on (0, 1); returns (dim, ...), components first."""
+    ``uniforms`` (2, ...) on (0, 1); returns (dim, ...), components first.
+    ``fold``: ``(normal, offset, scale, power)``, a bound to fold the proposal
+    across (None: none; see :func:`sample_chain`)."""
     wide = uniforms[1] < settings.wide_weight
     widen = jnp.where(wide, settings.wide, 1.0)
     z_s = jnp.where(
@@ -86,17 +117,27 @@ def proposal_from_noise(normals, uniforms, sd_s, settings: IMHSettings, shift=0.
     )
     width = widen * settings.q_scale * jnp.exp(sd_s * z_s)
     z_q = along(shift, normals) * z_s + width * normals
-    return jnp.concatenate([z_q, z_s[None]], axis=0)
+    if fold is not None:
+        # across the bound, a Laplace of the same normal (its quantile)
+        normal, _, scale, power = fold
+        t = jnp.tensordot(normal[:-1], normals, axes=1)
+        laplace = -jnp.sign(t) * (jnp.log(2.0) + jax.scipy.special.log_ndtr(-jnp.abs(t)))
+        across = widen * scale * jnp.exp(power * sd_s * z_s) * laplace
+        z_q = z_q + jnp.where(scale > 0, across - width * t, 0.0) * along(normal[:-1], z_q)
+    z = jnp.concatenate([z_q, z_s[None]], axis=0)
+    return z if fold is None else _folded(z, fold)
 
 
 def _uniform(key, shape):
     return jax.random.uniform(key, shape, minval=1e-12, maxval=1 - 1e-12)
 
 
-def proposal_draw(rng_key, dim: int, sd_s, settings: IMHSettings, shift=0.0, noise_shape=0.0):
+def proposal_draw(
+    rng_key, dim: int, sd_s, settings: IMHSettings, shift=0.0, noise_shape=0.0, fold=None
+):
     key_u, key_n = jax.random.split(rng_key)
     normals, uniforms = jax.random.normal(key_n, (dim - 1,)), _uniform(key_u, (2,))
-    return proposal_from_noise(normals, uniforms, sd_s, settings, shift, noise_shape)
+    return proposal_from_noise(normals, uniforms, sd_s, settings, shift, noise_shape, fold)
 
 
 def _logistic_logdensity(z_s, s_scale):
@@ -118,8 +159,31 @@ def _pose_logdensity(z_q, z_s, sd_s, q_scale):
     return -z_q.shape[0] * log_width - 0.5 * jnp.sum(z_q**2, axis=0) * jnp.exp(-2 * log_width)
 
 
-def proposal_logdensity(z, sd_s, settings: IMHSettings, shift=0.0, noise_shape=0.0):
-    """Log density of the proposal mixture at ``z`` (dim, ...), up to a constant."""
+def _across_correction(z_q, z_s, sd_s, widen, settings: IMHSettings, fold):
+    """What the Laplace across a fold's bound changes in a component's log density:
+    its density of ``t = n . z_q`` less the normal's (0 where the fold has no scale)."""
+    normal, _, scale, power = fold
+    t = jnp.tensordot(normal[:-1], z_q, axes=1)
+    log_width = jnp.log(widen * settings.q_scale) + sd_s * z_s
+    gaussian = -0.5 * jnp.log(2 * jnp.pi) - log_width - 0.5 * t**2 * jnp.exp(-2 * log_width)
+    log_scale = jnp.log(widen * jnp.where(scale > 0, scale, 1.0)) + power * sd_s * z_s
+    laplace = -jnp.log(2.0) - log_scale - jnp.abs(t) * jnp.exp(-log_scale)
+    return jnp.where(scale > 0, laplace - gaussian, 0.0)
+
+
+def proposal_logdensity(z, sd_s, settings: IMHSettings, shift=0.0, noise_shape=0.0, fold=None):
+    """Log density of the proposal mixture at ``z`` (dim, ...), up to a constant.
+
+    With ``fold``, at ``z`` inside the bound: ``q(z) + q(R z)``, ``R`` the
+    reflection across it (where the fold's normal is 0, no bound: ``q(z)``)."""
+    unfolded = _unfolded_logdensity(z, sd_s, settings, shift, noise_shape, fold)
+    if fold is None:
+        return unfolded
+    mirrored = _unfolded_logdensity(_reflected(z, fold), sd_s, settings, shift, noise_shape, fold)
+    return jnp.where(jnp.any(fold[0] != 0), jnp.logaddexp(unfolded, mirrored), unfolded)
+
+
+def _unfolded_logdensity(z, sd_s, settings: IMHSettings, shift=0.0, noise_shape=0.0, fold=None):
     z_s = z[-1]
     z_q = z[:-1] - along(shift, z[:-1]) * z_s
     main_s = jnp.where(
@@ -131,6 +195,9 @@ def proposal_logdensity(z, sd_s, settings: IMHSettings, shift=0.0, noise_shape=0
     wide = _logistic_logdensity(z_s, settings.wide * settings.s_scale) + _pose_logdensity(
         z_q, z_s, sd_s, settings.wide * settings.q_scale
     )
+    if fold is not None:
+        main = main + _across_correction(z_q, z_s, sd_s, 1.0, settings, fold)
+        wide = wide + _across_correction(z_q, z_s, sd_s, settings.wide, settings, fold)
     return jnp.logaddexp(
         jnp.log1p(-settings.wide_weight) + main, jnp.log(settings.wide_weight) + wide
     )
@@ -139,15 +206,24 @@ def proposal_logdensity(z, sd_s, settings: IMHSettings, shift=0.0, noise_shape=0
 DEFAULT = IMHSettings()
 
 
-def _step_randomness(rng_key, dim: int, sd_s, settings: IMHSettings, shift=0.0, noise_shape=0.0):
+def _step_randomness(
+    rng_key, dim: int, sd_s, settings: IMHSettings, shift=0.0, noise_shape=0.0, fold=None
+):
     """The proposal and acceptance uniform of one step, drawn as ``blackjax.irmh`` draws them."""
     key_proposal, key_accept = jax.random.split(rng_key)
-    proposal = proposal_draw(key_proposal, dim, sd_s, settings, shift, noise_shape)
+    proposal = proposal_draw(key_proposal, dim, sd_s, settings, shift, noise_shape, fold)
     return proposal, jax.random.uniform(key_accept)
 
 
 def _chain_randomness(
-    rng_key, n_steps: int, dim: int, sd_s, settings: IMHSettings, shift=0.0, noise_shape=0.0
+    rng_key,
+    n_steps: int,
+    dim: int,
+    sd_s,
+    settings: IMHSettings,
+    shift=0.0,
+    noise_shape=0.0,
+    fold=None,
 ):
     """Every step's proposal (dim, n_steps) and acceptance uniform, in three bulk draws.
 
@@ -164,7 +240,8 @@ def _chain_randomness(
     single = single + 2.0**-25  # on (0, 1): the midpoints of the grid
     normals = jax.random.normal(key_n, (dim - 1, n_steps), dtype=jnp.float32).astype(float)
     uniforms = jnp.stack([_uniform(key_s, (n_steps,)), single[0]])
-    return proposal_from_noise(normals, uniforms, sd_s, settings, shift, noise_shape), single[1]
+    proposals = proposal_from_noise(normals, uniforms, sd_s, settings, shift, noise_shape, fold)
+    return proposals, single[1]
 
 
 def sample_chain(
@@ -182,8 +259,12 @@ def sample_chain(
 
     ``shape`` gives the proposal its sd of log sigma, ``sd_s`` (see the
     module doc), the slope of the pose's mean in ``z_s``, ``shift`` (the
-    proposal's mean is ``shift z_s``), and ``noise_shape``, the k of the gamma
-    component in ``z_s`` (0: the logistic).
+    proposal's mean is ``shift z_s``), ``noise_shape``, the k of the gamma
+    component in ``z_s`` (0: the logistic), and optionally ``fold``, a bound to
+    fold the proposal across: ``(normal, offset, scale, power)``, the half-space
+    ``normal . z <= offset`` and, where ``scale > 0``, a Laplace across it in
+    place of the normal, of scale ``scale exp(power sd_s z_s)`` (see the
+    module doc and :meth:`~bayesik.bayes.standardise.Standardisation.fold_plane`).
 
     Because an independence proposal does not depend on the state, every
     step's proposal and its importance weight ``log pi(z) - log q(z)`` are
@@ -201,22 +282,25 @@ def sample_chain(
     Returns ``output_fn`` of the chain's positions, components first (k,
     n_draws): computed once per proposal, then gathered, with no transposes.
     """
-    sd_s, shift, noise_shape = shape
+    sd_s, shift, noise_shape = shape.sd_s, shape.shift, shape.noise_shape
+    fold = None if shape.fold is None else tuple(shape.fold)
     dim = z0.shape[-1]
     n_steps = settings.n_warmup + settings.n_draws * settings.thin
     if step_keys:
         keys = jax.random.split(rng_key, n_steps)
         proposals, uniforms = jax.vmap(
-            lambda k: _step_randomness(k, dim, sd_s, settings, shift, noise_shape)
+            lambda k: _step_randomness(k, dim, sd_s, settings, shift, noise_shape, fold)
         )(keys)
         proposals = proposals.T
     else:
         proposals, uniforms = _chain_randomness(
-            rng_key, n_steps, dim, sd_s, settings, shift, noise_shape
+            rng_key, n_steps, dim, sd_s, settings, shift, noise_shape, fold
         )
     density = logdensity_fn(proposals) if batched else jax.vmap(logdensity_fn, 1)(proposals)
-    log_weight = density - proposal_logdensity(proposals, sd_s, settings, shift, noise_shape)
-    start_weight = logdensity_fn(z0) - proposal_logdensity(z0, sd_s, settings, shift, noise_shape)
+    log_q = proposal_logdensity(proposals, sd_s, settings, shift, noise_shape, fold)
+    log_weight = density - log_q
+    start_q = proposal_logdensity(z0, sd_s, settings, shift, noise_shape, fold)
+    start_weight = logdensity_fn(z0) - start_q
 
     def step(carry, inputs):
         index, weight = carry
