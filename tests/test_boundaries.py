@@ -135,6 +135,7 @@ LEVELS = {
     "recording": 3,
     "bench": 3,
     "demo": 3,
+    "calibration": 3,
     "bayes": 2,
     "ls": 1,
     "io": 1,

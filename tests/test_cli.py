@@ -146,6 +146,31 @@ def test_readme_first_command_is_the_default_reproduction():
     assert "pytest" in commands[1]
 
 
+def test_the_readmes_call_the_installed_command_not_a_bare_bayesik():
+    # after the set-up commands bayesik is in .venv/bin, not on the PATH
+    readmes = [README, README.parent / "examples" / "lab" / "README.md"]
+    for readme in readmes:
+        blocks = re.findall(r"```bash\n(.*?)```", readme.read_text(), flags=re.S)
+        lines = [line.strip() for block in blocks for line in block.splitlines()]
+        assert lines, readme
+        bare = [line for line in lines if re.match(r"bayesik\b", line)]
+        assert not bare, (readme.name, bare)
+
+
+@pytest.mark.parametrize("command", [["study", "--model", "chain1"], ["reproduce"]])
+def test_a_study_into_a_folder_that_holds_files_is_refused(command, tmp_path, capsys):
+    out = tmp_path / "results"
+    out.mkdir()
+    (out / "table1.csv").write_text("an old run\n")
+    code, _, err = run([*command, "--out", str(out), "--n", "2", "--quiet"], capsys)
+    assert code == 2 and "not empty" in err and "--overwrite" in err, err
+    assert everything_under(out) == ["table1.csv"]
+    argv = [*command, "--out", str(out), "--n", "2", "--resume", "--overwrite"]
+    code, _, err = run(argv, capsys)
+    assert code == 2 and "exclude each other" in err
+    assert (out / "table1.csv").read_text() == "an old run\n"
+
+
 @pytest.mark.parametrize(
     "module, function, argv, message",
     [

@@ -307,3 +307,148 @@ def test_every_bad_input_exits_2_with_one_line_and_its_flag(error, tmp_path, cap
     assert issubclass(error, ValueError)
     assert code == 2 and err == "bayesik fit: a problem; pass --units mm\n"
     assert not (tmp_path / "o").exists()
+
+
+# ----------------------------------------------------------------------------- lab files
+
+
+def chain_toml(tmp_path, extra: str = "", name: str = "m.toml") -> pathlib.Path:
+    """The example chain with more top-level keys (before its tables)."""
+    text = CHAIN_TOML.read_text().replace('name = "paper 2-link chain"', f'name = "x"\n{extra}', 1)
+    return write(tmp_path, name, text)
+
+
+@pytest.mark.parametrize(
+    "plane, axes, signs, normal",
+    [
+        ('["X", "Y"]', (0, 1), (1, 1), 2),
+        ('["Z", "-Y"]', (2, 1), (1, -1), 0),
+        ('["-x", "z"]', (0, 2), (-1, 1), 1),
+    ],
+)
+def test_the_plane_names_two_lab_axes(tmp_path, plane, axes, signs, normal):
+    model_file = io.read_model(chain_toml(tmp_path, f"plane = {plane}"))
+    assert model_file.plane.axes == axes and model_file.plane.signs == signs
+    assert model_file.plane.normal == normal
+    lab = np.array([[1.0, 2.0, 3.0]])
+    expected = [signs[0] * lab[0, axes[0]], signs[1] * lab[0, axes[1]]]
+    np.testing.assert_array_equal(model_file.plane.project(lab)[0], expected)
+
+
+@pytest.mark.parametrize(
+    "plane, words",
+    [
+        ('["X", "X"]', "the same axis twice"),
+        ('["X", "W"]', "is not X, Y or Z"),
+        ('"XY"', "two lab axes"),
+    ],
+)
+def test_a_bad_plane_is_refused_with_its_line(tmp_path, plane, words):
+    with pytest.raises(io.ModelFileError) as problem:
+        io.read_model(chain_toml(tmp_path, f"plane = {plane}"))
+    assert "line 7:" in one_line(problem) and words in str(problem.value)
+
+
+def test_named_coordinates_read_a_parameter_with_a_sign_and_a_zero(tmp_path):
+    text = CHAIN_TOML.read_text() + (
+        '\n[coordinates]\nknee_flexion = "-phi2"\n'
+        'hip_flexion = { parameter = "phi1", zero = -90.0 }\n'
+        'hip_x = { parameter = "rx", zero = 10, unit = "mm" }\n'
+    )
+    model_file = io.read_model(write(tmp_path, "c.toml", text))
+    knee, hip, hip_x = model_file.coordinates
+    assert (knee.name, knee.parameter, knee.sign, knee.zero, knee.column) == (
+        "knee_flexion", "phi2", -1, 0.0, "knee_flexion_deg"
+    )  # fmt: skip
+    np.testing.assert_allclose(knee.of(np.radians([-30.0, 5.0])), [30.0, -5.0])
+    np.testing.assert_allclose(hip.of(np.radians(-60.0)), 30.0)
+    assert hip_x.column == "hip_x_m" and hip_x.of(0.03) == pytest.approx(0.02)
+
+
+@pytest.mark.parametrize(
+    "entry, words",
+    [
+        ('k = "phi7"', "reads parameter 'phi7'"),
+        ('k = { parameter = "phi2", sign = 2 }', "must be 1 or -1"),
+        ('k = { parameter = "phi2", unit = "mm" }', "must be rad or deg"),
+        ('phi2 = "phi2"', "is used twice (or is a parameter's)"),
+    ],
+)
+def test_bad_coordinates_are_refused(tmp_path, entry, words):
+    text = CHAIN_TOML.read_text() + f"\n[coordinates]\n{entry}\n"
+    with pytest.raises(io.ModelFileError) as problem:
+        io.read_model(write(tmp_path, "c.toml", text))
+    assert words in one_line(problem)
+
+
+def test_marker_names_with_dots_need_no_quotes_and_colons_say_to_quote(tmp_path):
+    text = CHAIN_TOML.read_text().replace("thigh1 = ", "R.Thigh.Upper = ", 1)
+    model = io.read_model(write(tmp_path, "dots.toml", text)).model
+    assert model.marker_names[0] == "R.Thigh.Upper"
+    text = CHAIN_TOML.read_text().replace("thigh1 = ", "Subject:RTHI = ", 1)
+    with pytest.raises(io.ModelFileError) as problem:
+        io.read_model(write(tmp_path, "colon.toml", text))
+    assert "must be quoted" in one_line(problem) and '"Subject:RTHI" = ' in str(problem.value)
+    text = CHAIN_TOML.read_text().replace("thigh1 = ", '"Subject:RTHI" = ', 1)
+    assert io.read_model(write(tmp_path, "quoted.toml", text)).model.marker_names[0] == (
+        "Subject:RTHI"
+    )
+
+
+@pytest.mark.parametrize(
+    "edit, words",
+    [
+        (("length = 0.45", "length = 450"), "is the length in millimetres"),
+        (("thigh1 = [0.265, -0.02]", "thigh1 = [265.0, -20.0]"), "in millimetres"),
+    ],
+)
+def test_a_length_in_other_units_than_its_markers_is_refused(tmp_path, edit, words):
+    # a length in mm among positions in m: every frame came back ls-local-minimum
+    # with sigma-hat 195 m before this check
+    text = CHAIN_TOML.read_text().replace(edit[0], edit[1], 1)
+    with pytest.raises(io.ModelFileError) as problem:
+        io.read_model(write(tmp_path, "mm.toml", text))
+    assert words in one_line(problem)
+
+
+def test_a_3d_marker_file_needs_the_models_plane(tmp_path):
+    with pytest.raises(io.ModelFileError) as problem:
+        io.load_recording(CHAIN_TOML, tmp_path / "walk.trc")
+    assert "plane = [" in one_line(problem) and "3D" in str(problem.value)
+
+
+def test_labels_map_to_model_markers_with_or_without_a_prefix():
+    from bayesik.io.mapping import match_labels
+
+    labels = ["Sub:RASI", "Sub:RKNE", "Sub:RANK", "LASI", "Sub:RTOE"]
+    index, ignored = match_labels(["RKNE", "LASI", "Sub:RASI"], labels, "f.c3d")
+    assert index.tolist() == [1, 3, 0] and ignored == ("Sub:RANK", "Sub:RTOE")
+    with pytest.raises(io.UnknownMarkerError) as problem:
+        match_labels(["RKNEE"], labels, "f.c3d")
+    assert "nearest labels: 'Sub:RKNE'" in one_line(problem)
+    with pytest.raises(io.UnknownMarkerError) as problem:
+        match_labels(["rkne"], labels, "f.c3d")
+    assert "'Sub:RKNE' differs only in case" in one_line(problem)
+    with pytest.raises(io.ColumnNameError, match="could be any of"):
+        match_labels(["RKNE"], ["A:RKNE", "B:RKNE"], "f.c3d")
+    with pytest.raises(io.ColumnNameError, match="appears twice"):
+        match_labels(["RKNE"], ["RKNE", "RKNE"], "f.c3d")
+
+
+def test_two_studies_may_make_the_same_parent_folder_at_once(tmp_path, monkeypatch):
+    # reproduce prepares each study's folder in its own worker: both see
+    # studies/ missing and both make it; the second must not fail (it did:
+    # "cannot write to output folder ...: File exists")
+    from bayesik.io import output
+
+    parent = tmp_path / "studies"
+    real_mkdir = pathlib.Path.mkdir
+
+    def mkdir_after_a_neighbour(self, *args, **kwargs):
+        if self == parent:
+            real_mkdir(self)  # the other worker got there first
+        return real_mkdir(self, *args, **kwargs)
+
+    monkeypatch.setattr(pathlib.Path, "mkdir", mkdir_after_a_neighbour)
+    made = output.prepare_output_folder(parent / "chain2")
+    assert made.is_dir() and parent.is_dir()

@@ -188,7 +188,12 @@ def test_a_missing_marker_widens_the_intervals_and_they_still_cover(full_and_mis
         )
         # 95% nominal; with 200 frames the binomial sd is 1.5%, so 3 sd is 4.6%.
         assert abs(covered.mean() - 0.95) < 0.046, name
-    assert (missing["status"] == "missing(shank4)").all()
+    assert missing["status"].str.startswith("missing(shank4)").all()
+    # and nothing else, but misfit where sigma-hat passes its 2 mm (sigma is up to 2 mm here)
+    others = {name for value in missing["status"] for name in flags.flag_names(value)}
+    assert others <= {"missing", "misfit"}
+    misfit = missing["status"].str.contains("misfit", regex=False)
+    np.testing.assert_array_equal(misfit, missing["sigma_ls"] > flags.MISFIT_SIGMA_M)
 
 
 def test_posterior_mean_sits_on_the_ls_estimate_under_the_vague_prior(full_and_missing):
@@ -280,15 +285,17 @@ def test_a_failure_leaves_nothing_half_written(tmp_path, chain2, monkeypatch):
     old = tmp_path / "old"
     old.mkdir()
     (old / "estimates.csv").write_text("previous results\n")
+    # overwriting: the old set stays whole until the new one is complete
     with pytest.raises(RuntimeError):
-        recording.write_fit(rec, old, LS_ONLY)
+        recording.write_fit(rec, old, LS_ONLY, overwrite=True)
     assert sorted(p.name for p in old.iterdir()) == ["estimates.csv"]
     assert (old / "estimates.csv").read_text() == "previous results\n"
     # ... also when the folder is named through ~ (it exists: it must survive)
     monkeypatch.setenv("HOME", str(tmp_path))
     with pytest.raises(RuntimeError):
-        recording.write_fit(rec, "~/old", LS_ONLY)
+        recording.write_fit(rec, "~/old", LS_ONLY, overwrite=True)
     assert (old / "estimates.csv").read_text() == "previous results\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old"]  # no staging left behind
 
 
 def test_rotation_recording_pairs_every_frame_with_the_reference(tmp_path):
@@ -345,12 +352,19 @@ def test_cli_fit_end_to_end(tmp_path, chain2, capsys):
     out = tmp_path / "fit"
     code = main(fit_argv(tiny_csv(tmp_path, chain2), out, "--units", "mm", "--quiet"))
     assert code == 0, capsys.readouterr().err
-    assert sorted(p.name for p in out.iterdir()) == [
+    written = sorted(p.name for p in out.iterdir())
+    assert written == [
         "config.json",
         "estimates.csv",
         "estimates.png",
+        "ik.mot",
+        "ik_ls.mot",
+        "ik_marker_errors.sto",
+        "ik_sd.sto",
+        "marker_residuals.csv",
         "posterior.nc",
     ]
+    assert json.loads((out / "config.json").read_text())["files"] == written
     table = pd.read_csv(out / "estimates.csv")
     assert len(table) == 12 and table["time"].iloc[0] == pytest.approx(1.40)
     for column in (
@@ -467,3 +481,183 @@ def test_the_posterior_file_takes_statistics_a_later_chunk_adds(tmp_path):
     np.testing.assert_array_equal(
         idata.posterior["dphi"].values[..., 3:], np.moveaxis(second.draws[..., 2], 0, -1)
     )
+
+
+# ----------------------------------------------------------------------------- lab outputs
+
+
+def with_coordinates(tmp_path) -> pathlib.Path:
+    path = tmp_path / "named.toml"
+    path.write_text(
+        CHAIN_TOML.read_text()
+        + '\n[coordinates]\nknee_flexion = "-phi2"\n'
+        + 'hip_flexion = { parameter = "phi1", zero = -90 }\n'
+    )
+    return path
+
+
+def test_a_fit_writes_opensim_files_with_named_signed_coordinates(tmp_path, chain2):
+    from bayesik.io.opensim import read_storage
+
+    rec = io.load_recording(with_coordinates(tmp_path), tiny_csv(tmp_path, chain2), "mm")
+    out = tmp_path / "fit"
+    result = recording.write_fit(rec, out, IMH)
+    names = sorted(p.name for p in out.iterdir())
+    assert {
+        "ik.mot",
+        "ik_ls.mot",
+        "ik_sd.sto",
+        "ik_marker_errors.sto",
+        "marker_residuals.csv",
+    } <= set(names)
+    header, ls_mot = read_storage(out / "ik_ls.mot")
+    assert header["inDegrees"] == "yes"
+    # time first, then the model's order with the named coordinates in place of their parameters
+    assert list(ls_mot.columns) == ["time", "rx", "ry", "hip_flexion", "knee_flexion"]
+    table = result.table
+    np.testing.assert_allclose(
+        ls_mot["knee_flexion"], -np.degrees(table["phi2_ls"]), equal_nan=True
+    )
+    np.testing.assert_allclose(
+        ls_mot["hip_flexion"], np.degrees(table["phi1_ls"]) + 90, equal_nan=True
+    )
+    np.testing.assert_allclose(ls_mot["time"], table["time"])
+    _, mean_mot = read_storage(out / "ik.mot")
+    np.testing.assert_allclose(
+        mean_mot["knee_flexion"], -np.degrees(table["phi2_mean"]), equal_nan=True
+    )
+    # the sd file: a sign of -1 turns the interval round, so low <= high still
+    _, sd = read_storage(out / "ik_sd.sto")
+    seen = np.isfinite(sd["knee_flexion_ci_low"])
+    assert (
+        seen.any() and (sd["knee_flexion_ci_low"][seen] <= sd["knee_flexion_ci_high"][seen]).all()
+    )
+    np.testing.assert_allclose(
+        sd["knee_flexion_ci_low"], -np.degrees(table["phi2_ci_high"]), equal_nan=True
+    )
+    # estimates.csv keeps the raw parameters and adds the named ones in degrees
+    assert "phi2_ls" in table and "knee_flexion_deg_ls" in table
+    np.testing.assert_allclose(
+        table["knee_flexion_deg_mean"], mean_mot["knee_flexion"], equal_nan=True
+    )
+
+
+def test_marker_errors_count_only_the_markers_seen(tmp_path, chain2):
+    from bayesik.io.opensim import read_storage
+
+    rec = io.load_recording(CHAIN_TOML, tiny_csv(tmp_path, chain2), "mm")
+    result = recording.write_fit(rec, tmp_path / "fit", LS_ONLY)
+    assert not (tmp_path / "fit" / "ik.mot").exists()  # LS only: the LS files alone
+    header, errors = read_storage(tmp_path / "fit" / "ik_marker_errors.sto")
+    assert list(errors.columns[:4]) == [
+        "time",
+        "total_squared_error",
+        "marker_error_RMS",
+        "marker_error_max",
+    ]
+    residual = np.linalg.norm(result.residual_m, axis=-1)  # (frames, markers)
+    seen = np.isfinite(residual)
+    expected_rms = np.sqrt(np.nansum(residual**2, axis=1) / seen.sum(axis=1))
+    fitted = seen.any(axis=1)
+    np.testing.assert_allclose(errors["marker_error_RMS"][fitted], expected_rms[fitted])
+    np.testing.assert_allclose(
+        errors["marker_error_max"][fitted], np.nanmax(residual[fitted], axis=1)
+    )
+    markers = header["markers"].split(",")
+    worst = errors["worst_marker"][fitted].astype(int) - 1
+    assert [markers[k] for k in worst] == list(
+        pd.read_csv(tmp_path / "fit" / "marker_residuals.csv")["worst_marker"][fitted]
+    )
+    # frame 10 of the tiny file has no shank markers: 4 seen, the others not counted
+    assert seen[0].sum() == 8 and (~seen[10]).sum() > 0
+
+
+@pytest.mark.parametrize(
+    "break_it",
+    ["length", "swap_xy", "one_marker_in_m", "labels_swapped"],
+)
+def test_a_recording_the_model_does_not_fit_is_flagged_misfit(tmp_path, chain2, break_it):
+    # the outside fuzzing run's silently wrong cases: each was `ok` on most frames
+    truth, obs = simulate(fitting_model(), "code-2021", 30, seed=21)
+    markers = np.array(obs.markers_m)
+    model_path = CHAIN_TOML
+    if break_it == "length":
+        model_path = tmp_path / "short.toml"
+        model_path.write_text(CHAIN_TOML.read_text().replace("length = 0.45", "length = 0.40"))
+    elif break_it == "swap_xy":
+        markers[:, 0] = markers[:, 0, ::-1]
+    elif break_it == "one_marker_in_m":
+        markers[:, 5] *= 1e-3  # one marker read 1000 times too small
+    else:
+        markers[:, [1, 6]] = markers[:, [6, 1]]  # two labels swapped in every frame
+    model_file = io.read_model(model_path)
+    table = recording.fit_recording(make_recording(model_file, markers), LS_ONLY).table
+    flagged = table["status"].str.contains("misfit(", regex=False)
+    assert flagged.mean() > 0.9, table["status"].head()
+    assert table.loc[flagged.idxmax(), "status"].count("worst marker") == 1
+
+
+def test_clean_data_are_not_misfit_and_the_threshold_is_an_option(chain2):
+    truth, obs = simulate(fitting_model(), "code-2021", 30, seed=22)  # sigma 0.2-2 mm
+    table = recording.fit_recording(make_recording(chain2, obs.markers_m), LS_ONLY).table
+    sigma = table["sigma_ls"]
+    flagged = table["status"].str.contains("misfit", regex=False)
+    np.testing.assert_array_equal(flagged, sigma > 2e-3)
+    tight = recording.FitOptions(bayes_every=0, misfit_sigma_m=0.5e-3)
+    table = recording.fit_recording(make_recording(chain2, obs.markers_m), tight).table
+    np.testing.assert_array_equal(
+        table["status"].str.contains("misfit", regex=False), sigma > 0.5e-3
+    )
+
+
+def test_residuals_correlated_in_time_are_reported(chain2):
+    from bayesik.recording.run import residual_independence
+
+    rng = np.random.default_rng(3)
+    white = rng.normal(size=(300, 8, 2))
+    drift = np.cumsum(rng.normal(size=(300, 8, 2)), axis=0)  # a random walk: lag-1 ~1
+    assert residual_independence(white)["independent"] is True
+    assert abs(residual_independence(white)["lag1_autocorrelation"]) < 0.15
+    slow = residual_independence(drift)
+    assert slow["independent"] is False and slow["lag1_autocorrelation"] > 0.9
+    assert "far from it" in slow["note"]
+
+
+def test_an_output_folder_that_holds_files_is_refused_unless_overwritten(tmp_path, chain2, capsys):
+    out = tmp_path / "fit"
+    out.mkdir()
+    (out / "old.txt").write_text("another run's file")
+    code = main(fit_argv(tiny_csv(tmp_path, chain2), out, "--units", "mm", "--ls-only"))
+    err = capsys.readouterr().err
+    assert code == 2 and "not empty" in err and "pass --overwrite" in err
+    assert sorted(p.name for p in out.iterdir()) == ["old.txt"]
+    code = main(
+        fit_argv(
+            tiny_csv(tmp_path, chain2), out, "--units", "mm", "--ls-only", "--overwrite", "--quiet"
+        )
+    )
+    assert code == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert "old.txt" not in names and "estimates.csv" in names  # replaced whole
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".bayesik")]  # no leftovers
+
+
+def test_an_input_inside_the_output_folder_is_refused(tmp_path, chain2, capsys):
+    out = tmp_path / "fit"
+    out.mkdir()
+    markers = tiny_csv(out, chain2)
+    code = main(fit_argv(markers, out, "--units", "mm", "--ls-only", "--overwrite"))
+    assert code == 2 and "holds an input" in capsys.readouterr().err
+    assert markers.exists()
+
+
+def test_a_status_reason_never_holds_the_separator_and_counts_are_by_flag(chain2):
+    _, markers = local_minimum_case(chain2.model)
+    noisy = markers + 5e-4 * np.random.default_rng(0).standard_normal(markers.shape)
+    table = recording.fit_recording(make_recording(chain2, noisy), LS_ONLY).table
+    status = table.loc[0, "status"]
+    assert "ls-local-minimum(" in status
+    for part in flags.split_status(status):
+        assert flags.SEPARATOR not in part
+    counts = recording.status_counts(table["status"])
+    assert set(counts) <= set(flags.FLAGS) | {"ok"}, counts

@@ -46,6 +46,14 @@ def add_quiet(parser, what: str = "no progress bar") -> None:
     parser.add_argument("--quiet", action="store_true", help=what)
 
 
+def add_overwrite(parser) -> None:
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an output folder that already holds files (otherwise it is refused)",
+    )
+
+
 def flag(argument: str) -> str:
     """The command-line flag of a library argument: ``reference_frame`` -> ``--reference-frame``."""
     return "--" + argument.replace("_", "-")
@@ -56,8 +64,11 @@ def bad_input_message(problem) -> str:
     would fix it where the library names the argument."""
     message = str(problem).splitlines()[0] if str(problem) else type(problem).__name__
     argument = getattr(problem, "argument", None)
-    if argument and getattr(problem, "suggestion", None) is not None:
-        return f"{message}; pass {flag(argument)} {problem.suggestion}"
+    suggestion = getattr(problem, "suggestion", None)
+    if argument and suggestion is True:  # a switch
+        return f"{message}; pass {flag(argument)}"
+    if argument and suggestion is not None:
+        return f"{message}; pass {flag(argument)} {suggestion}"
     if argument:
         return f"{message} ({flag(argument)})"
     return message

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from bayesik.cli._common import add_quiet, positive_int
+from bayesik.cli._common import add_overwrite, add_quiet, positive_int
 from bayesik.models import MODEL_NAMES
 
 
@@ -26,6 +26,7 @@ def add_command(subparsers) -> None:
         ),
     )
     bench.add_argument("--seed", type=int, default=0)
+    add_overwrite(bench)
     add_quiet(bench, "no progress messages")
     bench.set_defaults(run=run)
 
@@ -34,7 +35,7 @@ def run(args) -> int:
     from bayesik.bench import format_bench, run_bench
     from bayesik.io.output import prepare_output_folder, write_text_atomic
 
-    out = prepare_output_folder(args.out)
+    out = prepare_output_folder(args.out, overwrite=args.overwrite)
     say = None if args.quiet else (lambda message: print(message, file=sys.stderr, flush=True))
     table = run_bench(
         args.model, args.n, repeats=args.repeats, subset=args.subset, seed=args.seed, progress=say

@@ -7,8 +7,8 @@ succeeds.
 
 from __future__ import annotations
 
-from bayesik.cli._common import add_quiet, non_negative_int, positive_int
-from bayesik.recording.options import PRIOR_CHOICES
+from bayesik.cli._common import add_overwrite, add_quiet, non_negative_int, positive_int
+from bayesik.recording.options import MISFIT_SIGMA_M, PRIOR_CHOICES
 from bayesik.units import LENGTH_UNITS
 
 
@@ -19,9 +19,19 @@ def add_command(subparsers) -> None:
         description="Fit MODEL.toml to DATA.csv; see README, 'Fitting your own data'.",
     )
     fit.add_argument("--model", required=True, help="MODEL.toml: a chain or a rotation")
-    fit.add_argument("--markers", required=True, help="DATA.csv: <marker>_x,<marker>_y[,time]")
+    fit.add_argument(
+        "--markers",
+        required=True,
+        help="the markers: a .trc or .c3d file (the model then says its plane), or a .csv "
+        "of <marker>_x,<marker>_y[,time]",
+    )
     fit.add_argument("--out", required=True, help="folder for the results (created if needed)")
-    fit.add_argument("--units", choices=tuple(LENGTH_UNITS), default="m", help="units of DATA.csv")
+    fit.add_argument(
+        "--units",
+        choices=tuple(LENGTH_UNITS),
+        default=None,
+        help="units of a .csv (default m); a .trc or .c3d states its own",
+    )
     fit.add_argument(
         "--sampler",
         default="default",
@@ -56,6 +66,14 @@ def add_command(subparsers) -> None:
         metavar="N",
         help="frames per chunk (default 2000): bounds memory",
     )
+    fit.add_argument(
+        "--misfit-mm",
+        type=float,
+        default=MISFIT_SIGMA_M * 1e3,
+        metavar="MM",
+        help="flag frames whose residual sd exceeds this (default 2 mm)",
+    )
+    add_overwrite(fit)
     add_quiet(fit)
     fit.set_defaults(run=run)
 
@@ -82,6 +100,7 @@ def run(args) -> int:
         bayes_every=args.bayes_every if bayes else 0,
         chunk_frames=args.chunk_frames or CHUNK_FRAMES,
         progress=not args.quiet,
+        misfit_sigma_m=args.misfit_mm * 1e-3,
     )
     config = {
         "command": "bayesik fit",
@@ -90,11 +109,14 @@ def run(args) -> int:
         "units": args.units,
         "prior_spec": recording.model_file.priors if args.prior == "custom" else None,
     }
-    result = write_fit(recording, args.out, options, config)
+    result = write_fit(recording, args.out, options, config, overwrite=args.overwrite)
     if not args.quiet:
         counts = result.table["status"].eq("ok").sum()
         print(
             f"{len(result.table)} frames ({counts} ok); wrote estimates.csv, estimates.png, "
-            f"config.json{', posterior.nc' if result.posterior_path else ''} to {args.out}"
+            f"config.json{', posterior.nc' if result.posterior_path else ''}, the OpenSim "
+            f"files (ik*.mot, *.sto) to {args.out}"
         )
+        if result.independence.get("independent") is False:
+            print(f"note: {result.independence['note']}")
     return 0

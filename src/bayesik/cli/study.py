@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from bayesik.cli._common import add_quiet, positive_int
+from bayesik.cli._common import UsageError, add_overwrite, add_quiet, positive_int
 from bayesik.models import MODEL_NAMES
 from bayesik.study.configs import CONFIG_NAMES
 
@@ -15,6 +15,7 @@ def _add_study_options(parser, config_help: str, config_default) -> None:
     parser.add_argument(
         "--resume", action="store_true", help="continue a killed run in the same folder"
     )
+    add_overwrite(parser)
     add_quiet(parser)
 
 
@@ -36,9 +37,15 @@ def add_commands(subparsers) -> None:
     reproduce.set_defaults(run=run_reproduce)
 
 
+def _resume_or_overwrite(args) -> None:
+    if args.resume and args.overwrite:
+        raise UsageError(f"bayesik {args.command}: --resume and --overwrite exclude each other")
+
+
 def run_study(args) -> int:
     from bayesik.study.runner import run_study as study
 
+    _resume_or_overwrite(args)
     written = study(
         args.model,
         args.config,
@@ -47,6 +54,7 @@ def run_study(args) -> int:
         args.out,
         resume=args.resume,
         progress=not args.quiet,
+        overwrite=args.overwrite,
     )
     print(written["table1"].with_suffix(".md").read_text(), end="")
     print(f"wrote {', '.join(path.name for path in written.values())} in {args.out}")
@@ -57,6 +65,7 @@ def run_reproduce(args) -> int:
     from bayesik.report import write_report
     from bayesik.study.reproduce import run_reproduction
 
+    _resume_or_overwrite(args)
     run_reproduction(
         args.out,
         n=args.n,
@@ -65,6 +74,7 @@ def run_reproduce(args) -> int:
         resume=args.resume,
         progress=not args.quiet,
         workers=args.workers,
+        overwrite=args.overwrite,
     )
     written = write_report(args.out)
     print(f"wrote {written['report']} and its tables and figures")

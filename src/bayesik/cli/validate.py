@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 
-from bayesik.cli._common import add_quiet, positive_int
+from bayesik.cli._common import add_overwrite, add_quiet, positive_int
 
 
 def add_command(subparsers) -> None:
@@ -26,6 +26,7 @@ def add_command(subparsers) -> None:
     )
     validate.add_argument("--seed", type=int, default=0)
     validate.add_argument("--quick", action="store_true", help="small sizes: a smoke run")
+    add_overwrite(validate)
     add_quiet(validate, "no progress messages")
     validate.set_defaults(run=run)
 
@@ -41,6 +42,7 @@ def run(args) -> int:
         quick=args.quick,
         progress=not args.quiet,
         command=args.command_line,
+        overwrite=args.overwrite,
         log=lambda message: print(message, file=sys.stderr),
     )
     verdicts = read_csv(written["verdicts.csv"])

@@ -23,11 +23,15 @@ TEMP_SUFFIX = ".tmp"
 STAGING_PREFIX = ".bayesik-staging-"
 
 
-def _file_mode() -> int:
-    """Permissions of a new ordinary file under the current umask (mkstemp makes 0600)."""
+def _umask() -> int:
     umask = os.umask(0)
     os.umask(umask)
-    return 0o666 & ~umask
+    return umask
+
+
+def _file_mode() -> int:
+    """Permissions of a new ordinary file under the current umask (mkstemp makes 0600)."""
+    return 0o666 & ~_umask()
 
 
 def write_bytes_atomic(path: Path | str, write) -> Path:
@@ -91,32 +95,68 @@ def remove_stale_temporaries(folder: Path | str) -> None:
             path.unlink()
 
 
-def prepare_output_folder(path: Path | str) -> Path:
+def _contents(path: Path) -> list[str]:
+    """What a folder holds (names), leftovers of a killed run's staging included."""
+    return sorted(entry.name for entry in path.iterdir())
+
+
+def refuse_to_overwrite(path: Path) -> None:
+    """Refuse an output folder that already holds files (a run that did not happen there
+    would be described by them); ``overwrite`` replaces it whole instead."""
+    held = _contents(path)
+    if held:
+        shown = ", ".join(held[:3]) + (", ..." if len(held) > 3 else "")
+        raise OutputFolderError(
+            f"output folder {path} is not empty (it holds {shown}): choose another, or "
+            "overwrite it",
+            argument="overwrite",
+            suggestion=True,
+        )
+
+
+def prepare_output_folder(path: Path | str, overwrite: bool = False, resume: bool = False) -> Path:
     """Make ``path`` a folder and check that files can be written in it.
 
-    A probe file is created and removed. On failure every folder this call
-    created is removed again, so a refused folder leaves nothing behind.
+    A folder that already holds files is refused (:func:`refuse_to_overwrite`)
+    unless the run ``resume``s in it (the caller checks that it is the same
+    run) or ``overwrite`` empties it first. A probe file is created and
+    removed. On failure every folder this call created is removed again, so a
+    refused folder leaves nothing behind.
 
     Raises
     ------
     OutputFolderError
-        With a one-line reason when the folder cannot be made or written.
+        With a one-line reason when the folder cannot be made, written or used.
     """
     path = Path(path).expanduser().absolute()
     created = []
     try:
         if path.exists() and not path.is_dir():
             raise OutputFolderError(f"output folder {path} exists and is not a folder")
+        if path.exists() and not resume:
+            if overwrite:
+                for entry in path.iterdir():
+                    if entry.is_dir() and not entry.is_symlink():
+                        shutil.rmtree(entry)
+                    else:
+                        entry.unlink()
+            else:
+                refuse_to_overwrite(path)
         missing = [folder for folder in (path, *path.parents) if not folder.exists()]
         for folder in reversed(missing):
-            folder.mkdir()
-            created.append(folder)
+            try:
+                folder.mkdir()
+                created.append(folder)
+            except FileExistsError:  # made meanwhile by a parallel study beside this one
+                if not folder.is_dir():
+                    raise
         handle, probe = tempfile.mkstemp(prefix=".write-probe.", suffix=TEMP_SUFFIX, dir=path)
         os.close(handle)
         os.unlink(probe)
     except (OSError, OutputFolderError) as problem:
         for folder in reversed(created):
-            folder.rmdir()
+            with contextlib.suppress(OSError):  # not emptied: a parallel study writes there
+                folder.rmdir()
         if isinstance(problem, OutputFolderError):
             raise
         reason = problem.strerror or type(problem).__name__
@@ -125,34 +165,44 @@ def prepare_output_folder(path: Path | str) -> Path:
 
 
 @contextlib.contextmanager
-def staged_output(out_dir):
-    """Yield a temporary folder inside ``out_dir``; on success move its files into it.
+def staged_output(out_dir, overwrite: bool = False):
+    """Yield a temporary folder beside ``out_dir``; on success it becomes ``out_dir``.
 
-    Each file lands by ``os.replace`` (atomic); on any failure the temporary
-    folder is removed, and ``out_dir`` too if this call created it, so
-    nothing half-written is ever left.
+    The files are written into a hidden folder next to ``out_dir`` and the
+    whole set lands at once by renaming that folder, so ``out_dir`` holds the
+    old set or the new one, never a mix. An ``out_dir`` that holds files is
+    refused unless ``overwrite``: then the old folder is kept until the new
+    one is complete, and removed after the swap. On any failure the
+    temporary folder is removed and ``out_dir`` is as it was.
 
     Raises
     ------
     OutputFolderError
-        When ``out_dir`` cannot be made or written.
+        When ``out_dir`` cannot be made or written, or holds files and
+        ``overwrite`` is False.
     """
     out = Path(out_dir).expanduser().absolute()
-    created = not out.exists()
-    out = prepare_output_folder(out)
+    if out.exists() and not out.is_dir():
+        raise OutputFolderError(f"output folder {out} exists and is not a folder")
+    if out.exists() and not overwrite:
+        refuse_to_overwrite(out)
+    parent = out.parent
     try:
-        staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out))
+        parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{out.name}.", dir=parent))
     except OSError as problem:
         raise OutputFolderError(
-            f"cannot write to output folder {out}: {problem.strerror}"
+            f"cannot write beside output folder {out}: {problem.strerror}"
         ) from None
     try:
         yield staging
-        for path in sorted(staging.iterdir()):
-            os.replace(path, out / path.name)
-    except BaseException:
-        if created:
-            shutil.rmtree(out, ignore_errors=True)
-        raise
+        os.chmod(staging, 0o777 & ~_umask())
+        if out.exists():
+            old = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{out.name}.old.", dir=parent))
+            os.replace(out, old / out.name)
+            os.replace(staging, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(staging, out)
     finally:
         shutil.rmtree(staging, ignore_errors=True)

@@ -28,6 +28,7 @@ from bayesik.ls.multistart import (
     fit_chain_multistart,
     fit_multistart,
     fit_rotation_multistart,
+    marker_residuals,
 )
 from bayesik.ls.result import LSResult
 from bayesik.ls.rotation import (
@@ -86,6 +87,7 @@ __all__ = [
     "fit_soderkvist",
     "is_singular",
     "laplace_covariance",
+    "marker_residuals",
     "plate_fit_start",
     "rotation_residuals",
     "translation_pose",

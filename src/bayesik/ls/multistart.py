@@ -16,13 +16,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bayesik.kinematics import angle_difference, joint_positions, wrap_angles
+from bayesik.kinematics import (
+    angle_difference,
+    chain_markers,
+    joint_positions,
+    rotate_about,
+    wrap_angles,
+)
 from bayesik.ls.chain import chain_residuals, fit_chain_ls, plate_fit_start
 from bayesik.ls.laplace import laplace_covariance
 from bayesik.ls.levenberg_marquardt import levenberg_marquardt
 from bayesik.ls.result import LSResult
 from bayesik.ls.rotation import fit_rotation_ls, rotation_residuals
 from bayesik.observation import ChainObservation, RotationObservation
+
+EXACT_RSS_M2 = 1e-12
+"""A residual sum of squares below (1 um)^2: the markers fitted exactly, as a frame with
+as many coordinates as parameters is."""
 
 SAME_MINIMUM = 1e-6
 """Two LS solutions closer than this in every coordinate (m, rad) are one minimum."""
@@ -162,7 +172,10 @@ def fit_chain_multistart(obs: ChainObservation) -> LSFit:
     worse = distinct[0] & (rss_all[0] > rss_best + tolerance)
     with np.errstate(invalid="ignore", divide="ignore"):
         chi2 = np.where(distinct, (rss_all - rss_best) / sigma_hat**2, np.inf)
-    chi2 = np.where(np.isfinite(sigma_hat), chi2, np.inf)
+    # no sigma-hat (as many coordinates as parameters): another start that fits
+    # the markers exactly too is an equally good pose, Delta chi^2 = 0
+    exact = distinct & (rss_all <= EXACT_RSS_M2)
+    chi2 = np.where(np.isfinite(sigma_hat), chi2, np.where(exact, 0.0, np.inf))
     second = np.argmin(chi2, axis=0)
     second_chi2 = chi2[second, everything]
     result = LSResult(
@@ -211,6 +224,18 @@ def fit_rotation_multistart(obs: RotationObservation) -> LSFit:
         jtj=jtj,
         n_coords=n_coords,
     )
+
+
+def marker_residuals(obs: ChainObservation | RotationObservation, q: np.ndarray) -> np.ndarray:
+    """Observed less predicted marker positions at poses ``q``, shape (n, markers, 2) (m).
+
+    A rotation's are those of the after frame, predicted from the before
+    frame; NaN where a marker is missing (in either frame).
+    """
+    if isinstance(obs, ChainObservation):
+        return obs.markers_m - chain_markers(q, obs.model)
+    predicted = rotate_about(obs.markers_before_m, q[:, :2], q[:, 2])
+    return obs.markers_after_m - predicted
 
 
 def fit_multistart(obs: ChainObservation | RotationObservation) -> LSFit:

@@ -12,6 +12,13 @@ CHUNK_FRAMES = 2000
 BAYES_BATCH = 512
 """Frames per compiled B-IK call."""
 
+MISFIT_SIGMA_M = 2e-3
+"""sigma_hat above this flags a frame as ``misfit`` (default; ``FitOptions.misfit_sigma_m``):
+optical motion capture measures markers to a fraction of a millimetre, so a
+residual sd of several means the model does not describe the markers (soft
+tissue moving them, a wrong segment length, a mislabelled marker), whatever
+the rest of the recording does."""
+
 PRIOR_CHOICES = ("vague", "ls-normal", "custom")
 """Priors usable on real data (the others need the truth)."""
 
@@ -38,6 +45,9 @@ class FitOptions:
     n_chains : int
     progress : bool
         A progress bar on stderr.
+    misfit_sigma_m : float
+        sigma_hat above this flags a frame ``misfit`` (m; see
+        :data:`~bayesik.recording.status.MISFIT_SIGMA_M`).
     """
 
     prior: object = "vague"
@@ -47,12 +57,15 @@ class FitOptions:
     chunk_frames: int = CHUNK_FRAMES
     n_chains: int = 4
     progress: bool = False
+    misfit_sigma_m: float = MISFIT_SIGMA_M
 
     def __post_init__(self):
         if self.bayes_every < 0:
             raise BadInput(f"bayes_every must be >= 0, got {self.bayes_every}")
         if self.chunk_frames < 1:
             raise BadInput(f"chunk_frames must be positive, got {self.chunk_frames}")
+        if not self.misfit_sigma_m > 0:
+            raise BadInput(f"misfit_sigma_m must be positive, got {self.misfit_sigma_m}")
 
     @property
     def prior_name(self) -> str:

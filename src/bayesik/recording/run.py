@@ -51,11 +51,17 @@ class FitResult:
         The posterior file written (None for LS only).
     timings_s : dict
         Wall time per stage (s).
+    residual_m : ndarray, shape (n_frames, n_markers, 2)
+        Every marker's LS residual (m), NaN where missing or not fitted.
+    independence : dict
+        :func:`residual_independence` of those residuals.
     """
 
     table: pd.DataFrame
     posterior_path: pathlib.Path | None
     timings_s: dict = field(default_factory=dict)
+    residual_m: np.ndarray | None = None
+    independence: dict = field(default_factory=dict)
 
 
 def _subset_ls(result: LSResult, index) -> LSResult:
@@ -81,7 +87,9 @@ def _present(obs) -> np.ndarray:
     )
 
 
-def _record_ls(table: FrameTable, frames, obs, fit: LSFit, model) -> np.ndarray:
+def _record_ls(
+    table: FrameTable, frames, obs, fit: LSFit, model, options: FitOptions, out_of_plane=None
+) -> np.ndarray:
     """Write the LS columns and flags of ``frames``; returns the frames B-IK can sample."""
     result = fit.result
     names = result.param_names
@@ -98,6 +106,8 @@ def _record_ls(table: FrameTable, frames, obs, fit: LSFit, model) -> np.ndarray:
     table.put("rss_ls", frames, np.where(singular, np.nan, result.rss))
     table.put("ls_converged", frames, result.converged.astype(float))
     table.start[frames] = np.where(singular, "", fit.start)
+    residual = np.where(singular[:, None, None], np.nan, ls.marker_residuals(obs, result.q))
+    table.residual_m[frames] = residual
     context = status.LSFrames(
         fit=fit,
         kind=model.kind,
@@ -106,6 +116,9 @@ def _record_ls(table: FrameTable, frames, obs, fit: LSFit, model) -> np.ndarray:
         singular=singular,
         dof=dof,
         groups=[(name, index) for name, index, _ in model.marker_groups()],
+        residual_m=np.linalg.norm(residual, axis=-1),
+        misfit_sigma_m=options.misfit_sigma_m,
+        out_of_plane_m=out_of_plane,
     )
     for flag in status.flags_of("ls"):
         table.flag(flag, frames, context)
@@ -203,7 +216,8 @@ def fit_recording(
     FitResult
     """
     model = recording.model
-    table = FrameTable(recording.n_frames, model.param_names)
+    table = FrameTable(recording.n_frames, model.param_names, model.n_markers)
+    out_of_plane = recording.data.out_of_plane_m
     if model.kind == "rotation":
         reference = recording.reference_frame
         for flag in status.flags_of("recording"):
@@ -219,7 +233,15 @@ def fit_recording(
             obs = recording.observation(frames)
             start = time.perf_counter()
             fit = ls.fit_multistart(obs)
-            eligible = _record_ls(table, frames, obs, fit, model)
+            eligible = _record_ls(
+                table,
+                frames,
+                obs,
+                fit,
+                model,
+                options,
+                None if out_of_plane is None else out_of_plane[frames],
+            )
             timings["ls_s"] += time.perf_counter() - start
             eligible &= options.bayes_every > 0 and frames % max(options.bayes_every, 1) == 0
             if eligible.any():
@@ -241,4 +263,85 @@ def fit_recording(
         bar.close()
     (poor_fit,) = status.flags_of("after")
     table.flag(poor_fit, np.arange(recording.n_frames), table.values["sigma_ls"])
-    return FitResult(table.frame(recording.data.time), writer.path if writer else None, timings)
+    return FitResult(
+        _with_named_coordinates(table.frame(recording.data.time), recording.model_file),
+        writer.path if writer else None,
+        timings,
+        table.residual_m,
+        residual_independence(table.residual_m),
+    )
+
+
+def _with_named_coordinates(table: pd.DataFrame, model_file) -> pd.DataFrame:
+    """``table`` with each named coordinate (deg or m) as the model file defines it:
+    ``<name>_deg_ls``, ``_mean``, ``_ci_low``, ``_ci_high`` (a sign of -1 turns the
+    interval round), after the raw parameters, which stay."""
+    columns = {}
+    for c in model_file.coordinates:
+        for suffix in ("ls", "mean"):
+            columns[f"{c.column}_{suffix}"] = c.of(table[f"{c.parameter}_{suffix}"])
+        low, high = c.of(table[f"{c.parameter}_ci_low"]), c.of(table[f"{c.parameter}_ci_high"])
+        columns[f"{c.column}_ci_low"] = np.fmin(low, high)
+        columns[f"{c.column}_ci_high"] = np.fmax(low, high)
+    if not columns:
+        return table
+    status = table.columns.get_loc("ls_start")
+    named = pd.DataFrame(columns, index=table.index)
+    return pd.concat([table.iloc[:, :status], named, table.iloc[:, status:]], axis=1)
+
+
+LAG1_WARNING = 0.5
+CROSS_WARNING = 0.3
+"""Residuals whose median lag-1 autocorrelation or median |cross-correlation| exceed
+these are far from the independent noise per-frame intervals assume."""
+
+
+def residual_independence(residual_m: np.ndarray) -> dict:
+    """How far the LS residuals are from independent noise, over a recording.
+
+    Parameters
+    ----------
+    residual_m : ndarray, shape (n_frames, n_markers, 2)
+        NaN where a marker is missing or a frame was not fitted.
+
+    Returns
+    -------
+    dict
+        ``lag1_autocorrelation``: the median over the residual series (each
+        marker coordinate across frames) of its correlation with itself one
+        frame later; ``cross_correlation``: the median |correlation| between
+        different series at the same frame; ``independent``: False where either
+        exceeds :data:`LAG1_WARNING` or :data:`CROSS_WARNING`, and ``note``
+        saying what that means for the intervals. NaN with fewer than 10 frames.
+    """
+    series = residual_m.reshape(len(residual_m), -1)
+    series = series[:, np.isfinite(series).sum(axis=0) >= 10]
+    if len(series) < 10 or series.shape[1] == 0:
+        return {
+            "lag1_autocorrelation": float("nan"),
+            "cross_correlation": float("nan"),
+            "independent": None,
+            "note": "too few frames to judge",
+        }
+    frame = pd.DataFrame(series)
+    lag1 = [frame[c].autocorr(1) for c in frame.columns]
+    cross = frame.corr(min_periods=10).to_numpy()
+    off = cross[~np.eye(len(cross), dtype=bool)]
+    lag1_median = float(np.nanmedian(lag1))
+    cross_median = float(np.nanmedian(np.abs(off))) if off.size else float("nan")
+    independent = not (lag1_median > LAG1_WARNING or cross_median > CROSS_WARNING)
+    note = (
+        "the residuals look like independent noise"
+        if independent
+        else (
+            f"per-frame intervals assume independent noise, and these residuals are far from it "
+            f"(lag-1 autocorrelation {lag1_median:.2f}, cross-correlation {cross_median:.2f}): "
+            "soft-tissue motion or a model mismatch; read the intervals as too narrow"
+        )
+    )
+    return {
+        "lag1_autocorrelation": lag1_median,
+        "cross_correlation": cross_median,
+        "independent": independent,
+        "note": note,
+    }

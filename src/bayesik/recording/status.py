@@ -18,6 +18,7 @@ import numpy as np
 
 from bayesik.kinematics import angle_difference
 from bayesik.ls import LSFit, undetermined_parameters
+from bayesik.recording.options import MISFIT_SIGMA_M
 
 SECOND_MINIMUM_CHI2 = 9.0
 """A distinct LS minimum with ``Delta RSS / sigma_hat^2`` below this is flagged: its
@@ -37,6 +38,10 @@ curvature, of order sigma / L; a gap of 1 sd means the chains sit elsewhere."""
 POOR_FIT_FACTOR = 3.0
 """sigma_hat above this multiple of the recording's median sigma_hat flags a frame
 (for 12 degrees of freedom, chance gives that once in ~10^9 frames)."""
+
+OUT_OF_PLANE_M = 0.03
+"""A marker this far (m) along the plane's normal from its median over the recording
+flags the frame ``out-of-plane``: the planar model then misreads its position."""
 
 SEPARATOR = "; "
 """Between the flags of one status."""
@@ -72,7 +77,10 @@ class Flag:
     in_figure: bool = False
 
     def message(self, reason: Reason, i: int) -> str:
-        return self.name if reason is None else f"{self.name}({reason(i)})"
+        """``name`` or ``name(reason)``; a reason never holds the flags' separator."""
+        if reason is None:
+            return self.name
+        return f"{self.name}({reason(i).replace(SEPARATOR, ', ')})"
 
 
 FLAGS: dict[str, Flag] = {}
@@ -102,11 +110,23 @@ def readme_table() -> str:
     return "\n".join(lines)
 
 
-def flag_names(status: str) -> list[str]:
-    """The flag names in a status (``ok`` has none)."""
+def split_status(status: str) -> list[str]:
+    """A status's flags, each with its reason: split at the separator outside parentheses."""
     if status == "ok":
         return []
-    return [token.split("(", 1)[0] for token in status.split(SEPARATOR)]
+    flags, depth, start = [], 0, 0
+    for i, char in enumerate(status):
+        depth += {"(": 1, ")": -1}.get(char, 0)
+        if depth == 0 and status.startswith(SEPARATOR, i):
+            flags.append(status[start:i])
+            start = i + len(SEPARATOR)
+    flags.append(status[start:])
+    return flags
+
+
+def flag_names(status: str) -> list[str]:
+    """The flag names in a status (``ok`` has none)."""
+    return [token.split("(", 1)[0] for token in split_status(status)]
 
 
 # ---------------------------------------------------------------------------
@@ -119,7 +139,10 @@ class LSFrames:
 
     ``present`` (n, markers): markers seen; ``singular`` (n,): ``J^T J`` singular
     at the estimate; ``dof`` (n,): coordinates less parameters; ``groups``: the
-    model's rigid marker groups ``(name, indices)``.
+    model's rigid marker groups ``(name, indices)``; ``residual_m`` (n,
+    markers): each marker's distance from where the LS pose puts it (NaN if
+    missing); ``out_of_plane_m`` (n, markers): a 3D file's distance along the
+    plane's normal from each marker's median, or None.
     """
 
     fit: LSFit
@@ -129,6 +152,9 @@ class LSFrames:
     singular: np.ndarray
     dof: np.ndarray
     groups: list
+    residual_m: np.ndarray
+    misfit_sigma_m: float = MISFIT_SIGMA_M
+    out_of_plane_m: np.ndarray | None = None
 
     @property
     def ok(self) -> np.ndarray:
@@ -146,15 +172,24 @@ class BayesFrames:
     worst: np.ndarray
     min_ess: np.ndarray
     far_sd: np.ndarray | None
+    nuts_skipped: np.ndarray
+    """Failed the longer IMH chain yet not given to NUTS: one residual degree of
+    freedom (``bayesik.bayes.settings.NUTS_MIN_DOF``)."""
 
 
 def bayes_frames(posterior, ls_q: np.ndarray, prior_name: str) -> BayesFrames:
     """The per-frame verdicts on ``posterior``: failed, chains disagreeing, worst R-hat..."""
+    from bayesik.bayes.posterior import RHAT_MAX
+    from bayesik.bayes.settings import FALLBACK_ESS
+
     rhat, ess = posterior.rhat, posterior.ess_bulk
     # R-hat is undefined (NaN) when chains do not move at all: a failed run.
     failed = ~np.all(np.isfinite(rhat), axis=-1)
     max_rhat = np.max(np.where(np.isfinite(rhat), rhat, -np.inf), axis=-1)
     ess_tail = np.nanmin(posterior.ess_tail, axis=-1)
+    stats = posterior.sample_stats
+    extended = np.asarray(stats.get("extended", np.zeros(len(rhat))), dtype=bool)
+    resampled = np.asarray(stats.get("fallback", np.zeros(len(rhat))), dtype=bool)
     far = None
     if prior_name == "vague":
         gap = angle_difference(posterior.mean, ls_q, posterior.angle_mask)
@@ -167,7 +202,12 @@ def bayes_frames(posterior, ls_q: np.ndarray, prior_name: str) -> BayesFrames:
         worst=np.argmax(np.where(np.isfinite(rhat), rhat, -np.inf), axis=-1),
         min_ess=np.minimum(np.nanmin(ess, axis=-1), ess_tail),
         far_sd=far,
+        nuts_skipped=extended & ~resampled & ~posterior.converged(RHAT_MAX, FALLBACK_ESS),
     )
+
+
+def _unless_nuts_skipped(c: BayesFrames, i: int) -> str:
+    return ", 1 residual dof: NUTS not tried" if c.nuts_skipped[i] else ""
 
 
 # ---------------------------------------------------------------------------
@@ -308,6 +348,51 @@ def _small_rotation(c: LSFrames):
 
 
 @register(
+    "misfit",
+    "misfit(...)",
+    "σ̂ over 2 mm (`--misfit-mm`), the worst marker named: the model does not describe the "
+    "markers to motion-capture precision (soft tissue, a segment length, a label)",
+    "ls",
+    in_figure=True,
+)
+def _misfit(c: LSFrames):
+    sigma = c.fit.result.sigma_hat_m
+    with np.errstate(invalid="ignore"):
+        where = c.ok & (sigma > c.misfit_sigma_m)
+    residual = np.where(np.isfinite(c.residual_m), c.residual_m, -1.0)
+    worst = np.argmax(residual, axis=-1)
+
+    def reason(i):
+        return (
+            f"sigma_hat {sigma[i] * 1e3:.3g} mm > {c.misfit_sigma_m * 1e3:g} mm, worst marker "
+            f"{c.marker_names[worst[i]]} {residual[i, worst[i]] * 1e3:.3g} mm"
+        )
+
+    return where, reason
+
+
+@register(
+    "out-of-plane",
+    "out-of-plane(...)",
+    "a 3D file's marker over 30 mm along the plane's normal from its median: the planar model "
+    "misreads it",
+    "ls",
+)
+def _out_of_plane(c: LSFrames):
+    if c.out_of_plane_m is None:
+        return np.zeros(len(c.singular), dtype=bool), None
+    distance = np.where(np.isfinite(c.out_of_plane_m), np.abs(c.out_of_plane_m), 0.0)
+    worst = np.argmax(distance, axis=-1)
+    where = distance[np.arange(len(worst)), worst] > OUT_OF_PLANE_M
+    return (
+        where,
+        lambda i: (
+            f"{c.marker_names[worst[i]]} {distance[i, worst[i]] * 1e3:.3g} mm from its median"
+        ),
+    )
+
+
+@register(
     "bayes-failed",
     "bayes-failed(...)",
     "the chains did not move; summaries withheld",
@@ -345,7 +430,10 @@ def _bayes_not_converged(c: BayesFrames):
     from bayesik.bayes.posterior import RHAT_MAX
 
     kept = ~(c.failed | c.disagree)
-    return kept & (c.max_rhat > RHAT_MAX), lambda i: f"R-hat {c.max_rhat[i]:.3g}"
+    return (
+        kept & (c.max_rhat > RHAT_MAX),
+        lambda i: f"R-hat {c.max_rhat[i]:.3g}{_unless_nuts_skipped(c, i)}",
+    )
 
 
 @register(
@@ -358,7 +446,10 @@ def _bayes_low_ess(c: BayesFrames):
     from bayesik.bayes.posterior import ESS_MIN
 
     kept = ~(c.failed | c.disagree)
-    return kept & (c.min_ess < ESS_MIN), lambda i: f"{c.min_ess[i]:.0f}"
+    return (
+        kept & (c.min_ess < ESS_MIN),
+        lambda i: f"{c.min_ess[i]:.0f}{_unless_nuts_skipped(c, i)}",
+    )
 
 
 @register(

@@ -33,11 +33,13 @@ def table_columns(param_names) -> list[str]:
 class FrameTable:
     """Per-frame results, filled chunk by chunk (a few hundred bytes per frame)."""
 
-    def __init__(self, n_frames: int, param_names):
+    def __init__(self, n_frames: int, param_names, n_markers: int = 0):
         self.param_names = tuple(param_names)
         self.values = {c: np.full(n_frames, np.nan) for c in table_columns(param_names)}
         self.start = np.full(n_frames, "", dtype=object)
         self.status = [[] for _ in range(n_frames)]
+        # the LS residual of every marker (m), NaN where missing or not fitted
+        self.residual_m = np.full((n_frames, n_markers, 2), np.nan)
 
     def put(self, column: str, frames, values):
         self.values[column][frames] = values

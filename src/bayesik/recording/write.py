@@ -6,11 +6,13 @@ import dataclasses
 import pathlib
 import time
 
+import numpy as np
 import pandas as pd
 
-from bayesik.io import Recording
+from bayesik.io import OutputFolderError, Recording
 from bayesik.io.output import save_figure, staged_output, write_json_atomic
 from bayesik.recording.figure import plot_estimates
+from bayesik.recording.lab_outputs import coordinates_of, write_lab_outputs
 from bayesik.recording.options import DEFAULT_OPTIONS, FitOptions
 from bayesik.recording.run import FitResult, fit_recording
 from bayesik.recording.status import flag_names
@@ -25,21 +27,45 @@ def status_counts(status: pd.Series) -> dict[str, int]:
     return dict(sorted(counts.items()))
 
 
-def write_fit(recording: Recording, out_dir, options: FitOptions = DEFAULT_OPTIONS, config=None):
+def _refuse_inputs_inside(recording: Recording, out_dir) -> None:
+    """An input file inside the output folder would be replaced with it: refuse."""
+    out = pathlib.Path(out_dir).expanduser().absolute()
+    for source in (recording.model_file.source, recording.data.source):
+        path = pathlib.Path(source).expanduser().absolute()
+        if out == path or out in path.parents:
+            raise OutputFolderError(
+                f"output folder {out} holds an input, {source}: write the results elsewhere"
+            )
+
+
+def write_fit(
+    recording: Recording,
+    out_dir,
+    options: FitOptions = DEFAULT_OPTIONS,
+    config=None,
+    overwrite: bool = False,
+):
     """Fit ``recording`` and write its outputs into ``out_dir``, all or nothing.
 
     Writes ``estimates.csv``, ``posterior.nc`` (unless LS only),
-    ``estimates.png`` and ``config.json`` (``config`` plus what was run).
+    ``estimates.png``, the OpenSim files of :mod:`bayesik.recording.lab_outputs`
+    and ``config.json`` (``config`` plus what was run). The set is written
+    beside ``out_dir`` and lands at once; a folder that holds files is refused
+    unless ``overwrite``, and then replaced whole once the new set is complete.
 
     Returns
     -------
     FitResult
     """
     start = time.perf_counter()
-    with staged_output(out_dir) as staging:
+    _refuse_inputs_inside(recording, out_dir)
+    with staged_output(out_dir, overwrite=overwrite) as staging:
         posterior_path = staging / "posterior.nc" if options.bayes_every else None
         result = fit_recording(recording, options, posterior_path)
         result.table.to_csv(staging / "estimates.csv", index=False, float_format="%.10g")
+        files = write_lab_outputs(
+            staging, recording, result.table, result.residual_m, bool(options.bayes_every)
+        )
         model = recording.model
         axes = plot_estimates(result.table, model.param_names, model.angle_mask)
         figure = axes[0].figure
@@ -72,6 +98,17 @@ def write_fit(recording: Recording, out_dir, options: FitOptions = DEFAULT_OPTIO
                 "chunk_frames": options.chunk_frames,
                 "n_chains": options.n_chains,
                 "status_counts": status_counts(result.table["status"]),
+                "misfit_sigma_m": options.misfit_sigma_m,
+                "residual_independence": result.independence,
+                "markers_file": _markers_record(recording),
+                "coordinates": [
+                    {"column": c.name, "parameter": c.parameter, "sign": c.sign, "zero": c.zero}
+                    for c in coordinates_of(recording.model_file)
+                ],
+                "files": sorted(
+                    ["estimates.csv", "estimates.png", "config.json", *files]
+                    + (["posterior.nc"] if result.posterior_path else [])
+                ),
                 "timings_s": result.timings_s,
             }
         )
@@ -80,6 +117,29 @@ def write_fit(recording: Recording, out_dir, options: FitOptions = DEFAULT_OPTIO
         out = pathlib.Path(out_dir).expanduser().absolute()
         result = dataclasses.replace(result, posterior_path=out / "posterior.nc")
     return result
+
+
+def _markers_record(recording: Recording) -> dict:
+    """What ``config.json`` says of the marker file: format, rate, labels, plane."""
+    data = recording.data
+    record = {
+        "path": data.source,
+        "format": pathlib.Path(data.source).suffix.lower().lstrip("."),
+        "rate_hz": data.rate_hz,
+    }
+    if data.file_labels:
+        record["labels"] = dict(zip(recording.model.marker_names, data.file_labels, strict=True))
+        record["labels_ignored"] = list(data.ignored_labels)
+    plane = recording.model_file.plane
+    if plane is not None and data.out_of_plane_m is not None:
+        record["plane"] = list(plane.names)
+        with np.errstate(invalid="ignore"):
+            rms = np.sqrt(np.nanmean(data.out_of_plane_m**2, axis=0))
+        record["out_of_plane_rms_mm"] = {
+            name: round(float(value) * 1e3, 3)
+            for name, value in zip(recording.model.marker_names, rms, strict=True)
+        }
+    return record
 
 
 __all__ = ["FitResult", "status_counts", "write_fit"]

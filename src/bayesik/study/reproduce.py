@@ -33,6 +33,7 @@ def run_reproduction(
     progress: bool = True,
     chunk_size: int = CHUNK_SIZE,
     workers: int | None = None,
+    overwrite: bool = False,
 ) -> dict[str, Path]:
     """Run every (config, model) study and join their tidy tables in ``out_dir``.
 
@@ -41,6 +42,9 @@ def run_reproduction(
     ``estimates.csv`` and ``poses.csv`` and a ``config.json`` recording every
     study. The report (:func:`bayesik.report.write_report`) is drawn from
     these.
+
+    A folder that holds files is refused unless ``resume`` (the same run,
+    continued) or ``overwrite`` (emptied first).
 
     ``workers`` studies run at once, each in its own process (default: one
     per CPU core, at most 2; 1 runs them here, one after another). The
@@ -58,7 +62,7 @@ def run_reproduction(
         model_by_name(name)
     if n <= 0:
         raise ValueError(f"n must be positive, got {n}")
-    out = prepare_output_folder(out_dir)
+    out = prepare_output_folder(out_dir, overwrite=overwrite, resume=resume)
     studies = [(config, model) for config in configs for model in models]
     from tqdm.auto import tqdm
 

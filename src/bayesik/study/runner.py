@@ -211,6 +211,7 @@ def run_study(
     resume: bool = False,
     progress=True,
     chunk_size: int = CHUNK_SIZE,
+    overwrite: bool = False,
 ) -> dict[str, Path]:
     """Run one study and write its files in ``out_dir``.
 
@@ -233,6 +234,9 @@ def run_study(
         A progress bar on stderr; or a bar to advance (shared by several studies).
     chunk_size : int
         Simulations per chunk; the estimates do not depend on it.
+    overwrite : bool
+        Empty ``out_dir`` first if it holds files; without it (or ``resume``)
+        such a folder is refused.
 
     Returns
     -------
@@ -242,7 +246,7 @@ def run_study(
     model_by_name(model_name)  # refuses an unknown model before anything is written
     config = config_by_name(config_name)
     ranges = chunk_ranges(n, chunk_size)
-    out = prepare_output_folder(out_dir)
+    out = prepare_output_folder(out_dir, overwrite=overwrite, resume=resume)
     chunk_dir = out / CHUNK_FOLDER
     _prepare_chunks(chunk_dir, study_settings(model_name, config, seed), resume)
 

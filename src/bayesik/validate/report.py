@@ -556,6 +556,7 @@ def run_validation(
     progress: bool = True,
     command: str = "bayesik validate",
     log=print,
+    overwrite: bool = False,
 ) -> dict[str, Path]:
     """Run every check and write ``validate.md``, its figures (PNG) and tables (CSV) to ``out``.
 
@@ -571,13 +572,15 @@ def run_validation(
         Small sizes everywhere (a smoke run; the judgements are then weak).
     progress : bool
         Progress messages and bars.
+    overwrite : bool
+        Empty ``out`` first if it holds files (otherwise such a folder is refused).
 
     Returns
     -------
     dict of str to Path
         Every file written, ``report`` being ``validate.md``.
     """
-    out = prepare_output_folder(out)
+    out = prepare_output_folder(out, overwrite=overwrite)
     sizes = Sizes.quick(n) if quick else Sizes(n=n or 1000)
     tables = compute(sizes, seed, progress=progress, log=log if progress else _quiet)
     verdicts = judge(tables)

@@ -1,0 +1,136 @@
+"""A fitted recording as OpenSim reads it: ``.mot`` and ``.sto`` files, and marker residuals.
+
+Written beside ``estimates.csv`` by :func:`~bayesik.recording.write_fit`:
+
+- ``ik_ls.mot`` (LS) and ``ik.mot`` (posterior mean): OpenSim Storage,
+  ``inDegrees=yes``, ``time`` first, then one column per coordinate in the
+  model's order: a named coordinate (``[coordinates]`` of the model file)
+  where one reads the parameter, else the raw parameter; angles in degrees,
+  positions in metres;
+- ``ik_sd.sto``: the posterior sd and 95% bounds of each coordinate;
+- ``ik_marker_errors.sto``: OpenSim's columns ``total_squared_error``,
+  ``marker_error_RMS`` and ``marker_error_max`` (m^2, m, m), over the markers
+  seen in a frame (a missing marker lowers the count, it adds no zero), and
+  ``worst_marker``, the 1-based index of the marker with the largest error
+  among the model's markers (listed in the header); ``marker_residuals.csv``
+  gives every marker's error (m) and the worst one's name.
+
+An LS-only fit writes ``ik_ls.mot``, ``ik_marker_errors.sto`` and
+``marker_residuals.csv``.
+"""
+
+from __future__ import annotations
+
+import pathlib
+import warnings
+
+import numpy as np
+import pandas as pd
+
+from bayesik.io import Recording
+from bayesik.io.model_file import NamedCoordinate
+from bayesik.io.opensim import write_storage
+from bayesik.io.tables import write_csv_atomic
+
+
+def coordinates_of(model_file) -> list[NamedCoordinate]:
+    """The coordinates of the ``.mot`` files, in the model's order: each parameter's
+    named coordinate(s), or the raw parameter (zero 0, sign 1) where none reads it."""
+    model = model_file.model
+    named = {}
+    for coordinate in model_file.coordinates:
+        named.setdefault(coordinate.parameter, []).append(coordinate)
+    columns = []
+    for name, is_angle in zip(model.param_names, model.angle_mask, strict=True):
+        columns += named.get(name, [NamedCoordinate(name, name, 1, 0.0, bool(is_angle))])
+    return columns
+
+
+def frame_times(recording: Recording) -> np.ndarray:
+    """Each frame's time (s): the file's, else frame / rate, else the frame number."""
+    data = recording.data
+    if data.time is not None:
+        return np.asarray(data.time, dtype=float)
+    frames = np.arange(recording.n_frames, dtype=float)
+    return frames / data.rate_hz if data.rate_hz else frames
+
+
+def _values(coordinate: NamedCoordinate, table: pd.DataFrame, suffix: str) -> np.ndarray:
+    return coordinate.of(table[f"{coordinate.parameter}_{suffix}"].to_numpy(dtype=float))
+
+
+def write_lab_outputs(folder, recording: Recording, table: pd.DataFrame, residual_m, bayes: bool):
+    """Write the OpenSim files and ``marker_residuals.csv`` of a fit into ``folder``.
+
+    Parameters
+    ----------
+    folder : path-like
+    recording : Recording
+    table : DataFrame
+        The fit's per-frame table (``estimates.csv``).
+    residual_m : ndarray, shape (n_frames, n_markers, 2)
+        LS residuals (m), NaN where missing or not fitted.
+    bayes : bool
+        Whether the fit ran B-IK (``ik.mot`` and ``ik_sd.sto`` too).
+
+    Returns
+    -------
+    list of str
+        The names of the files written.
+    """
+    folder = pathlib.Path(folder)
+    time = frame_times(recording)
+    coordinates = coordinates_of(recording.model_file)
+    written = []
+
+    def motion(name: str, suffix: str) -> None:
+        columns = {"time": time} | {c.name: _values(c, table, suffix) for c in coordinates}
+        write_storage(folder / name, columns, name=pathlib.Path(name).stem, in_degrees=True)
+        written.append(name)
+
+    motion("ik_ls.mot", "ls")
+    if bayes:
+        motion("ik.mot", "mean")
+        columns = {"time": time}
+        for c in coordinates:
+            scale = np.degrees(1.0) if c.is_angle else 1.0
+            low, high = _values(c, table, "ci_low"), _values(c, table, "ci_high")
+            columns[f"{c.name}_sd"] = scale * table[f"{c.parameter}_sd"].to_numpy(dtype=float)
+            # a sign of -1 turns the interval round
+            columns[f"{c.name}_ci_low"] = np.fmin(low, high)
+            columns[f"{c.name}_ci_high"] = np.fmax(low, high)
+        write_storage(folder / "ik_sd.sto", columns, name="ik_sd", in_degrees=True)
+        written.append("ik_sd.sto")
+
+    markers = recording.model.marker_names
+    error = np.linalg.norm(residual_m, axis=-1)  # (n_frames, n_markers), NaN where missing
+    seen = np.isfinite(error)
+    with warnings.catch_warnings(), np.errstate(invalid="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)  # frames with no marker fitted
+        squared = np.where(seen, error**2, 0.0).sum(axis=-1)
+        count = seen.sum(axis=-1)
+        rms = np.sqrt(squared / count)
+        worst = np.argmax(np.where(seen, error, -1.0), axis=-1)
+        largest = np.where(count > 0, error[np.arange(len(worst)), worst], np.nan)
+    fitted = count > 0
+    write_storage(
+        folder / "ik_marker_errors.sto",
+        {
+            "time": time,
+            "total_squared_error": np.where(fitted, squared, np.nan),
+            "marker_error_RMS": rms,
+            "marker_error_max": largest,
+            "worst_marker": np.where(fitted, worst + 1.0, np.nan),
+        },
+        name="ik_marker_errors",
+        in_degrees=False,
+        header={"markers": ",".join(markers)},
+    )
+    written.append("ik_marker_errors.sto")
+    residuals = pd.DataFrame({"frame": np.arange(len(time)), "time": time})
+    for k, marker in enumerate(markers):
+        residuals[f"{marker}_residual_m"] = error[:, k]
+    residuals["worst_marker"] = np.where(fitted, np.asarray(markers, dtype=object)[worst], "")
+    write_csv_atomic(residuals, folder / "marker_residuals.csv")
+    written.append("marker_residuals.csv")
+    return written
