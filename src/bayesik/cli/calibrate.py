@@ -1,0 +1,49 @@
+"""``bayesik calibrate``: a model file from a calibration template and a static trial."""
+
+from __future__ import annotations
+
+import math
+
+from bayesik.cli._common import add_overwrite
+
+
+def add_command(subparsers) -> None:
+    calibrate = subparsers.add_parser(
+        "calibrate",
+        help="a model file from a static trial: joint centres by rule, segment lengths, markers",
+        description="Calibrate TEMPLATE.toml on a static trial (TRC or C3D) into MODEL.toml; "
+        "see README, 'From a lab's files'.",
+    )
+    calibrate.add_argument("--template", required=True, help="TEMPLATE.toml: joints and segments")
+    calibrate.add_argument("--static", required=True, help="the static trial, a .trc or .c3d")
+    calibrate.add_argument("--out", required=True, help="the model file to write (MODEL.toml)")
+    add_overwrite(calibrate)
+    calibrate.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from bayesik.calibration import write_calibrated_model
+
+    calibration, model_file = write_calibrated_model(
+        args.template, args.static, args.out, overwrite=args.overwrite
+    )
+    model = model_file.model
+    print(f"{args.out}: {model.n_links} segments from {calibration.n_frames} static frames")
+    for name, length, sd, spread in zip(
+        model.segment_names,
+        model.lengths_m,
+        calibration.lengths_sd_m,
+        calibration.positions_sd_m,
+        strict=True,
+    ):
+        print(
+            f"  {name}: length {length:.4f} m (sd {sd * 1e3:.2f} mm), markers' spread up to "
+            f"{spread.max() * 1e3:.2f} mm"
+        )
+    for coordinate in model_file.coordinates:
+        zero = math.degrees(coordinate.zero) if coordinate.is_angle else coordinate.zero
+        unit = "deg" if coordinate.is_angle else "m"
+        sign = "-" if coordinate.sign < 0 else ""
+        shift = f"{'+' if zero < 0 else '-'} {abs(zero):.3f} {unit}"
+        print(f"  {coordinate.name} = {sign}({coordinate.parameter} {shift})")
+    return 0
