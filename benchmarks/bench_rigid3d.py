@@ -14,7 +14,12 @@ frame taken as the local positions. For each sigma, ``--n`` poses:
 - the median angular error (deg) of each;
 - what stopping Gauss-Newton at a 0.1 deg step (pybik's NLLS rule) from the
   identity costs: iterations saved and the extra error against the converged
-  fit.
+  fit;
+- B-IK (``fit_rigid3d_posterior``, vague prior, 4 chains, the default sampler
+  with its fallback): the per-pose wall time of a second call (compiled
+  programs loaded), the share of poses with bulk and tail ESS >= 1000 and
+  R-hat <= 1.01 on every parameter, and the median error of the posterior
+  mean rotation.
 
 Run: ``python benchmarks/bench_rigid3d.py [--n 1000] [--repeats 5]``
 """
@@ -30,8 +35,11 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from bayesik.bayes.rigid3d import fit_rigid3d_posterior
 from bayesik.kinematics import so3
 from bayesik.ls import rigid3d
+from bayesik.models import Rigid3DModel
+from bayesik.observation import Rigid3DObservation
 
 
 def serrien(n: int, sigma: float, seed: int):
@@ -129,6 +137,21 @@ def main(argv=None):
             f"precision (max {converged.n_iter.max()}), {np.median(early.n_iter):.0f} to a "
             f"0.1 deg step; the early stop is off the optimum by median {np.median(extra):.2e} "
             f"deg, max {extra.max():.2e} deg"
+        )
+        obs = Rigid3DObservation(Rigid3DModel(4, about_m=origin), before, after)
+        fit_rigid3d_posterior(obs, seed=1)  # compiles (or loads) the programs
+        start = time.perf_counter()
+        posterior = fit_rigid3d_posterior(obs, seed=1)
+        seconds = time.perf_counter() - start
+        rhat, bulk, tail = posterior.posterior.diagnostics
+        good = np.all((rhat <= 1.01) & (bulk >= 1000) & (tail >= 1000), axis=1)
+        stats = posterior.posterior.sample_stats
+        print(
+            f"  B-IK {seconds / args.n * 1e3:.3f} ms/pose ({seconds / timed['nlls']:.0f}x our "
+            f"nlls); ESS >= 1000 and R-hat <= 1.01 in {good.mean():.1%} of poses "
+            f"(min bulk {bulk.min():.0f}, tail {tail.min():.0f}, max R-hat {rhat.max():.4f}); "
+            f"resampled {stats['extended'].sum()}, by NUTS {stats['fallback'].sum()}; median "
+            f"error {np.median(error_deg(posterior.mean_rotation(), rotation)):.4f} deg"
         )
 
 

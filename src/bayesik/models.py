@@ -224,6 +224,58 @@ class RotationModel:
         return [("body", np.arange(self.n_markers), self.plate_m)]
 
 
+@dataclass(frozen=True, eq=False)
+class Rigid3DModel:
+    """A 3D marker cluster: its pose ``(R, t)``, or a rotation about a known point.
+
+    The local marker positions come with each observation
+    (:class:`~bayesik.observation.Rigid3DObservation`): known ones, or a noisy
+    first frame (Serrien et al.'s design). Parameters: the rotation as
+    ``R = R_hat exp([w]x)`` about the LS estimate, ``(wx, wy, wz)`` (rad), then
+    the translation ``(tx, ty, tz)`` (m) unless ``about_m`` fixes the centre.
+
+    Parameters
+    ----------
+    n_markers : int
+        At least 3 (non-collinear, checked where the fit is made).
+    about_m : array, shape (3,), optional
+        A known centre of rotation (m); ``observed = p + R (local - p)``.
+    marker_names : tuple of str, optional
+    """
+
+    n_markers: int
+    about_m: np.ndarray | None = None
+    marker_names: tuple[str, ...] = ()
+    kind: str = field(default="rigid3d", init=False)
+
+    def __post_init__(self):
+        if self.n_markers < 3:
+            raise ValueError(f"a 3D cluster needs at least 3 markers, got {self.n_markers}")
+        if self.about_m is not None:
+            about = np.array(self.about_m, dtype=float)
+            if about.shape != (3,) or not np.all(np.isfinite(about)):
+                raise ValueError(f"about_m must be a finite point (3,), got {self.about_m!r}")
+            about.setflags(write=False)
+            object.__setattr__(self, "about_m", about)
+        names = tuple(self.marker_names) or tuple(f"m{k + 1}" for k in range(self.n_markers))
+        if len(names) != self.n_markers or len(set(names)) != len(names):
+            raise ValueError(f"{self.n_markers} unique marker names needed, got {names}")
+        object.__setattr__(self, "marker_names", names)
+
+    @property
+    def n_params(self) -> int:
+        return 3 if self.about_m is not None else 6
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return ("wx", "wy", "wz", "tx", "ty", "tz")[: self.n_params]
+
+    @property
+    def angle_mask(self) -> np.ndarray:
+        # the rotation vector's components are not angles on a circle each
+        return np.zeros(self.n_params, dtype=bool)
+
+
 def paper_chain(n_links: int) -> ChainModel:
     """The paper's n-link chain (n = 1, 2 or 3): lengths 0.45, 0.35, 0.25 m, 4-marker plates.
 

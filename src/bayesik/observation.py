@@ -11,15 +11,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bayesik.models import ChainModel, RotationModel
+from bayesik.models import ChainModel, Rigid3DModel, RotationModel
 
 
-def _frozen_markers(markers, n_markers: int, what: str) -> np.ndarray:
+def _frozen_markers(markers, n_markers: int, what: str, dim: int = 2) -> np.ndarray:
     array = np.array(markers, dtype=float)
     if array.ndim == 2:
         array = array[None]
-    if array.ndim != 3 or array.shape[1:] != (n_markers, 2):
-        raise ValueError(f"{what} must have shape (n_poses, {n_markers}, 2), got {array.shape}")
+    if array.ndim != 3 or array.shape[1:] != (n_markers, dim):
+        raise ValueError(f"{what} must have shape (n_poses, {n_markers}, {dim}), got {array.shape}")
     if np.any(np.isinf(array)):
         raise ValueError(f"{what} contains inf")
     array.setflags(write=False)
@@ -91,4 +91,45 @@ class RotationObservation:
         )
 
 
-Observation = ChainObservation | RotationObservation
+@dataclass(frozen=True, eq=False)
+class Rigid3DObservation:
+    """Noisy 3D markers of a cluster and its local marker positions, per pose.
+
+    Parameters
+    ----------
+    model : Rigid3DModel
+    local_m : ndarray, shape (n_markers, 3) or (n_poses, n_markers, 3)
+        The markers in the cluster's frame (m): known, or a first frame
+        measured (then noisy too; Serrien et al. take it as exact).
+    markers_m : ndarray, shape (n_poses, n_markers, 3)
+        The markers measured (m); NaN marks a missing marker.
+    """
+
+    model: Rigid3DModel
+    local_m: np.ndarray
+    markers_m: np.ndarray
+
+    def __post_init__(self):
+        k = self.model.n_markers
+        markers = _frozen_markers(self.markers_m, k, "markers_m", dim=3)
+        local = np.array(self.local_m, dtype=float)
+        if local.ndim == 2:
+            local = np.broadcast_to(local, markers.shape).copy()
+        if local.shape != markers.shape or not np.all(np.isfinite(local)):
+            raise ValueError(
+                f"local_m must be finite, shape ({k}, 3) or {markers.shape}, got {local.shape}"
+            )
+        local.setflags(write=False)
+        object.__setattr__(self, "markers_m", markers)
+        object.__setattr__(self, "local_m", local)
+
+    @property
+    def n_poses(self) -> int:
+        return self.markers_m.shape[0]
+
+    def subset(self, index) -> Rigid3DObservation:
+        """The observation restricted to poses ``index`` (a slice or index array)."""
+        return Rigid3DObservation(self.model, self.local_m[index], self.markers_m[index])
+
+
+Observation = ChainObservation | RotationObservation | Rigid3DObservation

@@ -188,9 +188,58 @@ def fit_posterior(
             standard = standardise(moved, prior_rows, n_coords, foldable)
     if cor_params:
         standard = to_translation_coordinates(standard)
-    pose_ids = np.arange(obs.n_poses) if pose_ids is None else np.asarray(pose_ids)
-    if pose_ids.shape != (obs.n_poses,):
-        raise ValueError(f"pose_ids must have shape ({obs.n_poses},), got {pose_ids.shape}")
+    spec_fields = {
+        "kind": kind,
+        "lengths_m": tuple(obs.model.lengths_m) if kind == "chain" else (),
+        "cor_params": cor_params,
+    }
+    return sample_posterior(
+        spec_fields,
+        stats,
+        prior_rows,
+        standard,
+        param_names,
+        angle_mask,
+        prior.name,
+        sampler=sampler,
+        seed=seed,
+        pose_ids=pose_ids,
+        n_chains=n_chains,
+        chunk_size=chunk_size,
+        fallback=fallback,
+        progress=progress,
+        use_likelihood=use_likelihood,
+    )
+
+
+def sample_posterior(
+    spec_fields: dict,
+    stats,
+    prior_rows,
+    standard,
+    param_names,
+    angle_mask,
+    prior_name: str,
+    *,
+    sampler: str,
+    seed: int,
+    pose_ids,
+    n_chains: int,
+    chunk_size: int,
+    fallback: bool,
+    progress: bool,
+    use_likelihood: bool,
+) -> Posterior:
+    """Steps 2 and 3 of :func:`fit_posterior` for any model: the first pass of the
+    sampler on the standardised posterior, then the fallback; ``spec_fields``
+    holds the model's part of the :class:`ProgramSpec` (``kind``,
+    ``lengths_m``, ``cor_params``)."""
+    name = DEFAULT_SAMPLER if sampler == "default" else sampler
+    n_coords = np.asarray(stats.n_coords, dtype=float)
+    n_poses, p = len(n_coords), len(param_names)
+    pose_ids = np.arange(n_poses) if pose_ids is None else np.asarray(pose_ids)
+    if pose_ids.shape != (n_poses,):
+        raise ValueError(f"pose_ids must have shape ({n_poses},), got {pose_ids.shape}")
     inputs = SamplerInputs(stats, prior_rows, standard, n_coords, pose_keys(seed, pose_ids))
     # the draws per chain, decided once for the call (first pass and
     # resamplings alike) from the pose prior's families: the same for every
@@ -198,18 +247,15 @@ def fit_posterior(
     terms = prior_parts(prior_rows)
     flat = use_likelihood and terms == ("uniform",)
     spec = ProgramSpec(
-        kind=kind,
-        lengths_m=tuple(obs.model.lengths_m) if kind == "chain" else (),
+        **spec_fields,
         sampler=name,
         n_chains=n_chains,
         use_likelihood=use_likelihood,
-        cor_params=cor_params,
         prior_terms=terms,
         n_draws=FLAT_PRIOR_DRAWS if flat else None,
         folded=standard.folded,
     )
-    p = obs.model.n_params
-    found = np.empty((3, obs.n_poses, p + 1))  # R-hat, bulk ESS, tail ESS
+    found = np.empty((3, n_poses, p + 1))  # R-hat, bulk ESS, tail ESS
 
     def finish(theta, index):
         # a batch's draws (poses, p + 1, chains, draws) and their diagnostics,
@@ -224,12 +270,12 @@ def fit_posterior(
     draws, chain_stats, duration, compile_s = run_sampler(
         spec, inputs, chunk_size, progress, finish=finish
     )
-    chain_stats["extended"] = np.zeros(obs.n_poses, dtype=bool)
-    chain_stats["fallback"] = np.zeros(obs.n_poses, dtype=bool)
+    chain_stats["extended"] = np.zeros(n_poses, dtype=bool)
+    chain_stats["fallback"] = np.zeros(n_poses, dtype=bool)
     chain_stats["identifiable"] = standard.ok
     posterior = Posterior(
         name,
-        prior.name,
+        prior_name,
         param_names,
         angle_mask,
         np.moveaxis(draws[:, :p], 1, -1),

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bayesik import kinematics
-from bayesik.bayes import likelihood
+from bayesik.bayes import likelihood, rigid3d
 from bayesik.bayes._broadcast import along
 from bayesik.bayes.prior_density import PRIOR_PARTS, log_prior
 from bayesik.bayes.samplers.base import ProposalShape
@@ -105,6 +105,9 @@ def build_program(spec: ProgramSpec):
         if kind == "chain":
             lp = log_prior(u, log_sigma, prior_row, prior_terms)
             return lp, likelihood.chain_rss(u, stats_row, lengths)
+        if kind == "rigid3d":  # w about the LS rotation, Haar on it, then t
+            lp = log_prior(u, log_sigma, prior_row, prior_terms) + rigid3d.haar_log_density(u[:3])
+            return lp, rigid3d.rigid3d_rss(u, stats_row)
         angle = u[2]
         image = u[:2] + jnp.moveaxis(kinematics.translation_from_cor(anchor, angle, xp=jnp), -1, 0)
         rss = likelihood.rotation_rss_translation(jnp.concatenate([image, u[2:]]), stats_row)

@@ -1,0 +1,288 @@
+"""B-IK for a 3D cluster: the posterior of its rotation on SO(3) (and translation).
+
+The rotation is parameterised about the LS estimate, ``R = R_hat exp([w]x)``
+with ``|w| <= pi``, so every rotation is counted once (the ball's boundary,
+a null set, twice). In these coordinates the uniform (Haar) measure on SO(3)
+has the density
+
+    p(w) = (1 - cos|w|) / (4 pi^2 |w|^2),   |w| <= pi,
+
+(docs/so3.md derives it): the Jacobian of the exponential map, the same about
+any ``R_hat`` since the measure is invariant. The likelihood reduces to
+per-pose sufficient statistics (:class:`Rigid3DStats`): with centred points
+``l_c, y_c``, ``H = sum y_c l_c^T`` and ``M = R_hat^T H``,
+
+    RSS(w, t) = E + 2 tr((I - exp([w]x))^T M) + k |t_hat - t + R_hat (I - exp([w]x)) lbar|^2
+
+where ``E`` is the LS fit's own RSS (so nothing cancels); about a known centre
+the points are taken about it and the last term is absent.
+
+:func:`fit_rigid3d_posterior` runs this on the engine of the planar models
+(:func:`bayesik.bayes.fit.sample_posterior`): standardised on the LS fit's
+Laplace covariance in the tangent space, the default IMH sampler with its
+diagnostics and fallback, or NUTS. No truth reaches it: it takes an
+observation.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from bayesik.bayes.posterior import Posterior
+from bayesik.bayes.priors import UNIFORM, PriorArrays
+from bayesik.bayes.standardise import prior_standardisation, standardise
+from bayesik.kinematics import so3
+from bayesik.ls import rigid3d as ls_rigid3d
+from bayesik.ls.result import LSResult
+from bayesik.observation import Rigid3DObservation
+
+LOG_HAAR_CONSTANT = -np.log(4 * np.pi**2)
+
+PRIOR_NAMES = ("vague",)
+"""The priors of :func:`fit_rigid3d_posterior`: ``vague`` is Haar on the rotation,
+the translation uniform +-``T_HALF_WIDTH_M`` about LS, sigma log-uniform over
+``SIGMA_FACTOR`` times sigma-hat."""
+
+T_HALF_WIDTH_M = 0.1
+SIGMA_FACTOR = (0.1, 10.0)
+GIMBAL_WARNING_RAD = np.radians(10.0)
+"""Cardan intervals warn when a draw's middle angle is this near gimbal lock."""
+
+
+class Rigid3DStats(NamedTuple):
+    """One pose's sufficient statistics (pose axis first in a batch).
+
+    ``e``: the LS fit's RSS (m^2); ``m`` (3, 3): ``R_hat^T H``; ``r_hat`` (3, 3);
+    ``lbar`` (3,): the centroid of the local points present (m); ``t_hat`` (3,):
+    the LS translation (0 about a known centre); ``k``: markers present;
+    ``n_coords``: ``3 k``.
+    """
+
+    e: np.ndarray
+    m: np.ndarray
+    r_hat: np.ndarray
+    lbar: np.ndarray
+    t_hat: np.ndarray
+    k: np.ndarray
+    n_coords: np.ndarray
+
+
+def sufficient_statistics(obs: Rigid3DObservation, fit) -> Rigid3DStats:
+    """The :class:`Rigid3DStats` of every pose about its LS fit ``fit``
+    (a :class:`~bayesik.ls.rigid3d.RigidPose3DResult`)."""
+    about = obs.model.about_m
+    observed = obs.markers_m
+    weight = np.all(np.isfinite(observed), axis=-1).astype(float)
+    y = np.where(weight[..., None] > 0, observed, 0.0)
+    local = obs.local_m
+    k = weight.sum(axis=-1)
+    if about is None:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            lbar = np.einsum("nk,nkd->nd", weight, local) / k[:, None]
+            ybar = np.einsum("nk,nkd->nd", weight, y) / k[:, None]
+        lc, yc = local - lbar[:, None], y - ybar[:, None]
+    else:
+        lbar = np.zeros((obs.n_poses, 3))
+        lc, yc = local - about, y - about
+    h = np.einsum("nk,nki,nkj->nij", weight, yc, lc)
+    r_hat = np.where(np.isfinite(fit.rotation), fit.rotation, np.eye(3))
+    m = np.einsum("nji,njk->nik", r_hat, h)
+    e = np.where(np.isfinite(fit.rss), fit.rss, 0.0)
+    t_hat = np.zeros((obs.n_poses, 3)) if about is not None else np.nan_to_num(fit.translation)
+    return Rigid3DStats(e, m, r_hat, np.nan_to_num(lbar), t_hat, k, 3 * k)
+
+
+def rigid3d_rss(u, stats: Rigid3DStats):
+    """RSS of ``u = (w, t)`` or ``(w,)`` (p, ...) from one pose's statistics (m^2), JAX.
+
+    Components come first, further axes are batch axes.
+    """
+    w = jnp.moveaxis(u[:3], 0, -1)  # (..., 3)
+    gap = jnp.eye(3) - so3.exp(w, xp=jnp)  # I - exp([w]x), no cancellation
+    total = stats.e + 2.0 * jnp.einsum("...ij,ij->...", gap, stats.m)
+    if u.shape[0] == 6:
+        t = jnp.moveaxis(u[3:6], 0, -1)
+        offset = stats.t_hat - t + jnp.einsum("ij,...jk,k->...i", stats.r_hat, gap, stats.lbar)
+        total = total + stats.k * jnp.sum(offset**2, axis=-1)
+    return total
+
+
+def haar_log_density(w, xp=jnp):
+    """``log p(w)`` of the Haar measure in exponential coordinates, components first
+    (3, ...): ``log((1 - cos|w|) / (4 pi^2 |w|^2))`` inside the ball ``|w| <= pi``,
+    ``-inf`` outside; smooth at 0 (where it is ``log(1 / (8 pi^2))``)."""
+    angle_squared = xp.sum(w * w, axis=0)
+    _, b = so3._sinc_terms(angle_squared, xp)
+    inside = angle_squared <= np.pi**2
+    return xp.where(inside, xp.log(xp.where(inside, b, 1.0)) + LOG_HAAR_CONSTANT, -xp.inf)
+
+
+def vague_rows(fit_q: np.ndarray, sigma_hat: np.ndarray) -> PriorArrays:
+    """The ``vague`` prior's rows: the rotation's box ``[-pi, pi]^3`` (the Haar
+    term and the ball are added in the program), ``t`` uniform about LS, sigma
+    log-uniform about sigma-hat."""
+    n, p = fit_q.shape
+    half = np.where(np.arange(p) < 3, np.pi, T_HALF_WIDTH_M)
+    centre = np.where(np.arange(p) < 3, 0.0, fit_q)
+    low, high = np.log(SIGMA_FACTOR[0] * sigma_hat), np.log(SIGMA_FACTOR[1] * sigma_hat)
+    return PriorArrays(
+        np.full((n, p), UNIFORM, dtype=np.int32),
+        centre - half,
+        centre + half,
+        np.zeros((n, p)),
+        low,
+        high,
+        np.zeros(n),
+        np.zeros((n, p)),
+        np.zeros((n, p, p)),
+    )
+
+
+def _laplace(obs: Rigid3DObservation, fit) -> LSResult:
+    """The LS fit in the sampler's parameters: ``w = 0`` about ``R_hat``, then ``t``."""
+    p = obs.model.n_params
+    q = np.zeros((obs.n_poses, p))
+    if p == 6:
+        q[:, 3:] = fit.translation
+    return LSResult(
+        "nlls", q, obs.model.param_names, fit.rss, fit.sigma_hat_m, fit.cov,
+        fit.converged, fit.n_iter, fit.duration_s,
+    )  # fmt: skip
+
+
+@dataclass(frozen=True, eq=False)
+class Rigid3DPosterior:
+    """The posterior of a batch of 3D cluster poses.
+
+    ``posterior``: the draws of ``(w, t)`` and sigma with their diagnostics
+    (a :class:`~bayesik.bayes.posterior.Posterior`), ``w`` about each pose's LS
+    rotation ``r_hat`` (n, 3, 3); ``fit``: that LS fit.
+    """
+
+    posterior: Posterior
+    r_hat: np.ndarray
+    fit: object
+
+    def rotation_draws(self) -> np.ndarray:
+        """Every draw as a rotation matrix, shape (n, chains, draws, 3, 3)."""
+        w = self.posterior.draws[..., :3]  # (n, chains, draws, 3)
+        return np.einsum("nij,ncdjk->ncdik", self.r_hat, so3.exp(w))
+
+    def mean_rotation(self) -> np.ndarray:
+        """The projected arithmetic mean of the draws (n, 3, 3): the rotation
+        nearest, in the Frobenius norm, to the mean of the draws' matrices (the
+        SVD projection, with the reflection fix). Near the Karcher mean for a
+        concentrated posterior, and unlike a mean of quaternions it has no sign
+        to choose."""
+        mean = self.rotation_draws().mean(axis=(1, 2))
+        u, _, vt = np.linalg.svd(mean)
+        fix = np.ones(u.shape[:-1])
+        fix[..., 2] = np.sign(np.linalg.det(u @ vt))
+        return (u * fix[..., None, :]) @ vt
+
+    def distances_from_mean(self) -> np.ndarray:
+        """Each draw's angular distance (rad) from :meth:`mean_rotation`, (n, chains, draws)."""
+        mean = self.mean_rotation()
+        return so3.angular_distance(self.rotation_draws(), mean[:, None, None])
+
+    def cone_radius(self, level: float = 0.95) -> np.ndarray:
+        """The credible cone: the angle (rad) about the mean rotation within which
+        ``level`` of the draws lie, (n,)."""
+        return np.quantile(self.distances_from_mean(), level, axis=(1, 2))
+
+    def angle_interval(self, level: float = 0.95) -> np.ndarray:
+        """The rotation angle (rad, of ``R`` itself) at the interval's ends, (n, 2)."""
+        angles = so3.angle(self.rotation_draws())
+        tail = 0.5 * (1 - level)
+        return np.quantile(angles, [tail, 1 - tail], axis=(1, 2)).T
+
+    def euler_intervals(self, sequence: str, level: float = 0.95):
+        """Cardan/Euler angles of the mean rotation and their intervals (rad).
+
+        Each draw's angles are taken on the branch nearest the mean's (no jump
+        at +-pi). Returns ``(mean_angles (n, 3), low (n, 3), high (n, 3))``;
+        warns (``RuntimeWarning``) for the poses where some draw lies within
+        :data:`GIMBAL_WARNING_RAD` of gimbal lock, where the outer angles are
+        ill-defined and their intervals wide.
+        """
+        mean = so3.euler_from_matrix(self.mean_rotation(), sequence)
+        draws = so3.euler_from_matrix(self.rotation_draws(), sequence)
+        offset = draws - mean[:, None, None]
+        unwrapped = mean[:, None, None] + (offset + np.pi) % (2 * np.pi) - np.pi
+        tail = 0.5 * (1 - level)
+        low, high = np.quantile(unwrapped, [tail, 1 - tail], axis=(1, 2))
+        margin = so3.gimbal_margin(self.rotation_draws(), sequence).min(axis=(1, 2))
+        near = np.flatnonzero(margin < GIMBAL_WARNING_RAD)
+        if len(near):
+            warnings.warn(
+                f"{len(near)} pose(s) (first: {near[:5].tolist()}) have draws within "
+                f"{np.degrees(GIMBAL_WARNING_RAD):g} deg of gimbal lock of {sequence}: "
+                "their outer angles are ill-defined there",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+        return mean, low, high
+
+
+def fit_rigid3d_posterior(
+    obs: Rigid3DObservation,
+    *,
+    prior: str = "vague",
+    sampler: str = "default",
+    seed: int = 0,
+    pose_ids=None,
+    n_chains: int = 4,
+    chunk_size: int = 1024,
+    fallback: bool = True,
+    progress: bool = False,
+    use_likelihood: bool = True,
+) -> Rigid3DPosterior:
+    """B-IK for a 3D cluster: the posterior of every pose of ``obs``.
+
+    The arguments are those of :func:`bayesik.bayes.fit_posterior`; ``prior``
+    one of :data:`PRIOR_NAMES`. The LS fit is
+    :func:`~bayesik.ls.rigid3d.gauss_newton_fit` (about the model's centre,
+    if it has one).
+    """
+    from bayesik.bayes import fit as engine
+
+    if prior not in PRIOR_NAMES:
+        raise ValueError(f"unknown prior {prior!r} for a 3D cluster; choose one of {PRIOR_NAMES}")
+    if n_chains < 2:
+        raise ValueError("at least 2 chains are needed for R-hat")
+    with jax.enable_x64(True):
+        engine.configure_compilation_cache()
+        fit = ls_rigid3d.gauss_newton_fit(obs.local_m, obs.markers_m, about=obs.model.about_m)
+        laplace = _laplace(obs, fit)
+        rows = vague_rows(laplace.q, np.where(np.isfinite(fit.sigma_hat_m), fit.sigma_hat_m, 1e-3))
+        stats = sufficient_statistics(obs, fit)
+        p = obs.model.n_params
+        standard = (
+            standardise(laplace, rows, stats.n_coords, np.zeros(p, dtype=bool))
+            if use_likelihood
+            else prior_standardisation(rows)
+        )
+        posterior = engine.sample_posterior(
+            {"kind": "rigid3d", "lengths_m": (), "cor_params": False},
+            stats,
+            rows,
+            standard,
+            obs.model.param_names,
+            obs.model.angle_mask,
+            prior,
+            sampler=sampler,
+            seed=seed,
+            pose_ids=pose_ids,
+            n_chains=n_chains,
+            chunk_size=chunk_size,
+            fallback=fallback,
+            progress=progress,
+            use_likelihood=use_likelihood,
+        )
+    return Rigid3DPosterior(posterior, stats.r_hat, fit)

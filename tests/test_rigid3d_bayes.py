@@ -1,0 +1,163 @@
+"""B-IK of a 3D cluster on SO(3) (bayesik.bayes.rigid3d): the Haar prior, the
+posterior against quadrature, determinism, and the SO(3) summaries."""
+
+import numpy as np
+import pytest
+from scipy import special, stats
+from scipy.spatial.transform import Rotation
+
+from bayesik.bayes import rigid3d
+from bayesik.kinematics import so3
+from bayesik.models import Rigid3DModel
+from bayesik.observation import Rigid3DObservation
+
+
+def serrien(n, sigma, seed, s_range=(0.075, 0.150)):
+    """Serrien et al.'s design: four markers, a Haar rotation about the origin, noise
+    on both frames, the noisy first frame as the local positions."""
+    rng = np.random.default_rng(seed)
+    s = rng.uniform(*s_range, n)[:, None]
+    d = rng.uniform(0.100, 0.400, n)[:, None]
+    z = np.zeros_like(s)
+    corners = ((s, z), (-s, z), (z, s), (z, -s))
+    local = np.stack([np.concatenate([x, y, d], 1) for x, y in corners], 1)
+    rotation = Rotation.random(n, random_state=rng).as_matrix()
+    before = local + sigma * rng.standard_normal(local.shape)
+    after = np.einsum("nij,nkj->nki", rotation, local) + sigma * rng.standard_normal(local.shape)
+    return Rigid3DObservation(Rigid3DModel(4, about_m=np.zeros(3)), before, after), rotation
+
+
+def haar_angle_cdf(angle):
+    """The rotation angle of a Haar rotation has density (1 - cos t) / pi on [0, pi]."""
+    return (angle - np.sin(angle)) / np.pi
+
+
+def test_the_haar_density_integrates_to_one_and_its_draws_are_uniform_rotations():
+    # radial quadrature: 4 pi int_0^pi r^2 p(r) dr = 1
+    r = np.linspace(0, np.pi, 20001)
+    w = np.stack([r, np.zeros_like(r), np.zeros_like(r)])
+    density = np.exp(rigid3d.haar_log_density(w, xp=np))
+    assert np.trapezoid(4 * np.pi * r**2 * density, r) == pytest.approx(1.0, abs=1e-8)
+    assert np.isneginf(rigid3d.haar_log_density(np.array([[3.2], [0.0], [0.0]]), xp=np))[0]
+    # rejection draws of the density in the ball, mapped about any centre, are Haar
+    rng = np.random.default_rng(0)
+    ball = rng.uniform(-np.pi, np.pi, (3, 400_000))
+    keep = np.log(rng.uniform(size=ball.shape[1])) < (
+        rigid3d.haar_log_density(ball, xp=np) - np.log(1 / (8 * np.pi**2))
+    )
+    centre = Rotation.random(random_state=1).as_matrix()
+    draws = centre @ so3.exp(ball[:, keep].T)
+    assert stats.kstest(so3.angle(draws), haar_angle_cdf).pvalue > 0.001
+    assert stats.kstest(draws[:, 2, 0], stats.uniform(-1, 2).cdf).pvalue > 0.001
+
+
+def test_the_prior_alone_sampled_by_the_engine_is_uniform_on_so3():
+    # a Haar R is Haar about any rotation: its angle from the LS rotation (the
+    # centre of the parameterisation, where a wrong density in w would show:
+    # uniform in the ball fails, p ~ 1e-24) and from the identity both follow
+    # (t - sin t) / pi, and each column is uniform on the sphere
+    obs, _ = serrien(8, 0.001, seed=2)
+    prior = rigid3d.fit_rigid3d_posterior(obs, use_likelihood=False, seed=3)
+    draws = prior.rotation_draws()
+    centres = np.broadcast_to(prior.r_hat[:, None, None], draws.shape)
+    thinned = (draws.reshape(-1, 3, 3)[::5], centres.reshape(-1, 3, 3)[::5])  # IMH draws: thin
+    assert stats.kstest(so3.angular_distance(*thinned), haar_angle_cdf).pvalue > 0.001
+    assert stats.kstest(so3.angle(thinned[0]), haar_angle_cdf).pvalue > 0.001
+    for column in range(3):
+        assert stats.kstest(thinned[0][:, 2, column], stats.uniform(-1, 2).cdf).pvalue > 0.001
+
+
+def quadrature_marginals(obs, r_hat, laplace_sd, half_width=6.0, n=48):
+    """Posterior of w (about the LS rotation) on a grid: Haar prior, the RSS summed
+    over the markers directly (not through the sufficient statistics), sigma
+    integrated out analytically under its log-uniform prior on [0.1, 10] sigma-hat."""
+    axes = [np.linspace(-half_width * sd, half_width * sd, n) for sd in laplace_sd]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij")).reshape(3, -1)
+    rotations = r_hat @ so3.exp(grid.T)  # (m, 3, 3)
+    predicted = np.einsum("mij,kj->mki", rotations, obs.local_m[0])
+    rss = np.sum((obs.markers_m[0] - predicted) ** 2, axis=(1, 2))
+    log_haar = np.log((1 - np.cos(np.linalg.norm(grid, axis=0))) / np.sum(grid**2, axis=0))
+    n_coords = 12
+    sigma_hat = np.sqrt(rss.min() / (n_coords - 3))
+    low, high = 0.1 * sigma_hat, 10 * sigma_hat
+    # int sigma^-N exp(-rss / 2 sigma^2) dsigma / sigma
+    #   = 1/2 (2 / rss)^(N/2) Gamma(N/2) [P(N/2, rss / 2 low^2) - P(N/2, rss / 2 high^2)]
+    a = n_coords / 2
+    mass = special.gammainc(a, rss / (2 * low**2)) - special.gammainc(a, rss / (2 * high**2))
+    log_post = log_haar - a * np.log(rss) + np.log(mass)
+    weight = np.exp(log_post - log_post.max())
+    weight /= weight.sum()
+    return grid, weight
+
+
+def test_the_posterior_matches_quadrature_on_a_grid_for_one_pose():
+    # a small cluster and large noise (rotation sd 5-13 deg), so the posterior is
+    # not the Laplace Gaussian; sigma integrated out on both sides; 8 chains for
+    # an ESS of ~3500, which tells a 5% error in the spread
+    obs, _ = serrien(1, 0.04, seed=4, s_range=(0.075, 0.076))
+    posterior = rigid3d.fit_rigid3d_posterior(obs, seed=5, n_chains=8)
+    sd = np.sqrt(np.diag(posterior.fit.cov[0]))
+    grid, weight = quadrature_marginals(obs, posterior.fit.rotation[0], sd)
+    draws = posterior.posterior.draws[0].reshape(-1, 3)
+    ess = posterior.posterior.diagnostics[1][0, :3]
+    for i in range(3):
+        mean = weight @ grid[i]
+        sd_i = np.sqrt(weight @ (grid[i] - mean) ** 2)
+        assert abs(draws[:, i].mean() - mean) < 5 * sd_i / np.sqrt(ess[i]), i
+        assert draws[:, i].std() == pytest.approx(sd_i, rel=4 * np.sqrt(0.5 / ess[i])), i
+        for level in (0.1, 0.5, 0.9):  # the grid's CDF at the draws' quantiles
+            x = np.quantile(draws[:, i], level)
+            found = weight[grid[i] <= x].sum()
+            assert abs(found - level) < 5 * np.sqrt(level * (1 - level) / ess[i]), (i, level)
+
+
+def test_every_pose_converges_and_the_draws_do_not_depend_on_the_batch():
+    obs, rotation = serrien(40, 0.001, seed=6)
+    whole = rigid3d.fit_rigid3d_posterior(obs, seed=7)
+    rhat, ess_bulk, ess_tail = whole.posterior.diagnostics
+    assert np.all(rhat <= 1.01) and np.all(ess_bulk >= 400) and np.all(ess_tail >= 400)
+    ids = np.arange(10, 13)
+    part = rigid3d.fit_rigid3d_posterior(obs.subset(slice(10, 13)), seed=7, pose_ids=ids)
+    np.testing.assert_array_equal(part.posterior.draws, whole.posterior.draws[10:13])
+    # and the posterior mean is as accurate as LS (they are the same estimator to
+    # first order at this noise)
+    err_bayes = so3.angular_distance(whole.mean_rotation(), rotation)
+    err_ls = so3.angular_distance(whole.fit.rotation, rotation)
+    assert np.median(err_bayes) == pytest.approx(np.median(err_ls), rel=0.1)
+
+
+def test_the_free_cluster_pose_has_a_translation_posterior_centred_on_ls():
+    obs, _ = serrien(20, 0.001, seed=8)
+    moved = obs.markers_m + np.array([0.1, 0.2, -0.3])
+    free = Rigid3DObservation(Rigid3DModel(4), obs.local_m, moved)
+    posterior = rigid3d.fit_rigid3d_posterior(free, seed=9)
+    t_draws = posterior.posterior.draws[..., 3:].mean(axis=(1, 2))
+    sd = np.sqrt(np.diagonal(posterior.fit.cov[:, 3:, 3:], axis1=-2, axis2=-1))
+    assert np.all(np.abs(t_draws - posterior.fit.translation) < 0.2 * sd)
+    assert np.all(posterior.posterior.diagnostics[0] <= 1.01)
+
+
+def test_the_so3_summaries_of_a_known_spread():
+    # draws exp(w) about a centre, w ~ N(0, s^2 I): the projected mean is the
+    # centre, the 95% cone is s sqrt(chi2_3(0.95)), Cardan intervals straddle the centre's
+    rng = np.random.default_rng(10)
+    s, centre = 0.02, Rotation.from_euler("ZXY", [0.3, 0.2, -0.4]).as_matrix()
+    w = s * rng.standard_normal((1, 4, 5000, 3))
+    fake = rigid3d.Rigid3DPosterior.__new__(rigid3d.Rigid3DPosterior)
+    object.__setattr__(fake, "r_hat", centre[None])
+    object.__setattr__(fake, "posterior", type("P", (), {"draws": w})())
+    assert so3.angular_distance(fake.mean_rotation(), centre[None])[0] < 5 * s / np.sqrt(20000)
+    assert fake.cone_radius()[0] == pytest.approx(s * np.sqrt(stats.chi2(3).ppf(0.95)), rel=0.03)
+    mean, low, high = fake.euler_intervals("ZXY")
+    np.testing.assert_allclose(mean[0], [0.3, 0.2, -0.4], atol=5 * s / np.sqrt(20000) * 3)
+    assert np.all(low[0] < mean[0]) and np.all(mean[0] < high[0])
+    locked = Rotation.from_euler("ZXY", [0.3, np.pi / 2 - 0.05, -0.4]).as_matrix()
+    object.__setattr__(fake, "r_hat", locked[None])
+    with pytest.warns(RuntimeWarning, match="gimbal lock of ZXY"):
+        fake.euler_intervals("ZXY")
+
+
+def test_an_unknown_prior_is_refused():
+    obs, _ = serrien(2, 0.001, seed=11)
+    with pytest.raises(ValueError, match="unknown prior"):
+        rigid3d.fit_rigid3d_posterior(obs, prior="serrien")
