@@ -160,4 +160,20 @@ def test_the_so3_summaries_of_a_known_spread():
 def test_an_unknown_prior_is_refused():
     obs, _ = serrien(2, 0.001, seed=11)
     with pytest.raises(ValueError, match="unknown prior"):
-        rigid3d.fit_rigid3d_posterior(obs, prior="serrien")
+        rigid3d.fit_rigid3d_posterior(obs, prior="pybik")
+
+
+def test_serriens_prior_alone_is_a_gamma_precision_in_mm():
+    # tau = sigma^-2 ~ Gamma(1/3, rate 1/3) in mm^-2, cut at [0.01, 100] sigma-hat:
+    # p(log sigma) ~ sigma^(-2/3) exp(-(1/3 mm^2) / sigma^2); KS against its CDF
+    obs, _ = serrien(8, 0.001, seed=12)
+    prior = rigid3d.fit_rigid3d_posterior(obs, prior="serrien", use_likelihood=False, seed=13)
+    sigma_hat = prior.fit.sigma_hat_m
+    for i in range(3):
+        low, high = np.log(0.01 * sigma_hat[i]), np.log(100 * sigma_hat[i])
+        s = np.linspace(low, high, 20001)
+        density = np.exp(-2 / 3 * s - rigid3d.SERRIEN_RATE_M2 * np.exp(-2 * s))
+        cdf = np.concatenate([[0], np.cumsum(0.5 * (density[1:] + density[:-1]) * np.diff(s))])
+        cdf /= cdf[-1]
+        draws = np.log(prior.posterior.sigma_draws[i]).ravel()[::5]
+        assert stats.kstest(draws, lambda x: np.interp(x, s, cdf)).pvalue > 0.001, i

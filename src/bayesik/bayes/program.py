@@ -107,6 +107,7 @@ def build_program(spec: ProgramSpec):
             return lp, likelihood.chain_rss(u, stats_row, lengths)
         if kind == "rigid3d":  # w about the LS rotation, Haar on it, then t
             lp = log_prior(u, log_sigma, prior_row, prior_terms) + rigid3d.haar_log_density(u[:3])
+            lp = lp - stats_row.noise_rate * jnp.exp(-2 * log_sigma)  # a Gamma precision's rate
             return lp, rigid3d.rigid3d_rss(u, stats_row)
         angle = u[2]
         image = u[:2] + jnp.moveaxis(kinematics.translation_from_cor(anchor, angle, xp=jnp), -1, 0)

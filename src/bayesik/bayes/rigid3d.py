@@ -44,10 +44,18 @@ from bayesik.observation import Rigid3DObservation
 
 LOG_HAAR_CONSTANT = -np.log(4 * np.pi**2)
 
-PRIOR_NAMES = ("vague",)
-"""The priors of :func:`fit_rigid3d_posterior`: ``vague`` is Haar on the rotation,
-the translation uniform +-``T_HALF_WIDTH_M`` about LS, sigma log-uniform over
-``SIGMA_FACTOR`` times sigma-hat."""
+PRIOR_NAMES = ("vague", "serrien")
+"""The priors of :func:`fit_rigid3d_posterior`. Both are Haar on the rotation and
+uniform +-``T_HALF_WIDTH_M`` about LS on the translation. ``vague``: sigma
+log-uniform over ``SIGMA_FACTOR`` times sigma-hat. ``serrien``: Serrien et
+al.'s Gamma(1/3, 1/3) on the precision, in their units (mm^-2, rate 1/3 mm^2):
+``p(log sigma) ~ sigma^(-2/3) exp(-RATE / sigma^2)`` with ``RATE`` = 1/3 mm^2,
+cut at ``SERRIEN_SIGMA_FACTOR`` times sigma-hat (the likelihood leaves no mass
+beyond)."""
+
+SERRIEN_SHAPE = 1.0 / 3.0
+SERRIEN_RATE_M2 = 1e-6 / 3.0
+SERRIEN_SIGMA_FACTOR = (1e-2, 1e2)
 
 T_HALF_WIDTH_M = 0.1
 SIGMA_FACTOR = (0.1, 10.0)
@@ -61,7 +69,8 @@ class Rigid3DStats(NamedTuple):
     ``e``: the LS fit's RSS (m^2); ``m`` (3, 3): ``R_hat^T H``; ``r_hat`` (3, 3);
     ``lbar`` (3,): the centroid of the local points present (m); ``t_hat`` (3,):
     the LS translation (0 about a known centre); ``k``: markers present;
-    ``n_coords``: ``3 k``.
+    ``n_coords``: ``3 k``; ``noise_rate``: the ``b`` of a noise prior term
+    ``-b / sigma^2`` (m^2; 0 for none: the Gamma prior's rate).
     """
 
     e: np.ndarray
@@ -71,9 +80,10 @@ class Rigid3DStats(NamedTuple):
     t_hat: np.ndarray
     k: np.ndarray
     n_coords: np.ndarray
+    noise_rate: np.ndarray
 
 
-def sufficient_statistics(obs: Rigid3DObservation, fit) -> Rigid3DStats:
+def sufficient_statistics(obs: Rigid3DObservation, fit, noise_rate: float = 0.0) -> Rigid3DStats:
     """The :class:`Rigid3DStats` of every pose about its LS fit ``fit``
     (a :class:`~bayesik.ls.rigid3d.RigidPose3DResult`)."""
     about = obs.model.about_m
@@ -95,7 +105,8 @@ def sufficient_statistics(obs: Rigid3DObservation, fit) -> Rigid3DStats:
     m = np.einsum("nji,njk->nik", r_hat, h)
     e = np.where(np.isfinite(fit.rss), fit.rss, 0.0)
     t_hat = np.zeros((obs.n_poses, 3)) if about is not None else np.nan_to_num(fit.translation)
-    return Rigid3DStats(e, m, r_hat, np.nan_to_num(lbar), t_hat, k, 3 * k)
+    rate = np.full(obs.n_poses, float(noise_rate))
+    return Rigid3DStats(e, m, r_hat, np.nan_to_num(lbar), t_hat, k, 3 * k, rate)
 
 
 def rigid3d_rss(u, stats: Rigid3DStats):
@@ -123,14 +134,18 @@ def haar_log_density(w, xp=jnp):
     return xp.where(inside, xp.log(xp.where(inside, b, 1.0)) + LOG_HAAR_CONSTANT, -xp.inf)
 
 
-def vague_rows(fit_q: np.ndarray, sigma_hat: np.ndarray) -> PriorArrays:
-    """The ``vague`` prior's rows: the rotation's box ``[-pi, pi]^3`` (the Haar
-    term and the ball are added in the program), ``t`` uniform about LS, sigma
-    log-uniform about sigma-hat."""
+def prior_rows(prior: str, fit_q: np.ndarray, sigma_hat: np.ndarray) -> PriorArrays:
+    """The rows of a prior of :data:`PRIOR_NAMES`: the rotation's box ``[-pi, pi]^3``
+    (the Haar term and the ball are added in the program), ``t`` uniform about
+    LS, sigma's bounds and slope (the Gamma's rate term is in the statistics'
+    ``noise_rate``)."""
     n, p = fit_q.shape
     half = np.where(np.arange(p) < 3, np.pi, T_HALF_WIDTH_M)
     centre = np.where(np.arange(p) < 3, 0.0, fit_q)
-    low, high = np.log(SIGMA_FACTOR[0] * sigma_hat), np.log(SIGMA_FACTOR[1] * sigma_hat)
+    factor = SIGMA_FACTOR if prior == "vague" else SERRIEN_SIGMA_FACTOR
+    low, high = np.log(factor[0] * sigma_hat), np.log(factor[1] * sigma_hat)
+    # p(log sigma) of a Gamma(a, b) precision: sigma^(-2a) exp(-b / sigma^2)
+    slope = np.zeros(n) if prior == "vague" else np.full(n, -2 * SERRIEN_SHAPE)
     return PriorArrays(
         np.full((n, p), UNIFORM, dtype=np.int32),
         centre - half,
@@ -138,7 +153,7 @@ def vague_rows(fit_q: np.ndarray, sigma_hat: np.ndarray) -> PriorArrays:
         np.zeros((n, p)),
         low,
         high,
-        np.zeros(n),
+        slope,
         np.zeros((n, p)),
         np.zeros((n, p, p)),
     )
@@ -260,8 +275,10 @@ def fit_rigid3d_posterior(
         engine.configure_compilation_cache()
         fit = ls_rigid3d.gauss_newton_fit(obs.local_m, obs.markers_m, about=obs.model.about_m)
         laplace = _laplace(obs, fit)
-        rows = vague_rows(laplace.q, np.where(np.isfinite(fit.sigma_hat_m), fit.sigma_hat_m, 1e-3))
-        stats = sufficient_statistics(obs, fit)
+        sigma_hat = np.where(np.isfinite(fit.sigma_hat_m), fit.sigma_hat_m, 1e-3)
+        rows = prior_rows(prior, laplace.q, sigma_hat)
+        rate = SERRIEN_RATE_M2 if prior == "serrien" else 0.0
+        stats = sufficient_statistics(obs, fit, noise_rate=rate)
         p = obs.model.n_params
         standard = (
             standardise(laplace, rows, stats.n_coords, np.zeros(p, dtype=bool))
