@@ -1,6 +1,8 @@
 """B-IK of a 3D cluster on SO(3) (bayesik.bayes.rigid3d): the Haar prior, the
 posterior against quadrature, determinism, and the SO(3) summaries."""
 
+import functools
+
 import numpy as np
 import pytest
 from scipy import special, stats
@@ -176,4 +178,4 @@ def test_serriens_prior_alone_is_a_gamma_precision_in_mm():
         cdf = np.concatenate([[0], np.cumsum(0.5 * (density[1:] + density[:-1]) * np.diff(s))])
         cdf /= cdf[-1]
         draws = np.log(prior.posterior.sigma_draws[i]).ravel()[::5]
-        assert stats.kstest(draws, lambda x: np.interp(x, s, cdf)).pvalue > 0.001, i
+        assert stats.kstest(draws, functools.partial(np.interp, xp=s, fp=cdf)).pvalue > 0.001, i
