@@ -57,6 +57,23 @@ def test_bench_writes_every_method_with_the_contract_columns(tmp_path, capsys):
     assert "ls-bfgs" in capsys.readouterr().out
 
 
+@pytest.mark.slow
+def test_the_3d_bench_has_the_ls_methods_and_bik_beside_them(tmp_path, capsys):
+    argv = ["bench", "--model", "rotation3d", "--n", "8", "--subset", "4", "--repeats", "1",
+            "--out", str(tmp_path), "--quiet"]  # fmt: skip
+    assert main(argv) == 0
+    table = pd.read_csv(tmp_path / "bench.csv")
+    assert list(table.columns[: len(BENCH_COLUMNS)]) == BENCH_COLUMNS
+    rows = table.set_index("method")
+    assert list(rows.index) == ["svd", "quaternion", "nlls", "bayes", "bayes-serrien", "bayes-nuts"]
+    assert rows.loc["bayes-nuts", "n"] == 4 and rows.loc["bayes", "n"] == 8
+    np.testing.assert_allclose(
+        rows["ratio_to_nlls"], rows["per_pose_s"] / rows.loc["nlls", "per_pose_s"], rtol=2e-5
+    )
+    assert rows.loc[["bayes", "bayes-serrien", "bayes-nuts"], "rhat_max"].notna().all()
+    assert "/ nlls" in capsys.readouterr().out
+
+
 def test_bench_refuses_bad_arguments(tmp_path, capsys):
     assert main(["bench", "--model", "chain9", "--out", str(tmp_path)]) == 2
     assert main(["bench", "--model", "chain1", "--n", "0", "--out", str(tmp_path)]) == 2

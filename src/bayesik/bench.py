@@ -85,6 +85,8 @@ def run_bench(
     """
     if repeats < 1 or n < 1 or subset < 1:
         raise ValueError("n, repeats and subset must be positive")
+    if model_name == ROTATION3D:
+        return _run_bench_rotation3d(n, repeats, subset, seed, progress)
     model = model_by_name(model_name)
     truth, obs = simulate(model, "code-2021", n, seed=seed)
     small = obs.subset(slice(0, min(subset, n)))
@@ -125,10 +127,72 @@ def run_bench(
     return table[BENCH_COLUMNS + EXTRA_COLUMNS]
 
 
+ROTATION3D = "rotation3d"
+ROTATION3D_SIGMA_M = 0.001
+
+
+def _run_bench_rotation3d(n, repeats, subset, seed, progress) -> pd.DataFrame:
+    """The 3D rotation about the origin (Serrien et al.'s design, sigma 1 mm): the
+    three LS methods, B-IK under both priors (default sampler) and NUTS on the
+    first ``subset`` poses. The ratio columns are to ``nlls`` (``ratio_to_nlls``);
+    the planar ones, to the paper's BFGS, are NaN here (it has no 3D version)."""
+    from bayesik.bayes.rigid3d import fit_rigid3d_posterior
+    from bayesik.ls import rigid3d as ls3d
+    from bayesik.models import Rigid3DModel
+    from bayesik.observation import Rigid3DObservation
+    from bayesik.study.rotation3d import simulate as simulate3d
+
+    say = progress or (lambda message: None)
+    before, after, _ = simulate3d(n, ROTATION3D_SIGMA_M, seed, sigma_index=1)
+    origin = np.zeros(3)
+    rows = []
+    for name, fit in (("svd", ls3d.svd_fit), ("quaternion", ls3d.quaternion_fit),
+                      ("nlls", ls3d.gauss_newton_fit)):  # fmt: skip
+        say(f"{ROTATION3D}: {name} on {n} poses")
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            fit(before, after, about=origin)
+            times.append((time.perf_counter() - start) / n)
+        rows.append(BenchRow(ROTATION3D, name, statistics.median(times), 0.0, np.nan, np.nan,
+                             n, np.nan, repeats))  # fmt: skip
+    k = min(subset, n)
+    for method, prior, sampler, poses in (
+        ("bayes", "vague", "default", n),
+        ("bayes-serrien", "serrien", "default", n),
+        ("bayes-nuts", "vague", "nuts", k),
+    ):
+        say(f"{ROTATION3D}: {method} on {poses} poses")
+        obs = Rigid3DObservation(Rigid3DModel(4, about_m=origin), before[:poses], after[:poses])
+        times, compile_s = [], 0.0
+        for i in range(repeats + 1):
+            start = time.perf_counter()
+            posterior = fit_rigid3d_posterior(obs, prior=prior, sampler=sampler, seed=seed)
+            wall = time.perf_counter() - start
+            if i == 0:
+                compile_s = posterior.posterior.compile_s
+                continue
+            times.append(wall / poses)
+        rhat, bulk, tail = posterior.posterior.diagnostics
+        ok = np.all((rhat <= 1.01) & (bulk >= 1000) & (tail >= 1000), axis=1)
+        rows.append(BenchRow(ROTATION3D, method, statistics.median(times), compile_s,
+                             float(np.nanmin(bulk)), float(np.nanmax(rhat)), poses,
+                             float(ok.mean()), repeats))  # fmt: skip
+    table = pd.DataFrame([vars(row) for row in rows])
+    table["ratio_to_ls_bfgs"] = np.nan
+    table["ratio_to_ls_bfgs_from_truth"] = np.nan
+    nlls = table.loc[table.method == "nlls", "per_pose_s"].iloc[0]
+    table["ratio_to_nlls"] = table.per_pose_s / nlls
+    return table[BENCH_COLUMNS + EXTRA_COLUMNS + ["ratio_to_nlls"]]
+
+
 def format_bench(table: pd.DataFrame) -> str:
-    """The table as text: per-pose times, ratios to ``ls-bfgs`` and diagnostics."""
+    """The table as text: per-pose times, ratios to ``ls-bfgs`` (to ``nlls`` in 3D)
+    and diagnostics."""
+    in_3d = "ratio_to_nlls" in table.columns
+    ratios = ("/ nlls", "") if in_3d else ("/ ls-bfgs", "/ truth st")
     lines = [
-        f"{'model':<9}{'method':<24}{'per pose':>12}{'/ ls-bfgs':>11}{'/ truth st':>11}"
+        f"{'model':<11}{'method':<24}{'per pose':>12}{ratios[0]:>11}{ratios[1]:>11}"
         f"{'compile':>9}"
         f"{'ESS min':>9}{'R-hat max':>10}{'ok':>7}{'n':>6}"
     ]
@@ -145,9 +209,12 @@ def format_bench(table: pd.DataFrame) -> str:
         )
         if not diagnostics:
             diagnostics = f"{'':9}{'':10}{'':7}"
+        if in_3d:
+            ratio = f"{row.ratio_to_nlls:>11.4g}{'':>11}"
+        else:
+            ratio = f"{row.ratio_to_ls_bfgs:>11.4f}{row.ratio_to_ls_bfgs_from_truth:>11.4f}"
         lines.append(
-            f"{row.model:<9}{row.method:<24}{per_pose:>12}{row.ratio_to_ls_bfgs:>11.4f}"
-            f"{row.ratio_to_ls_bfgs_from_truth:>11.4f}"
+            f"{row.model:<11}{row.method:<24}{per_pose:>12}{ratio}"
             f"{row.compile_s:>8.1f}s{diagnostics}{row.n:>6}"
         )
     return "\n".join(lines)

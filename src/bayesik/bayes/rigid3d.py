@@ -26,6 +26,7 @@ observation.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -280,8 +281,11 @@ def fit_rigid3d_posterior(
         rate = SERRIEN_RATE_M2 if prior == "serrien" else 0.0
         stats = sufficient_statistics(obs, fit, noise_rate=rate)
         p = obs.model.n_params
+        # a Gamma precision's rate b enters sigma's marginal as RSS does, sigma^-dof
+        # exp(-(RSS / 2 + b) / sigma^2): standardise on RSS + 2 b
+        centred = dataclasses.replace(laplace, rss=laplace.rss + 2 * rate)
         standard = (
-            standardise(laplace, rows, stats.n_coords, np.zeros(p, dtype=bool))
+            standardise(centred, rows, stats.n_coords, np.zeros(p, dtype=bool))
             if use_likelihood
             else prior_standardisation(rows)
         )

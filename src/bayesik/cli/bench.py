@@ -12,7 +12,7 @@ def add_command(subparsers) -> None:
     bench = subparsers.add_parser(
         "bench", help="time every LS method and B-IK sampler on the same simulated poses"
     )
-    bench.add_argument("--model", choices=MODEL_NAMES, required=True)
+    bench.add_argument("--model", choices=MODEL_NAMES + ("rotation3d",), required=True)
     bench.add_argument("--n", type=positive_int, default=1000, help="poses")
     bench.add_argument("--out", required=True, help="output folder (gets bench.csv)")
     bench.add_argument("--repeats", type=positive_int, default=3, help="timed repeats (median)")

@@ -6,12 +6,21 @@ from bayesik.cli._common import UsageError, add_overwrite, add_quiet, positive_i
 from bayesik.models import MODEL_NAMES
 from bayesik.study.configs import CONFIG_NAMES
 
+ROTATION3D = "rotation3d"
+"""The 3D study (:mod:`bayesik.study.rotation3d`), beside the planar models."""
+
+ROTATION3D_ONLY = ("serrien-2020",)
+
 
 def _add_study_options(parser, config_help: str, config_default) -> None:
     parser.add_argument("--out", required=True, help="output folder")
-    parser.add_argument("--n", type=positive_int, default=1000, help="simulations per model")
+    parser.add_argument(
+        "--n", type=positive_int, default=1000, help="simulations per model (per sigma in 3D)"
+    )
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--config", choices=CONFIG_NAMES, default=config_default, help=config_help)
+    parser.add_argument(
+        "--config", choices=CONFIG_NAMES + ROTATION3D_ONLY, default=config_default, help=config_help
+    )
     parser.add_argument(
         "--resume", action="store_true", help="continue a killed run in the same folder"
     )
@@ -21,7 +30,7 @@ def _add_study_options(parser, config_help: str, config_default) -> None:
 
 def add_commands(subparsers) -> None:
     study = subparsers.add_parser("study", help="Monte Carlo study of one model: LS-IK vs B-IK")
-    study.add_argument("--model", choices=MODEL_NAMES, required=True)
+    study.add_argument("--model", choices=MODEL_NAMES + (ROTATION3D,), required=True)
     _add_study_options(study, "what the estimators may take from the truth", "truth-blind")
     study.set_defaults(run=run_study)
     reproduce = subparsers.add_parser(
@@ -46,6 +55,10 @@ def run_study(args) -> int:
     from bayesik.study.runner import run_study as study
 
     _resume_or_overwrite(args)
+    if args.model == ROTATION3D:
+        return _run_rotation3d(args)
+    if args.config in ROTATION3D_ONLY:
+        raise UsageError(f"bayesik study: --config {args.config} is for --model {ROTATION3D}")
     written = study(
         args.model,
         args.config,
@@ -57,6 +70,28 @@ def run_study(args) -> int:
         overwrite=args.overwrite,
     )
     print(written["table1"].with_suffix(".md").read_text(), end="")
+    print(f"wrote {', '.join(path.name for path in written.values())} in {args.out}")
+    return 0
+
+
+def _run_rotation3d(args) -> int:
+    from bayesik.study import rotation3d
+
+    if args.config not in rotation3d.CONFIGS:
+        raise UsageError(
+            f"bayesik study: --model {ROTATION3D} takes --config "
+            f"{' or '.join(rotation3d.CONFIGS)}, not {args.config}"
+        )
+    if args.resume:
+        raise UsageError(
+            f"bayesik study: --model {ROTATION3D} does not resume (it runs in about a minute): "
+            "run it again"
+        )
+    written = rotation3d.run_rotation3d_study(
+        args.out, configs=(args.config,), n=args.n, seed=args.seed,
+        progress=not args.quiet, overwrite=args.overwrite,
+    )  # fmt: skip
+    print(written["markdown"].read_text(), end="")
     print(f"wrote {', '.join(path.name for path in written.values())} in {args.out}")
     return 0
 
