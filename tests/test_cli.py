@@ -104,8 +104,12 @@ def test_reproduce_end_to_end_writes_every_file(tmp_path, capsys):
     code, stdout, err = run(["reproduce", "--out", str(out), "--n", str(N_SIMS), "--quiet"], capsys)
     assert code == 0, err
     contract = "estimates.csv table1.csv table1.md table2.csv table2.md fig5.png fig6.png"
-    for name in (contract + " figE1.png figE2.png report.md config.json").split():
+    in_3d = " errors3d.csv table3d.csv table3d.md fig3d.png config3d.json"
+    for name in (contract + " figE1.png figE2.png report.md config.json" + in_3d).split():
         assert (out / name).stat().st_size > 0, name
+    errors3d = read_csv(out / "errors3d.csv")
+    assert set(errors3d["config"]) == {"serrien-2020", "truth-blind"}
+    assert errors3d.groupby(["config", "sigma", "method"]).size().eq(N_SIMS).all()
     assert (out / "estimates.csv").read_text().splitlines()[0] == CONTRACT_HEADER
     estimates = read_csv(out / "estimates.csv")
     assert set(estimates["config"]) == {"truth-blind", "corrigendum-2021", "published-2019"}
@@ -117,6 +121,7 @@ def test_reproduce_end_to_end_writes_every_file(tmp_path, capsys):
     table2 = read_csv(out / "table2.csv")
     assert tuple(table2.columns[:5]) == TABLE2_COLUMNS
     report = (out / "report.md").read_text()
+    assert "## 3D rotations" in report and "(fig3d.png)" in report
     for image in re.findall(r"!\[[^]]*\]\(([^)]+)\)", report):
         assert (out / image).exists(), image
     assert "%|" not in err
@@ -136,6 +141,8 @@ def test_reproduce_end_to_end_writes_every_file(tmp_path, capsys):
     assert code == 0, err
     again = read_csv(serial / "estimates.csv")
     assert estimates.drop(columns="duration_s").equals(again.drop(columns="duration_s"))
+    again3d = read_csv(serial / "errors3d.csv")
+    assert errors3d.drop(columns="duration_s").equals(again3d.drop(columns="duration_s"))
 
 
 def test_readme_first_command_is_the_default_reproduction():

@@ -77,3 +77,10 @@ def test_the_3d_study_refuses_what_it_does_not_do(argv, words, tmp_path, capsys)
     assert main(["study", *argv, "--out", str(tmp_path / "x"), "--n", "2"]) == 2
     assert words in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_reproduce_leaves_the_3d_configuration_to_the_3d_study(tmp_path, capsys):
+    argv = ["reproduce", "--config", "serrien-2020", "--out", str(tmp_path / "r"), "--n", "2"]
+    assert main(argv) == 2
+    assert "bayesik study --model rotation3d" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()

@@ -98,14 +98,21 @@ def _run_rotation3d(args) -> int:
 
 def run_reproduce(args) -> int:
     from bayesik.report import write_report
+    from bayesik.study import rotation3d
     from bayesik.study.reproduce import run_reproduction
 
     _resume_or_overwrite(args)
+    if args.config in ROTATION3D_ONLY:
+        raise UsageError(
+            f"bayesik reproduce: --config {args.config} is the 3D study's alone: "
+            f"bayesik study --model {ROTATION3D} --config {args.config}"
+        )
     run_reproduction(
         args.out,
         n=args.n,
         seed=args.seed,
         configs=(args.config,) if args.config else CONFIG_NAMES,
+        rotation3d_configs=() if args.config else rotation3d.CONFIGS,
         resume=args.resume,
         progress=not args.quiet,
         workers=args.workers,

@@ -125,5 +125,31 @@ def write_report(out_dir: Path | str) -> dict[str, Path]:
             c: {k: p.relative_to(out) for k, p in f.items()} for c, f in figure_files.items()
         },
     )
+    if (out / "table3d.md").exists():  # the 3D study, when reproduce ran it
+        text += rotation3d_section((out / "table3d.md").read_text())
+        written["fig3d"] = out / "fig3d.png"
     written["report"] = write_text_atomic(out / "report.md", text)
     return written
+
+
+def rotation3d_section(table_markdown: str) -> str:
+    """The report's section on the 3D study (:mod:`bayesik.study.rotation3d`)."""
+    return "\n".join(
+        [
+            "",
+            "## 3D rotations: the design of Serrien, Aliaj & Pataky (2020)",
+            "",
+            "A rotation about the origin of four markers, noise on both frames, 1000 "
+            "simulations per noise level by default (`errors3d.csv`, `table3d.csv`). "
+            "`serrien-2020` takes the noisy first frame as the exact local positions, as they "
+            "did; `truth-blind` models it as noisy (the local positions latent), which under "
+            "the log-uniform noise prior leaves the posterior of the rotation unchanged. "
+            "Coverage: the share of simulations whose true rotation lies inside B-IK's 95% "
+            "credible cone about its posterior mean.",
+            "",
+            table_markdown.rstrip("\n"),
+            "",
+            "![3D rotation errors and B-IK coverage](fig3d.png)",
+            "",
+        ]
+    )

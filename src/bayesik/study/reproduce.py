@@ -34,8 +34,14 @@ def run_reproduction(
     chunk_size: int = CHUNK_SIZE,
     workers: int | None = None,
     overwrite: bool = False,
+    rotation3d_configs: tuple[str, ...] = (),
 ) -> dict[str, Path]:
     """Run every (config, model) study and join their tidy tables in ``out_dir``.
+
+    ``rotation3d_configs``: the configurations of the 3D study
+    (:mod:`bayesik.study.rotation3d`) to run after the planar ones, its files
+    written beside theirs (``errors3d.csv``, ``table3d.csv``, ...), ``n``
+    simulations per noise level.
 
     Each study writes its own files in ``out_dir/studies/<config>/<model>/``
     (see :func:`~bayesik.study.runner.run_study`); ``out_dir`` gets the joined
@@ -104,6 +110,13 @@ def run_reproduction(
             for c, m in studies
         },
     }
+    if rotation3d_configs:
+        from bayesik.study import rotation3d
+
+        written.update(
+            rotation3d.write_rotation3d_files(out, rotation3d_configs, n, seed, progress=False)
+        )
+        record["rotation3d_configs"] = list(rotation3d_configs)
     written["config"] = write_json_atomic(record, out / "config.json")
     return written
 

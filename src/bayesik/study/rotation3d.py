@@ -236,6 +236,46 @@ def error_figure(errors: pd.DataFrame, table: pd.DataFrame):
     return fig
 
 
+FILE_NAMES = {
+    "errors": "errors3d.csv",
+    "table": "table3d.csv",
+    "markdown": "table3d.md",
+    "figure": "fig3d.png",
+    "config": "config3d.json",
+}
+"""What the 3D study writes, by key."""
+
+
+def write_rotation3d_files(
+    folder, configs=CONFIGS, n: int = 1000, seed: int = 0, progress: bool = False
+) -> dict[str, Path]:
+    """Run the study for ``configs`` and write :data:`FILE_NAMES` into ``folder``
+    (an existing folder; each file atomically). ``bayesik reproduce`` writes them
+    beside the planar files."""
+    from bayesik.io.output import save_figure, write_json_atomic, write_text_atomic
+    from bayesik.io.tables import write_csv_atomic
+
+    results = [run_config(config, n, seed, progress) for config in configs]
+    errors = pd.concat([r[0] for r in results], ignore_index=True)[list(ERRORS_COLUMNS)]
+    table = summary_table(errors, pd.concat([r[1] for r in results], ignore_index=True))
+    folder = Path(folder)
+    paths = {key: folder / name for key, name in FILE_NAMES.items()}
+    write_csv_atomic(errors, paths["errors"])
+    write_csv_atomic(table, paths["table"])
+    write_text_atomic(paths["markdown"], _markdown(table))
+    save_figure(error_figure(errors, table), paths["figure"])
+    settings = {
+        "model": MODEL,
+        "configs": list(configs),
+        "n": n,
+        "seed": seed,
+        "sigmas_m": list(SIGMAS_M),
+        "methods": {config: METHODS[config] for config in configs},
+    }
+    write_json_atomic(settings, paths["config"])
+    return paths
+
+
 def run_rotation3d_study(
     out_dir,
     configs=CONFIGS,
@@ -244,35 +284,11 @@ def run_rotation3d_study(
     progress: bool = False,
     overwrite: bool = False,
 ) -> dict[str, Path]:
-    """Run the study for ``configs`` and write ``errors3d.csv``, ``table3d.csv``
-    (+ ``.md``), ``fig3d.png`` and ``config3d.json`` into ``out_dir`` (all at once:
-    the folder holds the old set or the new one)."""
-    from bayesik.io.output import save_figure, staged_output, write_json_atomic, write_text_atomic
-    from bayesik.io.tables import write_csv_atomic
+    """:func:`write_rotation3d_files` into ``out_dir``, all at once: the folder holds
+    the old set or the new one (one that holds files is refused unless ``overwrite``)."""
+    from bayesik.io.output import staged_output
 
-    results = [run_config(config, n, seed, progress) for config in configs]
-    errors = pd.concat([r[0] for r in results], ignore_index=True)[list(ERRORS_COLUMNS)]
-    table = summary_table(errors, pd.concat([r[1] for r in results], ignore_index=True))
-    names = {
-        "errors": "errors3d.csv",
-        "table": "table3d.csv",
-        "markdown": "table3d.md",
-        "figure": "fig3d.png",
-        "config": "config3d.json",
-    }
     out = Path(out_dir).expanduser().absolute()
     with staged_output(out, overwrite=overwrite) as staging:
-        write_csv_atomic(errors, staging / names["errors"])
-        write_csv_atomic(table, staging / names["table"])
-        write_text_atomic(staging / names["markdown"], _markdown(table))
-        save_figure(error_figure(errors, table), staging / names["figure"])
-        settings = {
-            "model": MODEL,
-            "configs": list(configs),
-            "n": n,
-            "seed": seed,
-            "sigmas_m": list(SIGMAS_M),
-            "methods": {config: METHODS[config] for config in configs},
-        }
-        write_json_atomic(settings, staging / names["config"])
-    return {key: out / name for key, name in names.items()}
+        write_rotation3d_files(staging, configs, n, seed, progress)
+    return {key: out / name for key, name in FILE_NAMES.items()}
