@@ -139,24 +139,31 @@ def test_the_free_cluster_pose_has_a_translation_posterior_centred_on_ls():
     assert np.all(posterior.posterior.diagnostics[0] <= 1.01)
 
 
+def fake_posterior(centre, w):
+    """A Rigid3DPosterior of given draws ``w`` (1, chains, draws, 3) about ``centre``."""
+    draws = type("Draws", (), {"draws": w})()
+    return rigid3d.Rigid3DPosterior(draws, centre[None], None)
+
+
 def test_the_so3_summaries_of_a_known_spread():
     # draws exp(w) about a centre, w ~ N(0, s^2 I): the projected mean is the
     # centre, the 95% cone is s sqrt(chi2_3(0.95)), Cardan intervals straddle the centre's
     rng = np.random.default_rng(10)
     s, centre = 0.02, Rotation.from_euler("ZXY", [0.3, 0.2, -0.4]).as_matrix()
     w = s * rng.standard_normal((1, 4, 5000, 3))
-    fake = rigid3d.Rigid3DPosterior.__new__(rigid3d.Rigid3DPosterior)
-    object.__setattr__(fake, "r_hat", centre[None])
-    object.__setattr__(fake, "posterior", type("P", (), {"draws": w})())
+    fake = fake_posterior(centre, w)
     assert so3.angular_distance(fake.mean_rotation(), centre[None])[0] < 5 * s / np.sqrt(20000)
     assert fake.cone_radius()[0] == pytest.approx(s * np.sqrt(stats.chi2(3).ppf(0.95)), rel=0.03)
     mean, low, high = fake.euler_intervals("ZXY")
     np.testing.assert_allclose(mean[0], [0.3, 0.2, -0.4], atol=5 * s / np.sqrt(20000) * 3)
-    assert np.all(low[0] < mean[0]) and np.all(mean[0] < high[0])
+    # away from +-pi the branch is scipy's: the interval is the draws' own quantiles
+    theirs = Rotation.from_matrix(fake.rotation_draws().reshape(-1, 3, 3)).as_euler("ZXY")
+    expected_low, expected_high = np.quantile(theirs, [0.025, 0.975], axis=0)
+    np.testing.assert_allclose(low[0], expected_low, atol=1e-12)
+    np.testing.assert_allclose(high[0], expected_high, atol=1e-12)
     locked = Rotation.from_euler("ZXY", [0.3, np.pi / 2 - 0.05, -0.4]).as_matrix()
-    object.__setattr__(fake, "r_hat", locked[None])
     with pytest.warns(RuntimeWarning, match="gimbal lock of ZXY"):
-        fake.euler_intervals("ZXY")
+        fake_posterior(locked, w).euler_intervals("ZXY")
 
 
 def test_an_unknown_prior_is_refused():
@@ -179,3 +186,48 @@ def test_serriens_prior_alone_is_a_gamma_precision_in_mm():
         cdf /= cdf[-1]
         draws = np.log(prior.posterior.sigma_draws[i]).ravel()[::5]
         assert stats.kstest(draws, functools.partial(np.interp, xp=s, fp=cdf)).pvalue > 0.001, i
+
+
+@pytest.mark.parametrize("about", [None, np.array([0.05, -0.02, 0.1])])
+def test_the_rss_from_sufficient_statistics_is_the_sum_over_the_markers(about, x64):
+    import jax.numpy as jnp
+
+    from bayesik.ls import rigid3d as ls3d
+
+    obs, _ = serrien(5, 0.003, seed=14)
+    markers = np.array(obs.markers_m)
+    markers[2, 1] = np.nan  # a missing marker
+    model = Rigid3DModel(4, about_m=about)
+    obs = Rigid3DObservation(model, obs.local_m, markers + np.array([0.2, -0.1, 0.05]))
+    fit = ls3d.gauss_newton_fit(obs.local_m, obs.markers_m, about=about)
+    statistics = rigid3d.sufficient_statistics(obs, fit)
+    rng = np.random.default_rng(15)
+    for pose in range(5):
+        w = rng.normal(0, 0.3, 3)
+        t = fit.translation[pose] + rng.normal(0, 0.01, 3)
+        rotation = fit.rotation[pose] @ so3.exp(w)
+        if about is None:
+            u = np.concatenate([w, t])
+            predicted = obs.local_m[pose] @ rotation.T + t
+        else:
+            u = w
+            predicted = (obs.local_m[pose] - about) @ rotation.T + about
+        direct = np.nansum((obs.markers_m[pose] - predicted) ** 2)
+        row = rigid3d.Rigid3DStats(*(np.asarray(field)[pose] for field in statistics))
+        found = float(rigid3d.rigid3d_rss(jnp.asarray(u), row))
+        assert found == pytest.approx(direct, rel=1e-10), pose
+
+
+def test_serriens_prior_alone_matches_scipys_gamma_on_the_precision():
+    # the same draws as tau = sigma^-2 in mm^-2, against scipy's Gamma(1/3, scale 3)
+    # cut where sigma's bounds cut it (an independent statement of the prior)
+    obs, _ = serrien(4, 0.001, seed=16)
+    prior = rigid3d.fit_rigid3d_posterior(obs, prior="serrien", use_likelihood=False, seed=17)
+    gamma = stats.gamma(a=1 / 3, scale=3.0)
+    for i in range(4):
+        sigma_hat_mm = prior.fit.sigma_hat_m[i] * 1e3
+        low, high = (100 * sigma_hat_mm) ** -2, (0.01 * sigma_hat_mm) ** -2
+        mass = gamma.cdf(high) - gamma.cdf(low)
+        tau = (prior.posterior.sigma_draws[i] * 1e3).ravel()[::5] ** -2
+        cdf = functools.partial(lambda x, lo, m: (gamma.cdf(x) - lo) / m, lo=gamma.cdf(low), m=mass)
+        assert stats.kstest(tau, cdf).pvalue > 0.001, i

@@ -145,3 +145,14 @@ def test_the_angular_distance_is_the_angle_of_the_relative_rotation():
     expected = (r1 * r2.inv()).magnitude()
     found = so3.angular_distance(r1.as_matrix(), r2.as_matrix())
     np.testing.assert_allclose(found, expected, atol=1e-13)
+
+
+def test_small_angles_keep_full_relative_accuracy_up_to_the_series_cut():
+    # just under the 1e-4 rad switch to the series, where a wrong series term
+    # would show as a relative error of about angle^2 / 6 (1.6e-9 here)
+    axis = np.array([0.6, -0.48, 0.64])
+    for angle in (9e-5, 2e-5, 1e-4 * (1 + 1e-9)):
+        vector = angle * axis
+        q = so3.quaternion_from_rotation_vector(vector)
+        np.testing.assert_allclose(so3.rotation_vector_from_quaternion(q), vector, rtol=1e-13)
+        np.testing.assert_allclose(so3.log(so3.exp(vector)), vector, rtol=1e-9)

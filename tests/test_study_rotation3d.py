@@ -84,3 +84,11 @@ def test_reproduce_leaves_the_3d_configuration_to_the_3d_study(tmp_path, capsys)
     assert main(argv) == 2
     assert "bayesik study --model rotation3d" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_truth_blind_rows_derived_from_serriens_are_a_run_of_their_own():
+    errors, coverage = rotation3d.run_config("truth-blind", 4, seed=6)
+    derived = rotation3d.truth_blind_from(*rotation3d.run_config("serrien-2020", 4, seed=6))
+    timing = ["duration_s"]
+    assert errors.drop(columns=timing).equals(derived[0].drop(columns=timing))
+    assert coverage.equals(derived[1])

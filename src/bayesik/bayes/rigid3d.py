@@ -14,7 +14,8 @@ per-pose sufficient statistics (:class:`Rigid3DStats`): with centred points
 
     RSS(w, t) = E + 2 tr((I - exp([w]x))^T M) + k |t_hat - t + R_hat (I - exp([w]x)) lbar|^2
 
-where ``E`` is the LS fit's own RSS (so nothing cancels); about a known centre
+where ``E`` is the LS fit's own RSS (added to a difference that is small
+near the fit, rather than subtracting two large sums); about a known centre
 the points are taken about it and the last term is absent.
 
 :func:`fit_rigid3d_posterior` runs this on the engine of the planar models
@@ -52,7 +53,9 @@ log-uniform over ``SIGMA_FACTOR`` times sigma-hat. ``serrien``: Serrien et
 al.'s Gamma(1/3, 1/3) on the precision, in their units (mm^-2, rate 1/3 mm^2):
 ``p(log sigma) ~ sigma^(-2/3) exp(-RATE / sigma^2)`` with ``RATE`` = 1/3 mm^2,
 cut at ``SERRIEN_SIGMA_FACTOR`` times sigma-hat (the likelihood leaves no mass
-beyond)."""
+beyond). Their rotation priors differed by parameterisation (uniform angle and
+axis, uniform Euler angles, a vague quaternion); only the last was uniform on
+SO(3). Here the rotation is Haar under both."""
 
 SERRIEN_SHAPE = 1.0 / 3.0
 SERRIEN_RATE_M2 = 1e-6 / 3.0
@@ -186,9 +189,14 @@ class Rigid3DPosterior:
     fit: object
 
     def rotation_draws(self) -> np.ndarray:
-        """Every draw as a rotation matrix, shape (n, chains, draws, 3, 3)."""
-        w = self.posterior.draws[..., :3]  # (n, chains, draws, 3)
-        return np.einsum("nij,ncdjk->ncdik", self.r_hat, so3.exp(w))
+        """Every draw as a rotation matrix, shape (n, chains, draws, 3, 3) (computed
+        once, kept read-only: the summaries below all start from it)."""
+        if "_rotations" not in self.__dict__:
+            w = self.posterior.draws[..., :3]  # (n, chains, draws, 3)
+            rotations = np.einsum("nij,ncdjk->ncdik", self.r_hat, so3.exp(w))
+            rotations.setflags(write=False)
+            self.__dict__["_rotations"] = rotations  # a cache; the fields stay frozen
+        return self.__dict__["_rotations"]
 
     def mean_rotation(self) -> np.ndarray:
         """The projected arithmetic mean of the draws (n, 3, 3): the rotation

@@ -141,10 +141,10 @@ def rotation_vector_from_quaternion(q, xp=np):
     norm_v = xp.linalg.norm(v, axis=-1)
     angle = 2.0 * xp.arctan2(norm_v, q[..., 0])
     small = norm_v < 0.5 * _SMALL_ANGLE
-    # angle / sin(angle / 2) = 2 / w * (1 + |v|^2 / (3 w^2) + ...) where |v| is small
+    # angle / |v| = 2 atan(|v| / w) / |v| = 2 / w * (1 - |v|^2 / (3 w^2) + ...) where |v| is small
     scale = xp.where(
         small,
-        2.0 / q[..., 0] * (1.0 + norm_v**2 / (3.0 * q[..., 0] ** 2)),
+        2.0 / q[..., 0] * (1.0 - norm_v**2 / (3.0 * q[..., 0] ** 2)),
         angle / xp.where(small, 1.0, norm_v),
     )
     return scale[..., None] * v

@@ -124,6 +124,7 @@ def _finish(
     start,
     n_iter=None,
     cov=None,
+    settled=None,
 ):
     translation = observed_mean - np.einsum("...ij,...j->...i", rotation, local_mean)
     predicted = np.einsum("...ij,...kj->...ki", rotation, local) + translation[..., None, :]
@@ -143,7 +144,7 @@ def _finish(
         rss=np.where(determined, rss, np.nan),
         sigma_hat_m=np.where(determined, sigma_hat, np.nan),
         cov=cov,
-        converged=determined if n_iter is None else determined & (n_iter < MAX_ITERATIONS),
+        converged=determined if settled is None else determined & settled,
         n_iter=np.zeros(n, int) if n_iter is None else n_iter,
         duration_s=time.perf_counter() - start,
     )
@@ -260,6 +261,7 @@ def gauss_newton_fit(local, observed, about=None, start_rotation=None) -> RigidP
         rotation = np.array(np.broadcast_to(start_rotation, (n, 3, 3)), dtype=float)
     n_iter = np.zeros(n, int)
     active = np.ones(n, bool)
+    settled = np.zeros(n, bool)  # the last step was below the tolerance
     for _ in range(MAX_ITERATIONS):
         if not active.any():
             break
@@ -277,6 +279,7 @@ def gauss_newton_fit(local, observed, about=None, start_rotation=None) -> RigidP
         n_iter[active] += 1
         done = np.linalg.norm(step, axis=-1) < STEP_TOLERANCE
         still = np.flatnonzero(active)
+        settled[still[done]] = True
         active[still[done | ~ok]] = False
     # the covariance of (d, t) at the optimum, t the centroid solution
     jacobian = _jacobian(rotation, local - (0.0 if centre is None else centre), weight, centre)
@@ -292,6 +295,7 @@ def gauss_newton_fit(local, observed, about=None, start_rotation=None) -> RigidP
         observed_mean,
         start,
         n_iter=n_iter,
+        settled=settled,
     )
     dof = 3 * weight.sum(axis=-1) - jtj.shape[-1]
     _, cov = laplace_covariance(jtj, np.where(np.isfinite(result.rss), result.rss, 0.0), dof)

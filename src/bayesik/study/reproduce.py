@@ -114,7 +114,7 @@ def run_reproduction(
         from bayesik.study import rotation3d
 
         written.update(
-            rotation3d.write_rotation3d_files(out, rotation3d_configs, n, seed, progress=False)
+            rotation3d.write_rotation3d_files(out, rotation3d_configs, n, seed, progress=progress)
         )
         record["rotation3d_configs"] = list(rotation3d_configs)
     written["config"] = write_json_atomic(record, out / "config.json")

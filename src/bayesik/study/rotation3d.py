@@ -12,7 +12,7 @@ Configurations:
 - ``serrien-2020``, as they ran it: the noisy first frame is taken as the
   local positions (exact), the rotation is about the known origin. Methods
   ``svd``, ``quaternion``, ``nlls`` (:mod:`bayesik.ls.rigid3d`), ``bayes``
-  (their prior: Gamma(1/3, 1/3) on the precision in mm^-2, Haar on the
+  (their noise prior, Gamma(1/3, 1/3) on the precision in mm^-2, with Haar on the
   rotation) and ``bayes-vague`` (sigma log-uniform).
 - ``truth-blind``: the first frame is noisy too, the true local positions
   latent. With a flat prior on them they integrate out exactly: each marker
@@ -21,7 +21,11 @@ Configurations:
   (log-uniform) noise prior, whose bounds scale with sigma-hat, the posterior
   of ``R`` is then exactly ``bayes-vague``'s (the same program on the same
   numbers); only sigma's changes, by ``1 / sqrt(2)``. Methods ``svd``,
-  ``quaternion``, ``nlls`` and ``bayes`` (that posterior).
+  ``quaternion``, ``nlls`` and ``bayes`` (that posterior); when both
+  configurations run, its rows are ``serrien-2020``'s (``bayes-vague`` as
+  ``bayes``), not computed twice (equal to a run of its own, tested).
+
+Both take the centre of rotation (the origin) as known, as the design does.
 
 Each simulation has its own random stream (``default_rng([seed, sigma
 index, sim])``), so results do not depend on the chunking. The estimators see
@@ -38,8 +42,12 @@ import pandas as pd
 
 from bayesik.kinematics import so3
 from bayesik.ls import rigid3d as ls3d
+from bayesik.study.runner import sampler_seed
 
 CONFIGS = ("serrien-2020", "truth-blind")
+STREAM = 100
+"""B-IK's seed streams: ``sampler_seed(seed, STREAM + sigma index)``, apart from the
+planar studies' (their model indices) and from every other seed's."""
 SIGMAS_M = (0.0002, 0.001, 0.002)
 MODEL = "rotation3d"
 ERRORS_COLUMNS = ("config", "model", "sim", "sigma", "method", "angle_error_deg", "duration_s")
@@ -106,7 +114,7 @@ def run_config(config: str, n: int, seed: int, progress: bool = False):
         for name, prior in priors.items():
             start = time.perf_counter()
             posterior = fit_rigid3d_posterior(
-                obs, prior=prior, seed=seed + index, progress=progress
+                obs, prior=prior, seed=sampler_seed(seed, STREAM + index), progress=progress
             )
             # per-pose time without compiling (paid once per process and batch shape)
             seconds[name] = time.perf_counter() - start - posterior.posterior.compile_s
@@ -138,6 +146,20 @@ def run_config(config: str, n: int, seed: int, progress: bool = False):
                 )
             )
     return pd.concat(frames, ignore_index=True), pd.DataFrame(coverage)
+
+
+def truth_blind_from(errors: pd.DataFrame, coverage: pd.DataFrame):
+    """The ``truth-blind`` rows from ``serrien-2020``'s: the LS methods' and
+    ``bayes-vague``'s (as ``bayes``), the same estimates on the same numbers."""
+    keep = {"svd": "svd", "quaternion": "quaternion", "nlls": "nlls", "bayes-vague": "bayes"}
+
+    def renamed(frame):
+        frame = frame[frame["method"].isin(keep)].copy()
+        frame["method"] = frame["method"].map(keep)
+        frame["config"] = "truth-blind"
+        return frame.reset_index(drop=True)
+
+    return renamed(errors), renamed(coverage)
 
 
 def summary_table(errors: pd.DataFrame, coverage: pd.DataFrame) -> pd.DataFrame:
@@ -255,7 +277,13 @@ def write_rotation3d_files(
     from bayesik.io.output import save_figure, write_json_atomic, write_text_atomic
     from bayesik.io.tables import write_csv_atomic
 
-    results = [run_config(config, n, seed, progress) for config in configs]
+    results = {}
+    for config in configs:
+        if config == "truth-blind" and "serrien-2020" in results:
+            results[config] = truth_blind_from(*results["serrien-2020"])
+        else:
+            results[config] = run_config(config, n, seed, progress)
+    results = list(results.values())
     errors = pd.concat([r[0] for r in results], ignore_index=True)[list(ERRORS_COLUMNS)]
     table = summary_table(errors, pd.concat([r[1] for r in results], ignore_index=True))
     folder = Path(folder)
