@@ -30,6 +30,7 @@ call turns on a persistent compilation cache
 from __future__ import annotations
 
 import functools
+from typing import NamedTuple
 
 import jax
 import numpy as np
@@ -193,23 +194,26 @@ def fit_posterior(
         "lengths_m": tuple(obs.model.lengths_m) if kind == "chain" else (),
         "cor_params": cor_params,
     }
-    return sample_posterior(
-        spec_fields,
-        stats,
-        prior_rows,
-        standard,
-        param_names,
-        angle_mask,
-        prior.name,
-        sampler=sampler,
-        seed=seed,
-        pose_ids=pose_ids,
-        n_chains=n_chains,
-        chunk_size=chunk_size,
-        fallback=fallback,
-        progress=progress,
-        use_likelihood=use_likelihood,
+    options = SamplingOptions(
+        sampler, seed, pose_ids, n_chains, chunk_size, fallback, progress, use_likelihood
     )
+    return sample_posterior(
+        spec_fields, stats, prior_rows, standard, param_names, angle_mask, prior.name, options
+    )
+
+
+class SamplingOptions(NamedTuple):
+    """How :func:`sample_posterior` samples: the arguments of :func:`fit_posterior`
+    of the same names."""
+
+    sampler: str = "default"
+    seed: int = 0
+    pose_ids: object = None
+    n_chains: int = 4
+    chunk_size: int = 1024
+    fallback: bool = True
+    progress: bool = False
+    use_likelihood: bool = True
 
 
 def sample_posterior(
@@ -220,20 +224,13 @@ def sample_posterior(
     param_names,
     angle_mask,
     prior_name: str,
-    *,
-    sampler: str,
-    seed: int,
-    pose_ids,
-    n_chains: int,
-    chunk_size: int,
-    fallback: bool,
-    progress: bool,
-    use_likelihood: bool,
+    options: SamplingOptions,
 ) -> Posterior:
     """Steps 2 and 3 of :func:`fit_posterior` for any model: the first pass of the
     sampler on the standardised posterior, then the fallback; ``spec_fields``
     holds the model's part of the :class:`ProgramSpec` (``kind``,
     ``lengths_m``, ``cor_params``)."""
+    sampler, seed, pose_ids, n_chains, chunk_size, fallback, progress, use_likelihood = options
     name = DEFAULT_SAMPLER if sampler == "default" else sampler
     n_coords = np.asarray(stats.n_coords, dtype=float)
     n_poses, p = len(n_coords), len(param_names)

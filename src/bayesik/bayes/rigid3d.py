@@ -204,11 +204,7 @@ class Rigid3DPosterior:
         SVD projection, with the reflection fix). Near the Karcher mean for a
         concentrated posterior, and unlike a mean of quaternions it has no sign
         to choose."""
-        mean = self.rotation_draws().mean(axis=(1, 2))
-        u, _, vt = np.linalg.svd(mean)
-        fix = np.ones(u.shape[:-1])
-        fix[..., 2] = np.sign(np.linalg.det(u @ vt))
-        return (u * fix[..., None, :]) @ vt
+        return so3.nearest_rotation(self.rotation_draws().mean(axis=(1, 2)))
 
     def distances_from_mean(self) -> np.ndarray:
         """Each draw's angular distance (rad) from :meth:`mean_rotation`, (n, chains, draws)."""
@@ -297,21 +293,12 @@ def fit_rigid3d_posterior(
             if use_likelihood
             else prior_standardisation(rows)
         )
+        options = engine.SamplingOptions(
+            sampler, seed, pose_ids, n_chains, chunk_size, fallback, progress, use_likelihood
+        )
+        spec_fields = {"kind": "rigid3d", "lengths_m": (), "cor_params": False}
+        names, mask = obs.model.param_names, obs.model.angle_mask
         posterior = engine.sample_posterior(
-            {"kind": "rigid3d", "lengths_m": (), "cor_params": False},
-            stats,
-            rows,
-            standard,
-            obs.model.param_names,
-            obs.model.angle_mask,
-            prior,
-            sampler=sampler,
-            seed=seed,
-            pose_ids=pose_ids,
-            n_chains=n_chains,
-            chunk_size=chunk_size,
-            fallback=fallback,
-            progress=progress,
-            use_likelihood=use_likelihood,
+            spec_fields, stats, rows, standard, names, mask, prior, options
         )
     return Rigid3DPosterior(posterior, stats.r_hat, fit)

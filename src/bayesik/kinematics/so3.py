@@ -72,6 +72,17 @@ def exp(w, xp=np):
     return eye + a[..., None, None] * k + b[..., None, None] * (k @ k)
 
 
+def nearest_rotation(m, xp=np):
+    """The rotation nearest ``m`` (..., 3, 3) in the Frobenius norm: ``U diag(1, 1,
+    det(U V^T)) V^T`` from the SVD ``U S V^T`` (the ``det`` keeps it a rotation where
+    the nearest orthogonal matrix is a reflection; Soderkvist & Wedin 1993)."""
+    u, _, vt = xp.linalg.svd(m)
+    d = xp.sign(xp.linalg.det(u @ vt))
+    d = xp.where(d == 0, 1.0, d)
+    fix = xp.stack([xp.ones_like(d), xp.ones_like(d), d], axis=-1)
+    return (u * fix[..., None, :]) @ vt
+
+
 def quaternion_from_matrix(r, xp=np):
     """Unit quaternions ``(w, x, y, z)``, ``w >= 0``, of rotation matrices.
 

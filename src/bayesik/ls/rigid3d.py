@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -79,8 +80,23 @@ class RigidPose3DResult:
         return so3.log(self.rotation)
 
 
-def _prepare(local, observed, about):
-    """Broadcast to (n, k, 3), the missing markers' weight 0 and their rows 0."""
+class _Points(NamedTuple):
+    """One batch's points, (n, k, 3): ``weight`` (n, k) 0 for a missing marker (its
+    row 0), ``centre`` the known centre or None, and the points about their
+    weighted centroids ``local_mean``, ``observed_mean`` (about the centre)."""
+
+    local: np.ndarray
+    observed: np.ndarray
+    weight: np.ndarray
+    centre: np.ndarray | None
+    lc: np.ndarray
+    oc: np.ndarray
+    local_mean: np.ndarray
+    observed_mean: np.ndarray
+
+
+def _points(local, observed, about) -> _Points:
+    """Broadcast to (n, k, 3), weigh the missing markers out, and centre."""
     local = np.asarray(local, dtype=float)
     observed = np.asarray(observed, dtype=float)
     if observed.ndim == 2:
@@ -93,7 +109,7 @@ def _prepare(local, observed, about):
     weight = np.all(np.isfinite(observed), axis=-1).astype(float)
     observed = np.where(weight[..., None] > 0, observed, 0.0)
     centre = None if about is None else np.broadcast_to(np.asarray(about, float), (3,))
-    return local, observed, weight, centre
+    return _Points(local, observed, weight, centre, *_centred(local, observed, weight, centre))
 
 
 def _centred(local, observed, weight, centre):
@@ -112,21 +128,10 @@ def _centred(local, observed, weight, centre):
     )
 
 
-def _finish(
-    method,
-    rotation,
-    local,
-    observed,
-    weight,
-    centre,
-    local_mean,
-    observed_mean,
-    start,
-    n_iter=None,
-    cov=None,
-    settled=None,
-):
-    translation = observed_mean - np.einsum("...ij,...j->...i", rotation, local_mean)
+def _finish(method, rotation, points: _Points, start, n_iter=None, settled=None):
+    """The result of ``rotation`` (n, 3, 3) on ``points``: translation, RSS, sigma-hat."""
+    local, observed, weight, centre = points.local, points.observed, points.weight, points.centre
+    translation = points.observed_mean - np.einsum("...ij,...j->...i", rotation, points.local_mean)
     predicted = np.einsum("...ij,...kj->...ki", rotation, local) + translation[..., None, :]
     rss = np.einsum("...k,...kd->...", weight, (observed - predicted) ** 2)
     n_params = 3 if centre is not None else 6
@@ -143,7 +148,7 @@ def _finish(
         translation=translation,
         rss=np.where(determined, rss, np.nan),
         sigma_hat_m=np.where(determined, sigma_hat, np.nan),
-        cov=cov,
+        cov=None,
         converged=determined if settled is None else determined & settled,
         n_iter=np.zeros(n, int) if n_iter is None else n_iter,
         duration_s=time.perf_counter() - start,
@@ -180,18 +185,10 @@ def svd_fit(local, observed, about=None) -> RigidPose3DResult:
         A known centre of rotation (m): ``t`` is then not estimated.
     """
     start = time.perf_counter()
-    local, observed, weight, centre = _prepare(local, observed, about)
-    lc, oc, local_mean, observed_mean = _centred(local, observed, weight, centre)
-    h = _cross_covariance(lc, oc, weight)
-    u, _, vt = np.linalg.svd(np.where(np.isfinite(h), h, 0.0))
-    d = np.sign(np.linalg.det(u @ vt))
-    d = np.where(d == 0, 1.0, d)
-    fix = np.ones(u.shape[:-1])
-    fix[..., 2] = d
-    rotation = (u * fix[..., None, :]) @ vt
-    return _finish(
-        "svd", rotation, local, observed, weight, centre, local_mean, observed_mean, start
-    )
+    points = _points(local, observed, about)
+    h = _cross_covariance(points.lc, points.oc, points.weight)
+    rotation = so3.nearest_rotation(np.where(np.isfinite(h), h, 0.0))
+    return _finish("svd", rotation, points, start)
 
 
 def horn_matrix(h):
@@ -215,14 +212,11 @@ def quaternion_fit(local, observed, about=None) -> RigidPose3DResult:
     """Horn (1987): the unit quaternion maximising ``q^T N q``, the eigenvector of
     the largest eigenvalue of :func:`horn_matrix`. Arguments as :func:`svd_fit`."""
     start = time.perf_counter()
-    local, observed, weight, centre = _prepare(local, observed, about)
-    lc, oc, local_mean, observed_mean = _centred(local, observed, weight, centre)
-    n = horn_matrix(_cross_covariance(lc, oc, weight))
+    points = _points(local, observed, about)
+    n = horn_matrix(_cross_covariance(points.lc, points.oc, points.weight))
     _, vectors = np.linalg.eigh(np.where(np.isfinite(n), n, 0.0))
     rotation = so3.matrix_from_quaternion(vectors[..., :, -1])
-    return _finish(
-        "quaternion", rotation, local, observed, weight, centre, local_mean, observed_mean, start
-    )
+    return _finish("quaternion", rotation, points, start)
 
 
 def _jacobian(rotation, lc, weight, centre):
@@ -251,8 +245,8 @@ def gauss_newton_fit(local, observed, about=None, start_rotation=None) -> RigidP
     the Laplace covariance of ``(d, t)`` at the optimum.
     """
     start = time.perf_counter()
-    local, observed, weight, centre = _prepare(local, observed, about)
-    lc, oc, local_mean, observed_mean = _centred(local, observed, weight, centre)
+    points = _points(local, observed, about)
+    local, observed, weight, centre, lc, oc = points[:6]
     n = observed.shape[0]
     if start_rotation is None:
         rotation = svd_fit(local, np.where(weight[..., None] > 0, observed, np.nan), about).rotation
@@ -284,19 +278,7 @@ def gauss_newton_fit(local, observed, about=None, start_rotation=None) -> RigidP
     # the covariance of (d, t) at the optimum, t the centroid solution
     jacobian = _jacobian(rotation, local - (0.0 if centre is None else centre), weight, centre)
     jtj = np.einsum("nri,nrj->nij", jacobian, jacobian)
-    result = _finish(
-        "nlls",
-        rotation,
-        local,
-        observed,
-        weight,
-        centre,
-        local_mean,
-        observed_mean,
-        start,
-        n_iter=n_iter,
-        settled=settled,
-    )
+    result = _finish("nlls", rotation, points, start, n_iter=n_iter, settled=settled)
     dof = 3 * weight.sum(axis=-1) - jtj.shape[-1]
     _, cov = laplace_covariance(jtj, np.where(np.isfinite(result.rss), result.rss, 0.0), dof)
     cov = np.where(np.isfinite(result.rss)[:, None, None], cov, np.nan)
