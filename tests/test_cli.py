@@ -135,14 +135,16 @@ def test_reproduce_end_to_end_writes_every_file(tmp_path, capsys):
 
     # the default ran the studies on two worker processes; one after another in
     # this process, every estimate is the same to the bit
+    # (one configuration's four studies, to keep the test short; the 3D study
+    # runs in this process either way)
     serial = tmp_path / "serial"
-    argv = ["reproduce", "--out", str(serial), "--n", str(N_SIMS), "--quiet", "--workers", "1"]
+    argv = ["reproduce", "--out", str(serial), "--n", str(N_SIMS), "--quiet", "--workers", "1",
+            "--config", "truth-blind"]  # fmt: skip
     code, _, err = run(argv, capsys)
     assert code == 0, err
-    again = read_csv(serial / "estimates.csv")
-    assert estimates.drop(columns="duration_s").equals(again.drop(columns="duration_s"))
-    again3d = read_csv(serial / "errors3d.csv")
-    assert errors3d.drop(columns="duration_s").equals(again3d.drop(columns="duration_s"))
+    again = read_csv(serial / "estimates.csv").drop(columns="duration_s")
+    parallel = estimates[estimates["config"] == "truth-blind"].drop(columns="duration_s")
+    assert len(again) and parallel.reset_index(drop=True).equals(again)
 
 
 def test_readme_first_command_is_the_default_reproduction():
