@@ -231,3 +231,16 @@ def test_serriens_prior_alone_matches_scipys_gamma_on_the_precision():
         tau = (prior.posterior.sigma_draws[i] * 1e3).ravel()[::5] ** -2
         cdf = functools.partial(lambda x, lo, m: (gamma.cdf(x) - lo) / m, lo=gamma.cdf(low), m=mass)
         assert stats.kstest(tau, cdf).pvalue > 0.001, i
+
+
+def test_the_axis_cone_of_a_known_spread():
+    # R = exp(theta0 u0 + e), e ~ N(0, s^2 I), theta0 >> s: the axis moves by
+    # |e_perp| / theta0, Rayleigh with scale s / theta0: its 95% quantile is
+    # (s / theta0) sqrt(-2 ln 0.05)
+    rng = np.random.default_rng(18)
+    s, theta0, u0 = 0.01, 1.2, np.array([0.0, 0.6, 0.8])
+    w = theta0 * u0 + s * rng.standard_normal((1, 4, 5000, 3))
+    axis, cone = fake_posterior(np.eye(3), w).axis_interval()
+    assert np.degrees(np.arccos(axis[0] @ u0)) < 0.05
+    expected = s / theta0 * np.sqrt(-2 * np.log(0.05))
+    assert cone[0] == pytest.approx(expected, rel=0.05)

@@ -222,6 +222,19 @@ class Rigid3DPosterior:
         tail = 0.5 * (1 - level)
         return np.quantile(angles, [tail, 1 - tail], axis=(1, 2)).T
 
+    def axis_interval(self, level: float = 0.95):
+        """The rotation axis of the mean rotation (n, 3) and the credible cone of the
+        axis (rad, (n,)): the angle from it within which ``level`` of the draws'
+        axes lie. The axis of a rotation by ``theta`` is defined up to ``theta =
+        pi`` (where ``u`` and ``-u`` meet) and spreads as ``1 / theta`` at small
+        angles (the cone is wide there: the axis is not determined)."""
+        mean = so3.log(self.mean_rotation())
+        axis = mean / np.linalg.norm(mean, axis=-1, keepdims=True)
+        vectors = so3.log(self.rotation_draws())
+        axes = vectors / np.linalg.norm(vectors, axis=-1, keepdims=True)
+        cosine = np.clip(np.einsum("ncdi,ni->ncd", axes, axis), -1.0, 1.0)
+        return axis, np.quantile(np.arccos(cosine), level, axis=(1, 2))
+
     def euler_intervals(self, sequence: str, level: float = 0.95):
         """Cardan/Euler angles of the mean rotation and their intervals (rad).
 
