@@ -244,3 +244,19 @@ def test_the_axis_cone_of_a_known_spread():
     assert np.degrees(np.arccos(axis[0] @ u0)) < 0.05
     expected = s / theta0 * np.sqrt(-2 * np.log(0.05))
     assert cone[0] == pytest.approx(expected, rel=0.05)
+
+
+def test_nuts_on_so3_agrees_with_the_default_sampler():
+    # the reference sampler on the same posterior: the same means and spreads of
+    # w within Monte Carlo error (5 se of the difference, from both ESS)
+    obs, _ = serrien(4, 0.002, seed=19)
+    default = rigid3d.fit_rigid3d_posterior(obs, seed=20)
+    nuts = rigid3d.fit_rigid3d_posterior(obs, seed=20, sampler="nuts")
+    for posterior in (default, nuts):
+        assert np.all(posterior.posterior.diagnostics[0] <= 1.01)
+    ess = np.minimum(default.posterior.diagnostics[1], nuts.posterior.diagnostics[1])[:, :3]
+    a, b = default.posterior.draws[..., :3], nuts.posterior.draws[..., :3]
+    sd = a.std(axis=(1, 2))
+    difference = np.abs(a.mean(axis=(1, 2)) - b.mean(axis=(1, 2)))
+    assert np.all(difference < 5 * sd * np.sqrt(2 / ess))
+    np.testing.assert_array_less(np.abs(b.std(axis=(1, 2)) / sd - 1), 5 * np.sqrt(1 / ess))
