@@ -159,3 +159,12 @@ def test_the_template_of_the_worked_example_reads():
     template = pathlib.Path(__file__).parents[1] / "examples" / "lab" / "leg_template.toml"
     segments = read_template(template).segments
     assert [segment.name for segment in segments] == ["thigh", "shank", "foot"]
+
+
+@pytest.mark.parametrize("name", ["RKNE", "R.Knee.Lat", "Subject:RKNE", "Knée", 'a"b', "a\\b"])
+def test_every_key_calibrate_writes_reads_back_as_itself(name):
+    import tomllib
+
+    from bayesik.calibration import _toml_key
+
+    assert list(tomllib.loads(f"{_toml_key(name)} = 1")) == [name]

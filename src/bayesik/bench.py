@@ -16,6 +16,7 @@ was: a timing reference only, an oracle no estimate here uses; the column
 
 from __future__ import annotations
 
+import functools
 import statistics
 import time
 from dataclasses import dataclass
@@ -51,19 +52,19 @@ def _time_ls(method, obs, repeats, **options):
     return statistics.median(times)
 
 
-def _time_bayes(sampler, obs, repeats, seed):
-    from bayesik.bayes import fit_posterior
-
+def _time_bayes(fit, n_poses, repeats):
+    """Median per-pose wall time of ``fit()`` (a :class:`Posterior`) over ``repeats``
+    calls after a first one that compiles, with its diagnostics."""
     times, compile_s, posterior = [], 0.0, None
     for i in range(repeats + 1):
         start = time.perf_counter()
-        posterior = fit_posterior(obs, sampler=sampler, seed=seed)
+        posterior = fit()
         wall = time.perf_counter() - start
         if i == 0:
             # the first call compiles (or loads from the on-disk cache)
             compile_s = posterior.compile_s
             continue
-        times.append(wall / obs.n_poses)
+        times.append(wall / n_poses)
     ok = (posterior.rhat.max(axis=1) <= 1.01) & (posterior.ess_bulk.min(axis=1) >= 1000)
     return (
         statistics.median(times),
@@ -107,13 +108,16 @@ def run_bench(
                 model_name, name, per_pose, 0.0, np.nan, np.nan, target.n_poses, np.nan, repeats
             )
         )
+    from bayesik.bayes import fit_posterior
+
     for sampler, method, target in (
         ("default", "bayes", obs),
         ("nuts", "bayes-nuts", small),
         ("metropolis-paper", "bayes-metropolis-paper", small),
     ):
         say(f"{model_name}: {method} on {target.n_poses} poses")
-        per_pose, compile_s, ess, rhat, share = _time_bayes(sampler, target, repeats, seed)
+        fit = functools.partial(fit_posterior, target, sampler=sampler, seed=seed)
+        per_pose, compile_s, ess, rhat, share = _time_bayes(fit, target.n_poses, repeats)
         rows.append(
             BenchRow(
                 model_name, method, per_pose, compile_s, ess, rhat, target.n_poses, share, repeats
@@ -164,20 +168,12 @@ def _run_bench_rotation3d(n, repeats, subset, seed, progress) -> pd.DataFrame:
     ):
         say(f"{ROTATION3D}: {method} on {poses} poses")
         obs = Rigid3DObservation(Rigid3DModel(4, about_m=origin), before[:poses], after[:poses])
-        times, compile_s = [], 0.0
-        for i in range(repeats + 1):
-            start = time.perf_counter()
-            posterior = fit_rigid3d_posterior(obs, prior=prior, sampler=sampler, seed=seed)
-            wall = time.perf_counter() - start
-            if i == 0:
-                compile_s = posterior.posterior.compile_s
-                continue
-            times.append(wall / poses)
-        rhat, bulk, tail = posterior.posterior.diagnostics
-        ok = np.all((rhat <= 1.01) & (bulk >= 1000) & (tail >= 1000), axis=1)
-        rows.append(BenchRow(ROTATION3D, method, statistics.median(times), compile_s,
-                             float(np.nanmin(bulk)), float(np.nanmax(rhat)), poses,
-                             float(ok.mean()), repeats))  # fmt: skip
+
+        def fit(obs=obs, prior=prior, sampler=sampler):
+            return fit_rigid3d_posterior(obs, prior=prior, sampler=sampler, seed=seed).posterior
+
+        timed = _time_bayes(fit, poses, repeats)
+        rows.append(BenchRow(ROTATION3D, method, timed[0], *timed[1:4], poses, timed[4], repeats))
     table = pd.DataFrame([vars(row) for row in rows])
     table["ratio_to_ls_bfgs"] = np.nan
     table["ratio_to_ls_bfgs_from_truth"] = np.nan

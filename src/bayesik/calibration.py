@@ -32,8 +32,7 @@ posture (the mean LS pose of the static frames). ``[priors]`` is copied.
 
 from __future__ import annotations
 
-import math
-import tomllib
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,17 +41,12 @@ from bayesik import ls
 from bayesik.io.errors import BadInput
 from bayesik.io.mapping import match_labels
 from bayesik.io.marker_table import MarkerTable, read_marker_table
-from bayesik.io.model_file import (
-    ModelReader,
-    model_from_document,
-    read_model,
-    read_plane,
-    read_toml,
-)
+from bayesik.io.model_file import parse_model, read_plane, read_toml
 from bayesik.io.output import write_text_atomic
 from bayesik.kinematics import rotation_matrix
 from bayesik.models import ChainModel
 from bayesik.observation import ChainObservation
+from bayesik.units import UNITS
 
 JOINT_RULES = ("midpoint", "marker", "point", "harrington")
 
@@ -310,11 +304,11 @@ def calibrate(template: Template, static: MarkerTable) -> Calibration:
 
 
 def _toml_key(name: str) -> str:
-    return (
-        name
-        if name.replace("_", "").replace("-", "").isalnum()
-        else '"' + name.replace('"', '\\"') + '"'
-    )
+    """``name`` as a TOML key: bare where TOML allows (ASCII letters, digits, ``_``
+    and ``-``), else quoted."""
+    if re.fullmatch(r"[A-Za-z0-9_-]+", name):
+        return name
+    return '"' + name.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
 def _toml_value(value) -> str:
@@ -372,10 +366,7 @@ def model_text(template: Template, calibration: Calibration, static_source: str)
                 zero = calibration.static_zeros[spec["parameter"]]
                 is_angle = bool(model.angle_mask[list(model.param_names).index(spec["parameter"])])
                 unit = spec.get("unit", "deg" if is_angle else "m")
-                spec["zero"] = round(
-                    math.degrees(zero) if unit == "deg" else zero * (1e3 if unit == "mm" else 1.0),
-                    6,
-                )
+                spec["zero"] = round(zero / UNITS[unit], 6)
                 spec["unit"] = unit
                 lines.append(f"{_toml_key(name)} = {_toml_value(spec)}  # zero: the static posture")
             else:
@@ -390,8 +381,9 @@ def model_text(template: Template, calibration: Calibration, static_source: str)
 def write_calibrated_model(template_path, static_path, out_path, overwrite: bool = False):
     """Calibrate ``template_path`` on ``static_path`` and write the model file ``out_path``.
 
-    The file is read back as a model file before it is kept, so what is
-    written always loads.
+    The text is checked as a model file (:func:`~bayesik.io.model_file.parse_model`)
+    before it is written, so what is written always loads and nothing is
+    written that would not.
 
     Returns
     -------
@@ -410,7 +402,6 @@ def write_calibrated_model(template_path, static_path, out_path, overwrite: bool
     static = read_marker_table(static_path)
     calibration = calibrate(template, static)
     text = model_text(template, calibration, str(static_path))
-    document = tomllib.loads(text)
-    model_from_document(calibration.model, document, ModelReader(str(out), text))  # it loads
+    model_file = parse_model(text, str(out))
     write_text_atomic(out, text)
-    return calibration, read_model(out)
+    return calibration, model_file

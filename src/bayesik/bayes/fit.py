@@ -132,13 +132,10 @@ def fit_posterior(
     -------
     Posterior
     """
-    configure_compilation_cache()
     prior = prior_by_name(prior) if isinstance(prior, str) else prior
     kind = obs.model.kind
     name = DEFAULT_SAMPLER if sampler == "default" else sampler
     settings_for(name, kind)  # refuses an unknown name early
-    if n_chains < 2:
-        raise ValueError("at least 2 chains are needed for R-hat")
     if rotation_parameters not in ROTATION_PARAMETERS:
         raise ValueError(
             f"unknown rotation_parameters {rotation_parameters!r}; "
@@ -216,6 +213,7 @@ class SamplingOptions(NamedTuple):
     use_likelihood: bool = True
 
 
+@_in_double_precision
 def sample_posterior(
     spec_fields: dict,
     stats,
@@ -231,6 +229,9 @@ def sample_posterior(
     holds the model's part of the :class:`ProgramSpec` (``kind``,
     ``lengths_m``, ``cor_params``)."""
     sampler, seed, pose_ids, n_chains, chunk_size, fallback, progress, use_likelihood = options
+    if n_chains < 2:
+        raise ValueError("at least 2 chains are needed for R-hat")
+    configure_compilation_cache()
     name = DEFAULT_SAMPLER if sampler == "default" else sampler
     n_coords = np.asarray(stats.n_coords, dtype=float)
     n_poses, p = len(n_coords), len(param_names)

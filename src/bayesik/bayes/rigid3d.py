@@ -32,7 +32,6 @@ import warnings
 from dataclasses import dataclass
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -133,7 +132,7 @@ def haar_log_density(w, xp=jnp):
     (3, ...): ``log((1 - cos|w|) / (4 pi^2 |w|^2))`` inside the ball ``|w| <= pi``,
     ``-inf`` outside; smooth at 0 (where it is ``log(1 / (8 pi^2))``)."""
     angle_squared = xp.sum(w * w, axis=0)
-    _, b = so3._sinc_terms(angle_squared, xp)
+    _, b = so3.rodrigues_coefficients(angle_squared, xp)
     inside = angle_squared <= np.pi**2
     return xp.where(inside, xp.log(xp.where(inside, b, 1.0)) + LOG_HAAR_CONSTANT, -xp.inf)
 
@@ -250,7 +249,7 @@ class Rigid3DPosterior:
         unwrapped = mean[:, None, None] + (offset + np.pi) % (2 * np.pi) - np.pi
         tail = 0.5 * (1 - level)
         low, high = np.quantile(unwrapped, [tail, 1 - tail], axis=(1, 2))
-        margin = so3.gimbal_margin(self.rotation_draws(), sequence).min(axis=(1, 2))
+        margin = so3.lock_margin(draws[..., 1], sequence).min(axis=(1, 2))
         near = np.flatnonzero(margin < GIMBAL_WARNING_RAD)
         if len(near):
             warnings.warn(
@@ -287,31 +286,27 @@ def fit_rigid3d_posterior(
 
     if prior not in PRIOR_NAMES:
         raise ValueError(f"unknown prior {prior!r} for a 3D cluster; choose one of {PRIOR_NAMES}")
-    if n_chains < 2:
-        raise ValueError("at least 2 chains are needed for R-hat")
-    with jax.enable_x64(True):
-        engine.configure_compilation_cache()
-        fit = ls_rigid3d.gauss_newton_fit(obs.local_m, obs.markers_m, about=obs.model.about_m)
-        laplace = _laplace(obs, fit)
-        sigma_hat = np.where(np.isfinite(fit.sigma_hat_m), fit.sigma_hat_m, 1e-3)
-        rows = prior_rows(prior, laplace.q, sigma_hat)
-        rate = SERRIEN_RATE_M2 if prior == "serrien" else 0.0
-        stats = sufficient_statistics(obs, fit, noise_rate=rate)
-        p = obs.model.n_params
-        # a Gamma precision's rate b enters sigma's marginal as RSS does, sigma^-dof
-        # exp(-(RSS / 2 + b) / sigma^2): standardise on RSS + 2 b
-        centred = dataclasses.replace(laplace, rss=laplace.rss + 2 * rate)
-        standard = (
-            standardise(centred, rows, stats.n_coords, np.zeros(p, dtype=bool))
-            if use_likelihood
-            else prior_standardisation(rows)
-        )
-        options = engine.SamplingOptions(
-            sampler, seed, pose_ids, n_chains, chunk_size, fallback, progress, use_likelihood
-        )
-        spec_fields = {"kind": "rigid3d", "lengths_m": (), "cor_params": False}
-        names, mask = obs.model.param_names, obs.model.angle_mask
-        posterior = engine.sample_posterior(
-            spec_fields, stats, rows, standard, names, mask, prior, options
-        )
+    fit = ls_rigid3d.gauss_newton_fit(obs.local_m, obs.markers_m, about=obs.model.about_m)
+    laplace = _laplace(obs, fit)
+    sigma_hat = np.where(np.isfinite(fit.sigma_hat_m), fit.sigma_hat_m, 1e-3)
+    rows = prior_rows(prior, laplace.q, sigma_hat)
+    rate = SERRIEN_RATE_M2 if prior == "serrien" else 0.0
+    stats = sufficient_statistics(obs, fit, noise_rate=rate)
+    p = obs.model.n_params
+    # a Gamma precision's rate b enters sigma's marginal as RSS does, sigma^-dof
+    # exp(-(RSS / 2 + b) / sigma^2): standardise on RSS + 2 b
+    centred = dataclasses.replace(laplace, rss=laplace.rss + 2 * rate)
+    standard = (
+        standardise(centred, rows, stats.n_coords, np.zeros(p, dtype=bool))
+        if use_likelihood
+        else prior_standardisation(rows)
+    )
+    options = engine.SamplingOptions(
+        sampler, seed, pose_ids, n_chains, chunk_size, fallback, progress, use_likelihood
+    )
+    spec_fields = {"kind": "rigid3d", "lengths_m": (), "cor_params": False}
+    names, mask = obs.model.param_names, obs.model.angle_mask
+    posterior = engine.sample_posterior(
+        spec_fields, stats, rows, standard, names, mask, prior, options
+    )
     return Rigid3DPosterior(posterior, stats.r_hat, fit)

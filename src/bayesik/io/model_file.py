@@ -345,8 +345,11 @@ def read_toml(path) -> tuple[dict, ModelReader]:
     ------
     InputFileError, ModelFileError
     """
-    source = str(path)
-    text = read_text(path)
+    return parse_toml(read_text(path), str(path))
+
+
+def parse_toml(text: str, source: str) -> tuple[dict, ModelReader]:
+    """:func:`read_toml` of text already read (``source`` names it in errors)."""
     try:
         document = tomllib.loads(text)
     except tomllib.TOMLDecodeError as problem:
@@ -370,7 +373,13 @@ def read_model(path) -> ModelFile:
     ------
     InputFileError, ModelFileError
     """
-    document, reader = read_toml(path)
+    return parse_model(read_text(path), str(path))
+
+
+def parse_model(text: str, source: str) -> ModelFile:
+    """:func:`read_model` of text already read (``source`` names it in errors): a
+    writer of model files checks what it writes with it."""
+    document, reader = parse_toml(text, source)
     kind = document.get("kind")
     if kind not in ("chain", "rotation"):
         reader.fail(("kind",), f'key \'kind\' must be "chain" or "rotation", got {kind!r}')
@@ -425,7 +434,7 @@ def _read_chain(document: dict, reader: ModelReader) -> ModelFile:
         segment_names=tuple(names),
         marker_names=tuple(marker_names),
     )
-    return model_from_document(chain, document, reader)
+    return _model_from_document(chain, document, reader)
 
 
 def _read_rotation(document: dict, reader: ModelReader) -> ModelFile:
@@ -443,14 +452,14 @@ def _read_rotation(document: dict, reader: ModelReader) -> ModelFile:
     if positions is not None:
         reader.check_distinct_positions(names, positions, ("markers",), "the rotating body")
     rotation = RotationModel(plate_m=positions, marker_names=tuple(names))
-    return model_from_document(rotation, document, reader)
+    return _model_from_document(rotation, document, reader)
 
 
 TOP_KEYS = ("kind", "name", "description", "priors", "plane", "coordinates")
 """Keys every model file may have; a chain adds ``segments``, a rotation ``markers``."""
 
 
-def model_from_document(model, document: dict, reader: ModelReader) -> ModelFile:
+def _model_from_document(model, document: dict, reader: ModelReader) -> ModelFile:
     priors = _read_priors(document.get("priors", {}), model.param_names, model.angle_mask, reader)
     plane = read_plane(document["plane"], reader) if "plane" in document else None
     coordinates = _read_coordinates(document.get("coordinates", {}), model, reader)

@@ -47,7 +47,7 @@ def vee(m, xp=np):
     )
 
 
-def _sinc_terms(angle_squared, xp):
+def rodrigues_coefficients(angle_squared, xp=np):
     """``sin(t)/t`` and ``(1 - cos t)/t^2`` from ``t^2``, smooth at 0 (a safe ``t``
     inside the unused branch, so gradients stay finite)."""
     small = angle_squared < _SMALL_ANGLE**2
@@ -66,7 +66,7 @@ def exp(w, xp=np):
     >>> exp(np.array([0.0, 0.0, np.pi / 2])).round(12).tolist()
     [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
     """
-    a, b = _sinc_terms(xp.sum(w * w, axis=-1), xp)
+    a, b = rodrigues_coefficients(xp.sum(w * w, axis=-1), xp)
     k = hat(w, xp=xp)
     eye = xp.eye(3, dtype=k.dtype)
     return eye + a[..., None, None] * k + b[..., None, None] * (k @ k)
@@ -268,10 +268,15 @@ def euler_from_matrix(r, sequence: str, xp=np):
 
 
 def gimbal_margin(r, sequence: str, xp=np):
-    """How far (rad) each rotation's middle angle is from gimbal lock: ``pi/2 - |b|``
-    for a Cardan sequence, ``min(b, pi - b)`` for an Euler one."""
+    """How far (rad) each rotation's middle angle is from gimbal lock (see
+    :func:`lock_margin`)."""
+    return lock_margin(euler_from_matrix(r, sequence, xp=xp)[..., 1], sequence, xp=xp)
+
+
+def lock_margin(middle_angle, sequence: str, xp=np):
+    """How far (rad) a middle angle of :func:`euler_from_matrix` is from gimbal lock:
+    ``pi/2 - |b|`` for a Cardan sequence, ``min(b, pi - b)`` for an Euler one."""
     axes, _ = parse_sequence(sequence)
-    b = euler_from_matrix(r, sequence, xp=xp)[..., 1]
     if axes[0] != axes[2]:
-        return 0.5 * np.pi - xp.abs(b)
-    return xp.minimum(b, np.pi - b)
+        return 0.5 * np.pi - xp.abs(middle_angle)
+    return xp.minimum(middle_angle, np.pi - middle_angle)

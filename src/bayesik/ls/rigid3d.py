@@ -186,9 +186,13 @@ def svd_fit(local, observed, about=None) -> RigidPose3DResult:
     """
     start = time.perf_counter()
     points = _points(local, observed, about)
+    return _finish("svd", _svd_rotation(points), points, start)
+
+
+def _svd_rotation(points: _Points) -> np.ndarray:
+    """The rotation of :func:`svd_fit`: the nearest to the cross-covariance."""
     h = _cross_covariance(points.lc, points.oc, points.weight)
-    rotation = so3.nearest_rotation(np.where(np.isfinite(h), h, 0.0))
-    return _finish("svd", rotation, points, start)
+    return so3.nearest_rotation(np.where(np.isfinite(h), h, 0.0))
 
 
 def horn_matrix(h):
@@ -249,8 +253,7 @@ def gauss_newton_fit(local, observed, about=None, start_rotation=None) -> RigidP
     local, observed, weight, centre, lc, oc = points[:6]
     n = observed.shape[0]
     if start_rotation is None:
-        rotation = svd_fit(local, np.where(weight[..., None] > 0, observed, np.nan), about).rotation
-        rotation = np.where(np.isfinite(rotation), rotation, np.eye(3))
+        rotation = _svd_rotation(points)
     else:
         rotation = np.array(np.broadcast_to(start_rotation, (n, 3, 3)), dtype=float)
     n_iter = np.zeros(n, int)

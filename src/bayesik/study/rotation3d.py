@@ -119,16 +119,15 @@ def run_config(config: str, n: int, seed: int, progress: bool = False):
             # per-pose time without compiling (paid once per process and batch shape)
             seconds[name] = time.perf_counter() - start - posterior.posterior.compile_s
             found[name] = posterior.mean_rotation()
-            inside = _error_deg(found[name], rotation) <= np.degrees(posterior.cone_radius(0.95))
-            rhat, bulk, tail = posterior.posterior.diagnostics
+            cone_deg = np.degrees(posterior.cone_radius(0.95))
             coverage.append(
                 {
                     "config": config,
                     "sigma": sigma,
                     "method": name,
-                    "coverage_95": inside.mean(),
-                    "converged": np.mean(np.all((rhat <= 1.01) & (bulk >= 400), axis=1)),
-                    "median_cone_deg": np.degrees(np.median(posterior.cone_radius(0.95))),
+                    "coverage_95": np.mean(_error_deg(found[name], rotation) <= cone_deg),
+                    "converged": posterior.posterior.converged().mean(),
+                    "median_cone_deg": np.median(cone_deg),
                 }
             )
         for name, estimate in found.items():
