@@ -170,7 +170,8 @@ def standardise(
     # the likelihood's precision at sigma = exp(mu_s), plus the prior's
     with np.errstate(invalid="ignore", divide="ignore"):
         rescale = np.where(ok, laplace.sigma_hat_m**2 * np.exp(-2 * mu_s), 1.0)
-    precision_ls = np.linalg.inv(cov) * rescale[:, None, None]
+    fisher = np.linalg.inv(cov)  # sigma_hat^-2 J^T J, kept for the box below
+    precision_ls = fisher * rescale[:, None, None]
     precision = precision_ls + weight[..., None] * np.eye(p) + prior.joint_precision
     rhs = (
         np.einsum("nij,nj->ni", precision_ls, q_ls)
@@ -188,7 +189,8 @@ def standardise(
     uniform = (prior.family != NORMAL) & (prior.family != STUDENT_T)
     margin = 0.01 * (prior.b - prior.a)
     mu_q = np.where(uniform, np.clip(mu_q, prior.a + margin, prior.b - margin), mu_q)
-    chol_q = np.linalg.cholesky(np.linalg.inv(precision))
+    posterior_cov = np.linalg.inv(precision)
+    chol_q = np.linalg.cholesky(posterior_cov)
     shift = np.linalg.solve(chol_q, mean_slope[..., None])[..., 0] * sd_s[:, None]
     shift = np.where(np.isfinite(shift) & ok[:, None], shift, 0.0)
     mu = np.concatenate([mu_q, mu_s[:, None]], axis=-1)
@@ -205,7 +207,7 @@ def standardise(
     )
     foldable = np.ones(p, dtype=bool) if foldable is None else np.asarray(foldable, dtype=bool)
     bounded = uniform & foldable & ok[:, None]
-    sd_q = np.sqrt(np.diagonal(np.linalg.inv(precision), axis1=-2, axis2=-1))
+    sd_q = np.sqrt(np.diagonal(posterior_cov, axis1=-2, axis2=-1))
     # cut: a bound within CUT_SD sd, or within the margin the centre was clipped
     # to (which moved it off the posterior's ridge, the others left where they were)
     distance = np.minimum(mu_unclipped - prior.a, prior.b - mu_unclipped)
@@ -213,9 +215,7 @@ def standardise(
         near = ~(distance >= CUT_SD * sd_q) | ~(distance > margin)
     cut = np.flatnonzero(np.any(bounded & near, axis=-1))
     if len(cut):
-        likelihood_precision = (
-            np.linalg.inv(cov) * np.where(ok, laplace.sigma_hat_m**2, 1.0)[:, None, None]
-        )
+        likelihood_precision = fisher * np.where(ok, laplace.sigma_hat_m**2, 1.0)[:, None, None]
         prior_precision = precision - precision_ls
         prior_rhs = rhs - np.einsum("nij,nj->ni", precision_ls, q_ls)
         box = _Box(likelihood_precision, prior_precision, prior_rhs, q_ls, bounded, prior)

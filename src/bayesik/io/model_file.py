@@ -102,6 +102,12 @@ class NamedCoordinate:
         value = self.sign * (np.asarray(values, dtype=float) - self.zero)
         return np.degrees(value) if self.is_angle else value
 
+    def interval(self, low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The interval of the raw parameter ``[low, high]`` in this coordinate, its ends
+        in order (a sign of -1 turns it round)."""
+        low, high = self.of(low), self.of(high)
+        return np.fmin(low, high), np.fmax(low, high)
+
 
 @dataclass(frozen=True, eq=False)
 class ModelFile:

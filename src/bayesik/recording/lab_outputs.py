@@ -94,11 +94,11 @@ def write_lab_outputs(folder, recording: Recording, table: pd.DataFrame, residua
         columns = {"time": time}
         for c in coordinates:
             scale = np.degrees(1.0) if c.is_angle else 1.0
-            low, high = _values(c, table, "ci_low"), _values(c, table, "ci_high")
+            raw = (
+                table[f"{c.parameter}_{end}"].to_numpy(dtype=float) for end in ("ci_low", "ci_high")
+            )
             columns[f"{c.name}_sd"] = scale * table[f"{c.parameter}_sd"].to_numpy(dtype=float)
-            # a sign of -1 turns the interval round
-            columns[f"{c.name}_ci_low"] = np.fmin(low, high)
-            columns[f"{c.name}_ci_high"] = np.fmax(low, high)
+            columns[f"{c.name}_ci_low"], columns[f"{c.name}_ci_high"] = c.interval(*raw)
         write_storage(folder / "ik_sd.sto", columns, name="ik_sd", in_degrees=True)
         written.append("ik_sd.sto")
 

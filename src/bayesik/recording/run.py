@@ -280,9 +280,8 @@ def _with_named_coordinates(table: pd.DataFrame, model_file) -> pd.DataFrame:
     for c in model_file.coordinates:
         for suffix in ("ls", "mean"):
             columns[f"{c.column}_{suffix}"] = c.of(table[f"{c.parameter}_{suffix}"])
-        low, high = c.of(table[f"{c.parameter}_ci_low"]), c.of(table[f"{c.parameter}_ci_high"])
-        columns[f"{c.column}_ci_low"] = np.fmin(low, high)
-        columns[f"{c.column}_ci_high"] = np.fmax(low, high)
+        low, high = c.interval(table[f"{c.parameter}_ci_low"], table[f"{c.parameter}_ci_high"])
+        columns[f"{c.column}_ci_low"], columns[f"{c.column}_ci_high"] = low, high
     if not columns:
         return table
     status = table.columns.get_loc("ls_start")
