@@ -282,7 +282,7 @@ def test_reference_frame_must_exist(tmp_path):
     assert "frames are numbered 0 to 40" in one_line(problem)
     with pytest.raises(io.BadInput) as problem:
         io.load_recording(CHAIN_TOML, EXAMPLES / "chain2_markers.csv", "mm", reference_frame=1)
-    assert "rotations only" in one_line(problem)
+    assert "a reference frame applies to rotations" in one_line(problem)
 
 
 ERROR_CLASSES = [

@@ -271,6 +271,29 @@ def test_results_do_not_depend_on_chunking(tmp_path, chain2):
     )
 
 
+def test_a_recording_fitted_in_parts_elsewhere_and_joined_is_the_one_fit(tmp_path, chain2):
+    # as bayesik batch runs a long trial: parts on other processes, each with its own
+    # posterior file, joined in order
+    truth, obs = simulate(fitting_model(), "code-2021", 20, seed=2)
+    rec = make_recording(chain2, obs.markers_m)
+    options = recording.FitOptions(sampler="imh")
+    one = recording.fit_recording(rec, options, tmp_path / "one.nc")
+    bounds = [(0, 6), (6, 7), (7, 20)]
+    parts = [recording.fit_part(rec, a, b, options, tmp_path / f"part{a}.nc") for a, b in bounds]
+    joined = recording.join_parts(rec, parts, tmp_path / "joined.nc")
+    pd.testing.assert_frame_equal(one.table, joined.table, check_exact=True)
+    np.testing.assert_array_equal(one.residual_m, joined.residual_m)
+    import arviz as az
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        a, b = az.from_netcdf(tmp_path / "one.nc"), az.from_netcdf(tmp_path / "joined.nc")
+    for group in ("posterior", "sample_stats", "observed_data"):
+        assert a[group].equals(b[group]), group
+    with pytest.raises(ValueError, match="do not follow"):
+        recording.join_parts(rec, [parts[0], parts[2]])
+
+
 def test_a_failure_leaves_nothing_half_written(tmp_path, chain2, monkeypatch):
     truth, obs = simulate(fitting_model(), "code-2021", 5, seed=2)
     rec = make_recording(chain2, obs.markers_m)

@@ -1,14 +1,16 @@
 """B-IK of a 3D cluster on SO(3) (bayesik.bayes.rigid3d): the Haar prior, the
-posterior against quadrature, determinism, and the SO(3) summaries."""
+posterior against quadrature, determinism, the SO(3) summaries, and the custom
+prior (translation families, sigma's range, a matrix-Fisher rotation prior)."""
 
 import functools
 
 import numpy as np
 import pytest
-from scipy import special, stats
+from scipy import integrate, special, stats
 from scipy.spatial.transform import Rotation
 
 from bayesik.bayes import rigid3d
+from bayesik.bayes.priors import Normal, StudentT, Uniform
 from bayesik.kinematics import so3
 from bayesik.models import Rigid3DModel
 from bayesik.observation import Rigid3DObservation
@@ -69,8 +71,9 @@ def test_the_prior_alone_sampled_by_the_engine_is_uniform_on_so3():
         assert stats.kstest(thinned[0][:, 2, column], stats.uniform(-1, 2).cdf).pvalue > 0.001
 
 
-def quadrature_marginals(obs, r_hat, laplace_sd, half_width=6.0, n=48):
-    """Posterior of w (about the LS rotation) on a grid: Haar prior, the RSS summed
+def quadrature_marginals(obs, r_hat, laplace_sd, half_width=6.0, n=48, rotation_log_prior=None):
+    """Posterior of w (about the LS rotation) on a grid: Haar prior (times
+    ``rotation_log_prior(R)`` of the rotations (m, 3, 3), if given), the RSS summed
     over the markers directly (not through the sufficient statistics), sigma
     integrated out analytically under its log-uniform prior on [0.1, 10] sigma-hat."""
     axes = [np.linspace(-half_width * sd, half_width * sd, n) for sd in laplace_sd]
@@ -79,6 +82,8 @@ def quadrature_marginals(obs, r_hat, laplace_sd, half_width=6.0, n=48):
     predicted = np.einsum("mij,kj->mki", rotations, obs.local_m[0])
     rss = np.sum((obs.markers_m[0] - predicted) ** 2, axis=(1, 2))
     log_haar = np.log((1 - np.cos(np.linalg.norm(grid, axis=0))) / np.sum(grid**2, axis=0))
+    if rotation_log_prior is not None:
+        log_haar = log_haar + rotation_log_prior(rotations)
     n_coords = 12
     sigma_hat = np.sqrt(rss.min() / (n_coords - 3))
     low, high = 0.1 * sigma_hat, 10 * sigma_hat
@@ -92,6 +97,31 @@ def quadrature_marginals(obs, r_hat, laplace_sd, half_width=6.0, n=48):
     return grid, weight
 
 
+def grid_cdf(values, weight):
+    """The marginal CDF of one grid axis, ``values`` (m,) taking n equally spaced
+    values: each point's weight spread over its cell (linear between cell edges,
+    not a step at the points, whose jumps would be a few percent)."""
+    axis, index = np.unique(values, return_inverse=True)
+    half_step = 0.5 * (axis[1] - axis[0])
+    edges = np.concatenate([[axis[0] - half_step], axis + half_step])
+    cdf = np.concatenate([[0.0], np.cumsum(np.bincount(index, weights=weight))])
+    return functools.partial(np.interp, xp=edges, fp=cdf)
+
+
+def assert_matches_quadrature(draws, ess, grid, weight):
+    """Each component's mean, sd and quantiles of ``draws`` (m, 3) against the grid's,
+    within Monte Carlo error from its ``ess`` (3,)."""
+    for i in range(3):
+        mean = weight @ grid[i]
+        sd_i = np.sqrt(weight @ (grid[i] - mean) ** 2)
+        assert abs(draws[:, i].mean() - mean) < 5 * sd_i / np.sqrt(ess[i]), i
+        assert draws[:, i].std() == pytest.approx(sd_i, rel=4 * np.sqrt(0.5 / ess[i])), i
+        cdf = grid_cdf(grid[i], weight)
+        for level in (0.1, 0.5, 0.9):  # the grid's CDF at the draws' quantiles
+            found = cdf(np.quantile(draws[:, i], level))
+            assert abs(found - level) < 5 * np.sqrt(level * (1 - level) / ess[i]), (i, level)
+
+
 def test_the_posterior_matches_quadrature_on_a_grid_for_one_pose():
     # a small cluster and large noise (rotation sd 5-13 deg), so the posterior is
     # not the Laplace Gaussian; sigma integrated out on both sides; 8 chains for
@@ -101,16 +131,7 @@ def test_the_posterior_matches_quadrature_on_a_grid_for_one_pose():
     sd = np.sqrt(np.diag(posterior.fit.cov[0]))
     grid, weight = quadrature_marginals(obs, posterior.fit.rotation[0], sd)
     draws = posterior.posterior.draws[0].reshape(-1, 3)
-    ess = posterior.posterior.diagnostics[1][0, :3]
-    for i in range(3):
-        mean = weight @ grid[i]
-        sd_i = np.sqrt(weight @ (grid[i] - mean) ** 2)
-        assert abs(draws[:, i].mean() - mean) < 5 * sd_i / np.sqrt(ess[i]), i
-        assert draws[:, i].std() == pytest.approx(sd_i, rel=4 * np.sqrt(0.5 / ess[i])), i
-        for level in (0.1, 0.5, 0.9):  # the grid's CDF at the draws' quantiles
-            x = np.quantile(draws[:, i], level)
-            found = weight[grid[i] <= x].sum()
-            assert abs(found - level) < 5 * np.sqrt(level * (1 - level) / ess[i]), (i, level)
+    assert_matches_quadrature(draws, posterior.posterior.diagnostics[1][0, :3], grid, weight)
 
 
 def test_every_pose_converges_and_the_draws_do_not_depend_on_the_batch():
@@ -260,3 +281,197 @@ def test_nuts_on_so3_agrees_with_the_default_sampler():
     difference = np.abs(a.mean(axis=(1, 2)) - b.mean(axis=(1, 2)))
     assert np.all(difference < 5 * sd * np.sqrt(2 / ess))
     np.testing.assert_array_less(np.abs(b.std(axis=(1, 2)) / sd - 1), 5 * np.sqrt(1 / ess))
+
+
+# the custom prior
+
+
+def matrix_fisher_angle_cdf(kappa):
+    """The CDF of the angle of ``R0^T R`` for an isotropic matrix Fisher of concentration
+    ``kappa`` about ``R0``: the Haar angle's density times ``exp(kappa (1 + 2 cos t))``,
+    ``∝ (1 - cos t) exp(2 kappa cos t)`` on [0, pi], by quadrature."""
+    t = np.linspace(0, np.pi, 20001)
+    density = (1 - np.cos(t)) * np.exp(2 * kappa * (np.cos(t) - 1))
+    cdf = integrate.cumulative_trapezoid(density, t, initial=0)
+    return functools.partial(np.interp, xp=t, fp=cdf / cdf[-1])
+
+
+def test_the_fisher_term_and_the_rss_are_exact_about_any_centre(x64):
+    # exact: the program's log prior is kappa tr(R0^T R) less its value at the
+    # centre (the index convention of F), and recentring on another rotation
+    # changes neither the RSS nor, up to that constant, the log prior
+    import jax.numpy as jnp
+
+    from bayesik.ls import rigid3d as ls3d
+
+    obs, _ = serrien(3, 0.003, seed=30)
+    obs = Rigid3DObservation(Rigid3DModel(4), obs.local_m, obs.markers_m + np.array([0.1, 0, 0]))
+    mean = Rotation.from_euler("ZXY", [0.7, -0.4, 1.1]).as_matrix()
+    prior = rigid3d.Rigid3DCustom(rotation_mean=mean, rotation_sd_rad=0.3)
+    fit = ls3d.gauss_newton_fit(obs.local_m, obs.markers_m)
+    about_ls = rigid3d.sufficient_statistics(obs, fit, prior=prior)
+    about_mean = rigid3d.recentred(about_ls, mean)
+    np.testing.assert_allclose(
+        about_mean.fisher, np.broadcast_to(prior.kappa * np.eye(3), (3, 3, 3)), atol=1e-12
+    )
+    rng = np.random.default_rng(31)
+    for pose in range(3):
+        rotation = fit.rotation[pose] @ so3.exp(rng.normal(0, 0.5, 3))
+        t = fit.translation[pose] + rng.normal(0, 0.01, 3)
+        direct_rss = np.sum((obs.markers_m[pose] - obs.local_m[pose] @ rotation.T - t) ** 2)
+        for statistics in (about_ls, about_mean):
+            row = rigid3d.Rigid3DStats(*(np.asarray(field)[pose] for field in statistics))
+            w = so3.log(row.r_hat.T @ rotation)
+            u = jnp.asarray(np.concatenate([w, t]))
+            assert float(rigid3d.rigid3d_rss(u, row)) == pytest.approx(direct_rss, rel=1e-9)
+            found = float(rigid3d.fisher_log_density(jnp.asarray(w), jnp.asarray(row.fisher)))
+            expected = prior.kappa * (np.trace(mean.T @ rotation) - np.trace(mean.T @ row.r_hat))
+            assert found == pytest.approx(expected, rel=1e-10, abs=1e-12), pose
+
+
+def test_a_matrix_fisher_prior_alone_sampled_by_the_engine_has_its_law():
+    # sd 20 deg, kappa = 4.1: far from Haar. The angle of R0^T R follows
+    # (1 - cos t) exp(2 kappa cos t) and its axis is isotropic, whatever the LS
+    # rotations (Haar here, most far from R0: w is taken about R0)
+    obs, _ = serrien(8, 0.001, seed=32)
+    mean = Rotation.from_euler("ZXY", [0.5, -0.2, 1.0]).as_matrix()
+    prior = rigid3d.Rigid3DCustom(rotation_mean=mean, rotation_sd_rad=np.radians(20.0))
+    alone = rigid3d.fit_rigid3d_posterior(obs, prior=prior, use_likelihood=False, seed=33)
+    rhat, ess, _ = alone.posterior.diagnostics
+    assert np.all(rhat[:, :3] <= 1.01) and np.all(ess[:, :3] >= 400)
+    vectors = so3.log(np.einsum("ji,ncdjk->ncdik", mean, alone.rotation_draws()))
+    vectors = vectors.reshape(-1, 3)[::5]  # IMH draws: thin
+    angle = np.linalg.norm(vectors, axis=-1)
+    assert stats.kstest(angle, matrix_fisher_angle_cdf(prior.kappa)).pvalue > 0.001
+    assert stats.kstest(angle, haar_angle_cdf).pvalue < 1e-10  # the test can fail
+    for axis in (vectors / angle[:, None]).T:
+        assert stats.kstest(axis, stats.uniform(-1, 2).cdf).pvalue > 0.001
+    assert alone.posterior.prior == "custom"
+
+
+def test_the_posterior_under_a_matrix_fisher_prior_matches_quadrature_for_one_pose():
+    # the pose of the Haar quadrature test (rotation sd 5-13 deg), a prior of sd 8 deg
+    # about a mean 12 deg from the truth: the grid adds kappa tr(R0^T R) computed from
+    # the rotations themselves, so a wrong index convention of F would show
+    obs, truth = serrien(1, 0.04, seed=4, s_range=(0.075, 0.076))
+    mean = truth[0] @ so3.exp(np.radians(12.0) * np.array([0.6, -0.48, 0.64]))
+    prior = rigid3d.Rigid3DCustom(rotation_mean=mean, rotation_sd_rad=np.radians(8.0))
+    posterior = rigid3d.fit_rigid3d_posterior(obs, prior=prior, seed=5, n_chains=8)
+    assert np.all(posterior.posterior.diagnostics[0] <= 1.01)
+    ls_sd = np.sqrt(np.diag(posterior.fit.cov[0]))
+    sd = 1 / np.sqrt(1 / ls_sd**2 + 1 / prior.rotation_sd_rad**2)  # the grid's spacing
+    r_hat = posterior.fit.rotation[0]
+
+    def fisher(rotations):
+        return prior.kappa * np.einsum("ij,mij->m", mean, rotations)
+
+    grid, weight = quadrature_marginals(obs, r_hat, sd, 7.0, 56, rotation_log_prior=fisher)
+    draws = posterior.posterior.draws[0].reshape(-1, 3)
+    ess = posterior.posterior.diagnostics[1][0, :3]
+    assert_matches_quadrature(draws, ess, grid, weight)
+    # and the prior moved the posterior: the Haar grid's means are many se away
+    haar_grid, haar_weight = quadrature_marginals(obs, r_hat, ls_sd)
+    moved = np.abs(weight @ grid.T - haar_weight @ haar_grid.T) / (draws.std(axis=0) / np.sqrt(ess))
+    assert moved.max() > 20
+
+
+def centred_free_cluster(n, sigma, seed, translation):
+    """Serrien's clusters, free, in a local frame whose origin is the local points'
+    centroid (so ``lbar = 0`` and ``t`` decouples from ``w``), every pose at
+    ``translation`` (m)."""
+    obs, rotation = serrien(n, sigma, seed)
+    centroid = obs.local_m.mean(axis=1, keepdims=True)
+    moved = obs.markers_m - np.einsum("nij,nkj->nki", rotation, centroid) + translation
+    return Rigid3DObservation(Rigid3DModel(4), obs.local_m - centroid, moved)
+
+
+def test_a_tight_normal_on_tx_pulls_its_posterior_as_the_gaussian_product_does():
+    # lbar = 0: given sigma, tx is Gaussian, precision k / sigma^2 + 1 / sd^2, mean
+    # (k t_hat / sigma^2 + mu / sd^2) / precision; with sd = 0.1 mm about 1 mm from
+    # LS at sigma = 1 mm the mean moves ~0.96 mm. Checked given each draw's sigma
+    # (the tower rule), so the tolerance is Monte Carlo error, a few um
+    from bayesik.ls import rigid3d as ls3d
+
+    obs = centred_free_cluster(4, 0.001, seed=34, translation=np.array([0.1, 0.2, -0.3]))
+    t_hat = ls3d.gauss_newton_fit(obs.local_m, obs.markers_m).translation  # (n, 3)
+    mu, sd = t_hat[:, 0].mean() + 1e-3, 1e-4
+    prior = rigid3d.Rigid3DCustom(translation={"tx": Normal(mu, sd)})
+    posterior = rigid3d.fit_rigid3d_posterior(obs, prior=prior, seed=35)
+    assert posterior.posterior.prior == "custom"
+    rhat, ess, _ = posterior.posterior.diagnostics
+    assert np.all(rhat <= 1.01) and np.all(ess >= 400)
+    t = posterior.posterior.draws[..., 3:]  # (n, chains, draws, 3)
+    sigma = posterior.posterior.sigma_draws
+    precision = 4 / sigma**2 + 1 / sd**2
+    expected = (4 * t_hat[:, :1, None] / sigma**2 + mu / sd**2) / precision
+    se = np.sqrt(np.mean(1 / precision, axis=(1, 2)) / ess[:, 3])
+    tx_mean = t[..., 0].mean(axis=(1, 2))
+    np.testing.assert_array_less(np.abs(tx_mean - expected.mean(axis=(1, 2))), 5 * se)
+    pulled = (tx_mean - t_hat[:, 0]) / (mu - t_hat[:, 0])
+    assert np.all(pulled > 0.85) and np.all(pulled < 1.0)
+    standardised = ((t[..., 0] - expected) * np.sqrt(precision)).ravel()[::5]
+    assert stats.kstest(standardised, "norm").pvalue > 0.001
+    # ty and tz keep the vague box: their means stay at LS (sd sigma / 2)
+    se_yz = t[..., 1:].std(axis=(1, 2)) / np.sqrt(ess[:, 4:6])
+    np.testing.assert_array_less(np.abs(t[..., 1:].mean(axis=(1, 2)) - t_hat[:, 1:]), 5 * se_yz)
+
+
+def test_a_custom_sigma_range_bounds_the_draws():
+    obs, _ = serrien(4, 0.001, seed=36)
+    prior = rigid3d.Rigid3DCustom(sigma_range_m=(0.5e-3, 2e-3))
+    alone = rigid3d.fit_rigid3d_posterior(obs, prior=prior, use_likelihood=False, seed=37)
+    log_sigma = np.log(alone.posterior.sigma_draws).ravel()[::5]
+    uniform = stats.uniform(np.log(0.5e-3), np.log(4.0))
+    assert stats.kstest(log_sigma, uniform.cdf).pvalue > 0.001
+
+
+@pytest.mark.parametrize(
+    "entries, match",
+    [
+        ({}, "at least one entry"),
+        ({"translation": {"rx": Normal(0, 1)}}, "unknown translation components"),
+        ({"translation": {"tx": Uniform(1.0, 0.0)}}, "low < high"),
+        ({"translation": {"tx": StudentT(0.0, 0.0, 3.0)}}, "scale > 0"),
+        ({"rotation_mean": np.eye(3)}, "both rotation_mean and rotation_sd_rad"),
+        ({"rotation_sd_rad": 0.1}, "both rotation_mean and rotation_sd_rad"),
+        ({"rotation_mean": np.diag([1.0, 1.0, -1.0]), "rotation_sd_rad": 0.1}, "a rotation"),
+        ({"rotation_mean": 1.01 * np.eye(3), "rotation_sd_rad": 0.1}, "a rotation"),
+        ({"rotation_mean": np.eye(3), "rotation_sd_rad": 0.0}, "must be > 0"),
+        ({"rotation_mean": np.eye(3), "rotation_sd_rad": -0.1}, "must be > 0"),
+        ({"sigma_range_m": (2e-3, 1e-3)}, "0 < low < high"),
+    ],
+)
+def test_a_custom_prior_refuses_what_it_cannot_mean(entries, match):
+    with pytest.raises(ValueError, match=match):
+        rigid3d.Rigid3DCustom(**entries)
+
+
+def test_a_translation_prior_about_a_known_centre_is_refused():
+    obs, _ = serrien(2, 0.001, seed=38)  # about the origin: no translation
+    prior = rigid3d.Rigid3DCustom(translation={"tz": Normal(0.0, 0.01)})
+    with pytest.raises(ValueError, match="no translation"):
+        rigid3d.fit_rigid3d_posterior(obs, prior=prior)
+
+
+def test_custom_draws_depend_on_the_observation_alone():
+    # fit_rigid3d_posterior takes no truth, so the invariant is by construction;
+    # here: the same markers (another truth, the reversed rotations, beside them)
+    # give bit-identical draws, a pose's draws do not depend on its batch (F is
+    # per pose), and the prior's mean is used
+    obs, truth = serrien(12, 0.001, seed=39)
+    other_truth = truth[::-1]
+    same = Rigid3DObservation(obs.model, obs.local_m.copy(), obs.markers_m.copy())
+    assert not np.array_equal(truth, other_truth)
+    mean = Rotation.from_euler("ZXY", [0.2, 0.1, -0.3]).as_matrix()
+    prior = rigid3d.Rigid3DCustom(rotation_mean=mean, rotation_sd_rad=0.5)
+    whole = rigid3d.fit_rigid3d_posterior(obs, prior=prior, seed=40).posterior.draws
+    again = rigid3d.fit_rigid3d_posterior(same, prior=prior, seed=40).posterior.draws
+    np.testing.assert_array_equal(whole, again)
+    ids = np.arange(4, 7)
+    part = rigid3d.fit_rigid3d_posterior(
+        obs.subset(slice(4, 7)), prior=prior, seed=40, pose_ids=ids
+    )
+    np.testing.assert_array_equal(part.posterior.draws, whole[4:7])
+    elsewhere = rigid3d.Rigid3DCustom(rotation_mean=mean.T, rotation_sd_rad=0.5)
+    moved = rigid3d.fit_rigid3d_posterior(obs, prior=elsewhere, seed=40).posterior.draws
+    assert not np.array_equal(whole, moved)

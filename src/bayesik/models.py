@@ -241,11 +241,16 @@ class Rigid3DModel:
     about_m : array, shape (3,), optional
         A known centre of rotation (m); ``observed = p + R (local - p)``.
     marker_names : tuple of str, optional
+    local_m : array, shape (n_markers, 3), optional
+        Known local marker positions (m), as a model file gives them; None
+        where each observation brings its own (a reference frame, Serrien et
+        al.'s noisy first frame).
     """
 
     n_markers: int
     about_m: np.ndarray | None = None
     marker_names: tuple[str, ...] = ()
+    local_m: np.ndarray | None = None
     kind: str = field(default="rigid3d", init=False)
 
     def __post_init__(self):
@@ -261,10 +266,22 @@ class Rigid3DModel:
         if len(names) != self.n_markers or len(set(names)) != len(names):
             raise ValueError(f"{self.n_markers} unique marker names needed, got {names}")
         object.__setattr__(self, "marker_names", names)
+        if self.local_m is not None:
+            local = np.array(self.local_m, dtype=float)
+            if local.shape != (self.n_markers, 3) or not np.all(np.isfinite(local)):
+                raise ValueError(
+                    f"local_m must be finite, shape ({self.n_markers}, 3), got {local.shape}"
+                )
+            local.setflags(write=False)
+            object.__setattr__(self, "local_m", local)
 
     @property
     def n_params(self) -> int:
         return 3 if self.about_m is not None else 6
+
+    def marker_groups(self) -> list[tuple[str, np.ndarray, np.ndarray | None]]:
+        """The one rigid group, ``("cluster", marker indices, local positions (m) or None)``."""
+        return [("cluster", np.arange(self.n_markers), self.local_m)]
 
     @property
     def param_names(self) -> tuple[str, ...]:

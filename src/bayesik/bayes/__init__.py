@@ -36,6 +36,7 @@ _EXPORTS = {
     "Normal": "bayesik.bayes.priors",
     "StudentT": "bayesik.bayes.priors",
     "Uniform": "bayesik.bayes.priors",
+    "Rigid3DCustom": "bayesik.bayes.rigid3d",
     "prior_by_name": "bayesik.bayes.priors",
 }
 

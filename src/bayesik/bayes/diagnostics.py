@@ -257,11 +257,18 @@ def _summary(draws: np.ndarray, prob, block_rows: int, n_threads: int):
     return tuple(value.reshape(lead) for value in out)
 
 
+THREADS_VARIABLE = "BAYESIK_THREADS"
+"""Caps the diagnostics' threads (``bayesik batch`` sets 1 in each worker process)."""
+
+
 def _default_threads() -> int:
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         cores = os.cpu_count() or 1
+    cap = os.environ.get(THREADS_VARIABLE, "")
+    if cap.strip().isdigit() and int(cap) > 0:
+        cores = min(cores, int(cap))
     return max(1, min(cores, MAX_THREADS))
 
 

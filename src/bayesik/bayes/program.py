@@ -105,8 +105,9 @@ def build_program(spec: ProgramSpec):
         if kind == "chain":
             lp = log_prior(u, log_sigma, prior_row, prior_terms)
             return lp, likelihood.chain_rss(u, stats_row, lengths)
-        if kind == "rigid3d":  # w about the LS rotation, Haar on it, then t
+        if kind == "rigid3d":  # w about r_hat, Haar (times a matrix Fisher) on it, then t
             lp = log_prior(u, log_sigma, prior_row, prior_terms) + rigid3d.haar_log_density(u[:3])
+            lp = lp + rigid3d.fisher_log_density(u[:3], stats_row.fisher)  # 0 under Haar
             lp = lp - stats_row.noise_rate * jnp.exp(-2 * log_sigma)  # a Gamma precision's rate
             return lp, rigid3d.rigid3d_rss(u, stats_row)
         angle = u[2]

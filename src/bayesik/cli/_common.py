@@ -54,26 +54,6 @@ def add_overwrite(parser) -> None:
     )
 
 
-def flag(argument: str) -> str:
-    """The command-line flag of a library argument: ``reference_frame`` -> ``--reference-frame``."""
-    return "--" + argument.replace("_", "-")
-
-
-def bad_input_message(problem) -> str:
-    """One line for a :class:`~bayesik.io.BadInput`: its message, and the flag that
-    would fix it where the library names the argument."""
-    message = str(problem).splitlines()[0] if str(problem) else type(problem).__name__
-    argument = getattr(problem, "argument", None)
-    suggestion = getattr(problem, "suggestion", None)
-    if argument and suggestion is True:  # a switch
-        return f"{message}; pass {flag(argument)}"
-    if argument and suggestion is not None:
-        return f"{message}; pass {flag(argument)} {suggestion}"
-    if argument:
-        return f"{message} ({flag(argument)})"
-    return message
-
-
 INTERRUPTED = {
     "study": "interrupted; rerun with --resume to continue where it stopped",
     "reproduce": "interrupted; rerun with --resume to continue where it stopped",
@@ -84,7 +64,7 @@ INTERRUPTED = {
 
 def run(parser: argparse.ArgumentParser, argv: list[str] | None) -> int:
     """Parse ``argv`` and run its subcommand through the one error path."""
-    from bayesik.io.errors import BadInput
+    from bayesik.io.errors import BadInput, bad_input_message
 
     args = None
     try:

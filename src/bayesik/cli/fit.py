@@ -18,12 +18,14 @@ def add_command(subparsers) -> None:
         help="fit your own recording: LS-IK and B-IK per frame, with a status per frame",
         description="Fit MODEL.toml to DATA.csv; see README, 'Fitting your own data'.",
     )
-    fit.add_argument("--model", required=True, help="MODEL.toml: a chain or a rotation")
+    fit.add_argument(
+        "--model", required=True, help="MODEL.toml: a chain, a rotation or a 3D cluster"
+    )
     fit.add_argument(
         "--markers",
         required=True,
-        help="the markers: a .trc or .c3d file (the model then says its plane), or a .csv "
-        "of <marker>_x,<marker>_y[,time]",
+        help="the markers: a .trc or .c3d file (a planar model then says its plane), or a "
+        ".csv of <marker>_x,<marker>_y[,<marker>_z for a 3D cluster][,time]",
     )
     fit.add_argument("--out", required=True, help="folder for the results (created if needed)")
     fit.add_argument(
@@ -41,7 +43,7 @@ def add_command(subparsers) -> None:
         "--prior",
         choices=PRIOR_CHOICES,
         default="vague",
-        help="vague (default), ls-normal, or custom (the [priors] table of MODEL.toml)",
+        help="vague (default), ls-normal (planar), or custom (the [priors] table of MODEL.toml)",
     )
     fit.add_argument("--seed", type=int, default=0, help="B-IK seed (default 0)")
     fit.add_argument(
@@ -49,7 +51,8 @@ def add_command(subparsers) -> None:
         type=non_negative_int,
         default=None,
         metavar="K",
-        help="rotation only: the 'before' frame, counted from 0 (default 0)",
+        help="rotation, or 3D cluster listed without positions: the 'before' frame, counted "
+        "from 0 (default 0)",
     )
     fit.add_argument(
         "--bayes-every",

@@ -76,11 +76,13 @@ def check_units(model, data: MarkerData, units: str, model_source: str = "the mo
 
 
 def check_rotation_reference(data: MarkerData, reference_frame: int) -> None:
-    """Refuse a rotation whose reference frame has fewer than two distinct markers.
+    """Refuse a reference frame whose markers cannot orient the body.
 
     In the plane two distinct points fix a rigid motion, so collinear markers
     still identify the rotation; coincident ones (all within
-    :data:`~bayesik.io.model_file.COINCIDENT_M` of their centroid) do not.
+    :data:`~bayesik.io.model_file.COINCIDENT_M` of their centroid) do not. In
+    3D (a cluster's reference frame, markers ``(..., 3)``) three markers not
+    on one line are needed.
 
     Raises
     ------
@@ -98,6 +100,16 @@ def check_rotation_reference(data: MarkerData, reference_frame: int) -> None:
         )
     markers = data.markers_m[reference_frame]
     present = markers[data.present[reference_frame]]
+    centred = present - present.mean(axis=0) if len(present) else present
+    # the spread along the widest and the second widest direction
+    spread = np.linalg.svd(centred, compute_uv=False) if len(present) else np.zeros(2)
+    spread = np.pad(spread, (0, 2))[:2] / np.sqrt(max(len(present), 1))
+    if markers.shape[-1] == 3 and (len(present) < 3 or spread[1] < COINCIDENT_M):
+        raise UnidentifiableRotationError(
+            f"{data.source}: reference frame {reference_frame} has {len(present)} markers "
+            f"present, {spread[1] * 1e3:.3g} mm off their line: a 3D cluster needs 3 markers "
+            "not on one line"
+        )
     spread = (
         np.max(np.linalg.norm(present - present.mean(axis=0), axis=-1)) if len(present) else 0.0
     )

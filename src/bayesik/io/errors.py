@@ -79,3 +79,23 @@ class LabFileError(BadInput):
 
 class OutputFolderError(BadInput):
     """An output folder that cannot be made or written, or a run that cannot start in it."""
+
+
+def flag(argument: str) -> str:
+    """The command-line flag of a library argument: ``reference_frame`` -> ``--reference-frame``."""
+    return "--" + argument.replace("_", "-")
+
+
+def bad_input_message(problem) -> str:
+    """One line for a :class:`~bayesik.io.BadInput`: its message, and the flag that
+    would fix it where the library names the argument."""
+    message = str(problem).splitlines()[0] if str(problem) else type(problem).__name__
+    argument = getattr(problem, "argument", None)
+    suggestion = getattr(problem, "suggestion", None)
+    if argument and suggestion is True:  # a switch
+        return f"{message}; pass {flag(argument)}"
+    if argument and suggestion is not None:
+        return f"{message}; pass {flag(argument)} {suggestion}"
+    if argument:
+        return f"{message} ({flag(argument)})"
+    return message

@@ -12,6 +12,7 @@ median, so a movement out of the plane can be reported.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import warnings
 
@@ -95,20 +96,28 @@ def planar_data(table, model, plane: Plane, model_source: str = "the model") -> 
         With ``rate_hz``, ``file_labels``, ``ignored_labels`` and
         ``out_of_plane_m`` filled in.
     """
-    index, ignored = match_labels(model.marker_names, table.labels, table.source, model_source)
-    positions = np.asarray(table.positions_m)[:, index]
+    data = lab_data(table, model, model_source)
+    positions = data.markers_m
     markers = plane.project(positions)
     markers[~np.all(np.isfinite(markers), axis=-1)] = np.nan
     across = positions[..., plane.normal]
     with warnings.catch_warnings():  # a never-seen marker's median is NaN: no warning
         warnings.simplefilter("ignore", RuntimeWarning)
         out_of_plane = across - np.nanmedian(across, axis=0)
+    return dataclasses.replace(data, markers_m=markers, out_of_plane_m=out_of_plane)
+
+
+def lab_data(table, model, model_source: str = "the model") -> MarkerData:
+    """The markers of ``model`` from a lab file's ``table`` in 3D, in the model's order
+    (a 3D cluster's data; :func:`planar_data` projects them for a planar model)."""
+    index, ignored = match_labels(model.marker_names, table.labels, table.source, model_source)
+    positions = np.array(np.asarray(table.positions_m)[:, index], dtype=float)
+    positions[~np.all(np.isfinite(positions), axis=-1)] = np.nan
     return MarkerData(
-        markers,
+        positions,
         None if table.time_s is None else np.asarray(table.time_s, dtype=float),
         table.source,
         rate_hz=table.rate_hz,
         file_labels=tuple(table.labels[i] for i in index),
         ignored_labels=ignored,
-        out_of_plane_m=out_of_plane,
     )

@@ -1,9 +1,9 @@
 """Reading a user's marker data (a CSV file), refusing bad input in one line.
 
 One row per frame, columns ``<marker>_x,<marker>_y`` for every marker of the
-model (any order) and an optional ``time``. An empty cell, ``nan`` or ``NA``
-marks a missing coordinate; a marker with either coordinate missing is
-missing in that frame.
+model (and ``<marker>_z`` for a 3D cluster; any order) and an optional
+``time``. An empty cell, ``nan`` or ``NA`` marks a missing coordinate; a marker
+with any coordinate missing is missing in that frame.
 """
 
 from __future__ import annotations
@@ -37,9 +37,9 @@ class MarkerData:
 
     Parameters
     ----------
-    markers_m : ndarray, shape (n_frames, n_markers, 2)
-        Positions (m) in the model's marker order; NaN where missing (both
-        coordinates, whenever either is missing).
+    markers_m : ndarray, shape (n_frames, n_markers, 2) or (..., 3)
+        Positions (m) in the model's marker order, in its plane (3D for a 3D
+        cluster); NaN where missing (every coordinate, whenever one is missing).
     time : ndarray, shape (n_frames,), or None
         Time of each frame (s for a lab file; a CSV's ``time`` column as given).
     source : str
@@ -72,14 +72,20 @@ class MarkerData:
         return np.all(np.isfinite(self.markers_m), axis=-1)
 
 
+def axes_of(model) -> str:
+    """The coordinates a model's markers have: ``xy``, or ``xyz`` for a 3D cluster."""
+    return "xyz" if model.kind == "rigid3d" else "xy"
+
+
 def _column_map(header: list[str], model, source: str, model_source: str):
-    """Column index of ``time`` (or None) and of each marker's x and y, shape (M, 2)."""
+    """Column index of ``time`` (or None) and of each marker's coordinates, (M, 2 or 3)."""
     if len(header) == 1 and any(sep in header[0] for sep in ";\t|"):
         separator = next(sep for sep in ";\t|" if sep in header[0])
         raise ColumnNameError(
             f"{source}: the header is one column split by {separator!r}; "
             "bayesik reads comma-separated values"
         )
+    axes = axes_of(model)
     time_column = None
     seen: dict[str, int] = {}
     found: dict[str, dict[str, int]] = {}
@@ -91,11 +97,11 @@ def _column_map(header: list[str], model, source: str, model_source: str):
         if name.lower() == "time":
             time_column = index
             continue
-        match = re.fullmatch(r"(.+)_([xyXY])", name)
+        match = re.fullmatch(rf"(.+)_([{axes}{axes.upper()}])", name)
         if not match:
             raise ColumnNameError(
                 f"{source}: column {index + 1} {name!r} is neither 'time' nor "
-                "'<marker>_x' / '<marker>_y'"
+                + " / ".join(f"'<marker>_{a}'" for a in axes)
             )
         marker, axis = match.group(1), match.group(2).lower()
         if marker not in model.marker_names:
@@ -106,16 +112,16 @@ def _column_map(header: list[str], model, source: str, model_source: str):
                 f"does not have (its markers: {', '.join(model.marker_names)}){hint}"
             )
         found.setdefault(marker, {})[axis] = index
-    columns = np.zeros((model.n_markers, 2), dtype=int)
+    columns = np.zeros((model.n_markers, len(axes)), dtype=int)
     for k, marker in enumerate(model.marker_names):
-        axes = found.get(marker, {})
-        lacking = [f"{marker}_{a}" for a in "xy" if a not in axes]
+        given = found.get(marker, {})
+        lacking = [f"{marker}_{a}" for a in axes if a not in given]
         if lacking:
             raise ColumnNameError(
                 f"{source}: no column {' or '.join(map(repr, lacking))} for marker {marker!r} "
                 "(a marker never seen still needs its columns, left empty)"
             )
-        columns[k] = axes["x"], axes["y"]
+        columns[k] = [given[a] for a in axes]
     return time_column, columns
 
 
@@ -157,8 +163,9 @@ def read_markers(
     Parameters
     ----------
     path : str or path-like
-    model : ChainModel or RotationModel
-        Gives the marker names the columns must match.
+    model : ChainModel, RotationModel or Rigid3DModel
+        Gives the marker names the columns must match (and, for a 3D
+        cluster, a ``_z`` column each).
     units : ``"m"`` or ``"mm"``
         Unit of the coordinates in the file.
     block_rows : int

@@ -20,7 +20,8 @@ import numpy as np
 
 from bayesik.io.errors import ModelFileError
 from bayesik.io.text import read_text
-from bayesik.models import ChainModel, RotationModel
+from bayesik.kinematics import so3
+from bayesik.models import ChainModel, Rigid3DModel, RotationModel
 from bayesik.units import ANGLE_UNITS, LENGTH_UNITS, UNITS
 
 AXES = "XYZ"
@@ -33,6 +34,8 @@ at most this factor: beyond it one of them is in other units (mm against m)."""
 COINCIDENT_M = 1e-6
 """Markers closer than this to each other coincide (m): 1 um, far below any
 motion-capture resolution."""
+
+_POINT = {2: "[x, y]", 3: "[x, y, z]"}
 
 PRIOR_FAMILIES = {"uniform": 2, "normal": 2, "student_t": 3}
 """The families of a ``[priors]`` entry and how many numbers each takes."""
@@ -131,13 +134,25 @@ class ModelFile:
         3D marker file, None for a CSV of planar coordinates.
     coordinates : tuple of NamedCoordinate
         The named, signed coordinates of the ``[coordinates]`` table, in file order.
+    sequence : str or None
+        A 3D cluster's Cardan/Euler sequence for its angles (``ZXY``; upper case
+        intrinsic), None for the planar models.
+    angle_names : tuple of str
+        A 3D cluster's names of its three angles, in ``sequence`` order.
+
+    A 3D cluster's ``priors`` hold ``tx``, ``ty``, ``tz`` (lab coordinates),
+    ``sigma``, and ``"rotation" -> ("fisher", a1, a2, a3, sd)``: a
+    matrix-Fisher prior about the rotation of angles ``a`` (rad, in
+    ``sequence``) with sd ``sd`` (rad).
     """
 
-    model: ChainModel | RotationModel
+    model: ChainModel | RotationModel | Rigid3DModel
     source: str
     priors: dict = field(default_factory=dict)
     plane: Plane | None = None
     coordinates: tuple = ()
+    sequence: str | None = None
+    angle_names: tuple = ()
 
 
 def _strip_comment(line: str) -> str:
@@ -259,29 +274,30 @@ class ModelReader:
             self.fail(path, f"{what} must be a positive number of metres, got {value!r}")
         return float(value)
 
-    def position(self, value, path: tuple, what: str) -> tuple[float, float]:
+    def position(self, value, path: tuple, what: str, dim: int = 2) -> tuple[float, ...]:
+        """A point ``[x, y]`` (``[x, y, z]`` with ``dim = 3``) in metres."""
         if (
             not isinstance(value, list)
-            or len(value) != 2
+            or len(value) != dim
             or any(isinstance(x, bool) or not isinstance(x, int | float) for x in value)
             or not all(math.isfinite(x) for x in value)
         ):
-            self.fail(path, f"{what} must be [x, y] in metres, got {value!r}")
-        return float(value[0]), float(value[1])
+            self.fail(path, f"{what} must be {_POINT[dim]} in metres, got {value!r}")
+        return tuple(float(x) for x in value)
 
-    def markers(self, value, path: tuple, where: str, positions_required: bool):
+    def markers(self, value, path: tuple, where: str, positions_required: bool, dim: int = 2):
         """Names and positions (None where not given) of a markers entry."""
         if isinstance(value, list) and not positions_required:
             names = [self.name(v, path, f"a marker name in {where}") for v in value]
             return names, None
         if not isinstance(value, dict):
-            kind = "a table of name = [x, y]" + ("" if positions_required else " or a list")
+            kind = f"a table of name = {_POINT[dim]}" + ("" if positions_required else " or a list")
             self.fail(path, f"markers of {where} must be {kind}, got {type(value).__name__}")
         names, positions = [], []
         for name, position, key_path in _marker_entries(value, path):
             names.append(self.name(name, key_path, f"marker name in {where}"))
-            positions.append(self.position(position, key_path, f"position of marker {name!r}"))
-        return names, np.array(positions, dtype=float).reshape(-1, 2)
+            positions.append(self.position(position, key_path, f"position of marker {name!r}", dim))
+        return names, np.array(positions, dtype=float).reshape(-1, dim)
 
     def check_length_scale(self, length: float, plate: np.ndarray, path: tuple, where: str):
         """Refuse a length that is not in the units of its markers' positions."""
@@ -387,11 +403,9 @@ def parse_model(text: str, source: str) -> ModelFile:
     writer of model files checks what it writes with it."""
     document, reader = parse_toml(text, source)
     kind = document.get("kind")
-    if kind not in ("chain", "rotation"):
-        reader.fail(("kind",), f'key \'kind\' must be "chain" or "rotation", got {kind!r}')
-    if kind == "chain":
-        return _read_chain(document, reader)
-    return _read_rotation(document, reader)
+    if kind not in KINDS:
+        reader.fail(("kind",), f"key 'kind' must be {', '.join(map(repr, KINDS))}; got {kind!r}")
+    return KINDS[kind](document, reader)
 
 
 def _read_chain(document: dict, reader: ModelReader) -> ModelFile:
@@ -462,7 +476,121 @@ def _read_rotation(document: dict, reader: ModelReader) -> ModelFile:
 
 
 TOP_KEYS = ("kind", "name", "description", "priors", "plane", "coordinates")
-"""Keys every model file may have; a chain adds ``segments``, a rotation ``markers``."""
+"""Keys every planar model file may have; a chain adds ``segments``, a rotation ``markers``."""
+
+RIGID3D_KEYS = ("kind", "name", "description", "priors", "markers", "about", "sequence", "angles")
+"""Keys of a 3D cluster's model file."""
+
+DEFAULT_SEQUENCE = "ZXY"
+"""A 3D cluster's angles by default: Cardan ``ZXY`` about rotating axes, the order
+of Wu et al. (2002) for the lower limb (flexion about Z, then X, then Y) with
+the lab's Y up."""
+
+
+def _read_rigid3d(document: dict, reader: ModelReader) -> ModelFile:
+    """``kind = "rigid3d"``: a 3D cluster, its markers with local ``[x, y, z]`` (m) or
+    a list of names (the local positions then come from a reference frame),
+    an optional centre ``about`` and the angles' ``sequence`` and names."""
+    for key in ("plane", "coordinates"):
+        if key in document:
+            reader.fail(
+                (key,),
+                f"a 3D cluster takes no {key!r}: its markers are read in 3D and its angles "
+                "are named by 'sequence' and 'angles'",
+            )
+    reader.no_unknown_keys(document, RIGID3D_KEYS, (), "the file")
+    if "markers" not in document:
+        reader.fail((), "a 3D cluster needs a 'markers' table (name = [x, y, z]) or list")
+    names, local = reader.markers(
+        document["markers"], ("markers",), "the cluster", positions_required=False, dim=3
+    )
+    if len(names) < 3:
+        reader.fail(("markers",), f"a 3D cluster needs at least 3 markers, has {len(names)}")
+    for index, name in enumerate(names):
+        if name in names[:index]:
+            reader.fail(("markers",), f"marker name {name!r} is used twice")
+    if local is not None:
+        reader.check_distinct_positions(names, local, ("markers",), "the cluster")
+        centred = local - local.mean(axis=0)
+        spread = np.linalg.svd(centred, compute_uv=False)
+        if spread[1] <= COINCIDENT_M:
+            reader.fail(
+                ("markers",), "the cluster's markers are collinear: they cannot orient it in 3D"
+            )
+    about = None
+    if "about" in document:
+        about = np.array(reader.position(document["about"], ("about",), "about", dim=3))
+    sequence = document.get("sequence", DEFAULT_SEQUENCE)
+    try:
+        so3.parse_sequence(sequence)
+    except (ValueError, TypeError) as problem:
+        reader.fail(("sequence",), f"sequence: {problem}")
+    angles = document.get("angles")
+    if angles is None:
+        angle_names = tuple(f"rot{i + 1}_{axis.upper()}" for i, axis in enumerate(sequence))
+    else:
+        if not isinstance(angles, list) or len(angles) != 3:
+            reader.fail(("angles",), f"angles must name the 3 angles of {sequence}, got {angles!r}")
+        angle_names = tuple(reader.name(a, ("angles",), "an angle's name") for a in angles)
+        for name in angle_names:
+            if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name) or angle_names.count(name) > 1:
+                reader.fail(
+                    ("angles",),
+                    f"angle names must be distinct words (letters, digits, _): {name!r}",
+                )
+    model = Rigid3DModel(len(names), about_m=about, marker_names=tuple(names), local_m=local)
+    priors = _read_rigid3d_priors(document.get("priors", {}), model, sequence, reader)
+    return ModelFile(model, reader.source, priors, sequence=sequence, angle_names=angle_names)
+
+
+def _read_rigid3d_priors(table, model: Rigid3DModel, sequence: str, reader: ModelReader) -> dict:
+    """A 3D cluster's ``[priors]``: ``tx``, ``ty``, ``tz`` and ``sigma`` as a planar
+    file's, and ``rotation = { mean = [a1, a2, a3], sd = 5, unit = "deg" }``."""
+    table = dict(reader.table(table, ("priors",), "[priors]"))
+    rotation = table.pop("rotation", None)
+    translation = ("tx", "ty", "tz")
+    for name in table:
+        if name != "sigma" and name not in translation:
+            reader.fail(
+                ("priors", name),
+                f"[priors] of a 3D cluster names {name!r}; it takes rotation, "
+                + ("" if model.about_m is not None else "tx, ty, tz, ")
+                + "and sigma",
+            )
+        if name in translation and model.about_m is not None:
+            reader.fail(
+                ("priors", name),
+                f"[priors] names {name!r}, and the cluster turns 'about' a known point: "
+                "it has no translation",
+            )
+    priors = _read_priors(table, translation, np.zeros(3, dtype=bool), reader)
+    if rotation is None:
+        return priors
+    path = ("priors", "rotation")
+    rotation = reader.table(rotation, path, "the prior of rotation")
+    reader.no_unknown_keys(rotation, ("mean", "sd", "unit"), path, "the prior of rotation")
+    unit = rotation.get("unit", "deg")
+    if unit not in ANGLE_UNITS:
+        reader.fail(path, f"unit of the prior of rotation must be deg or rad, got {unit!r}")
+    mean, sd = rotation.get("mean"), rotation.get("sd")
+    if (
+        not isinstance(mean, list)
+        or len(mean) != 3
+        or any(isinstance(v, bool) or not isinstance(v, int | float) for v in mean)
+        or not all(math.isfinite(v) for v in mean)
+    ):
+        reader.fail(
+            path, f"mean of the prior of rotation must be 3 angles of {sequence}, got {mean!r}"
+        )
+    if isinstance(sd, bool) or not isinstance(sd, int | float) or not 0 < sd < math.inf:
+        reader.fail(path, f"sd of the prior of rotation must be a positive angle, got {sd!r}")
+    factor = ANGLE_UNITS[unit]
+    priors["rotation"] = ("fisher", *(float(v) * factor for v in mean), float(sd) * factor)
+    return priors
+
+
+KINDS = {"chain": _read_chain, "rotation": _read_rotation, "rigid3d": _read_rigid3d}
+"""The kinds of model file and their readers."""
 
 
 def _model_from_document(model, document: dict, reader: ModelReader) -> ModelFile:

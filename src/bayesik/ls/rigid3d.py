@@ -58,6 +58,9 @@ class RigidPose3DResult:
     n_iter : ndarray of int, shape (n_poses,)
     duration_s : float
         Wall time of the whole batch (s).
+    jtj : ndarray, shape (n_poses, p, p) or None
+        ``J^T J`` of ``(d, t)`` at the estimate (NaN where it is not
+        determined); only from ``nlls``.
     """
 
     method: str
@@ -69,6 +72,7 @@ class RigidPose3DResult:
     converged: np.ndarray
     n_iter: np.ndarray
     duration_s: float
+    jtj: np.ndarray | None = None
 
     @property
     def n_poses(self) -> int:
@@ -285,6 +289,7 @@ def gauss_newton_fit(local, observed, about=None, start_rotation=None) -> RigidP
     dof = 3 * weight.sum(axis=-1) - jtj.shape[-1]
     _, cov = laplace_covariance(jtj, np.where(np.isfinite(result.rss), result.rss, 0.0), dof)
     cov = np.where(np.isfinite(result.rss)[:, None, None], cov, np.nan)
+    jtj = np.where(np.isfinite(result.rss)[:, None, None], jtj, np.nan)
     return RigidPose3DResult(
-        **{**result.__dict__, "cov": cov, "duration_s": time.perf_counter() - start}
+        **{**result.__dict__, "cov": cov, "jtj": jtj, "duration_s": time.perf_counter() - start}
     )

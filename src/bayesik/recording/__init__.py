@@ -6,6 +6,9 @@ module                     what it holds
 :mod:`.options`            :class:`FitOptions`, and the prior a model file asks
                            for (:func:`prior_for`)
 :mod:`.run`                the pipeline, :func:`fit_recording`, chunk by chunk
+                           (or :func:`fit_part` and :func:`join_parts`, a
+                           recording in parts fitted elsewhere)
+:mod:`.cluster`            the same stages for a 3D cluster
 :mod:`.status`             the registry of per-frame status flags
 :mod:`.table`              the per-frame table, ``estimates.csv``
 :mod:`.posterior_file`     ``posterior.nc``, appended chunk by chunk
@@ -25,8 +28,11 @@ _EXPORTS = {
     "PRIOR_CHOICES": "bayesik.recording.options",
     "FitOptions": "bayesik.recording.options",
     "prior_for": "bayesik.recording.options",
+    "FitPart": "bayesik.recording.run",
     "FitResult": "bayesik.recording.run",
+    "fit_part": "bayesik.recording.run",
     "fit_recording": "bayesik.recording.run",
+    "join_parts": "bayesik.recording.run",
     "status_counts": "bayesik.recording.write",
     "write_fit": "bayesik.recording.write",
 }

@@ -31,12 +31,17 @@ from bayesik.io import Recording
 from bayesik.io.model_file import NamedCoordinate
 from bayesik.io.opensim import write_storage
 from bayesik.io.tables import write_csv_atomic
+from bayesik.recording.table import reported_parameters
 
 
 def coordinates_of(model_file) -> list[NamedCoordinate]:
     """The coordinates of the ``.mot`` files, in the model's order: each parameter's
-    named coordinate(s), or the raw parameter (zero 0, sign 1) where none reads it."""
+    named coordinate(s), or the raw parameter (zero 0, sign 1) where none reads it
+    (a 3D cluster's: its angles and translation as ``estimates.csv`` reports them)."""
     model = model_file.model
+    if model.kind == "rigid3d":
+        names, mask = reported_parameters(model_file)
+        return [NamedCoordinate(n, n, 1, 0.0, bool(a)) for n, a in zip(names, mask, strict=True)]
     named = {}
     for coordinate in model_file.coordinates:
         named.setdefault(coordinate.parameter, []).append(coordinate)
@@ -68,7 +73,7 @@ def write_lab_outputs(folder, recording: Recording, table: pd.DataFrame, residua
     recording : Recording
     table : DataFrame
         The fit's per-frame table (``estimates.csv``).
-    residual_m : ndarray, shape (n_frames, n_markers, 2)
+    residual_m : ndarray, shape (n_frames, n_markers, 2 or 3)
         LS residuals (m), NaN where missing or not fitted.
     bayes : bool
         Whether the fit ran B-IK (``ik.mot`` and ``ik_sd.sto`` too).

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from bayesik.io import BadInput, ModelFile
 
 CHUNK_FRAMES = 2000
@@ -91,6 +93,12 @@ def prior_for(name: str, model_file: ModelFile):
         raise BadInput(
             f"unknown prior {name!r}; choose one of {', '.join(PRIOR_CHOICES)}", argument="prior"
         )
+    cluster = model_file.model.kind == "rigid3d"
+    if name == "ls-normal" and cluster:
+        raise BadInput(
+            "the ls-normal prior is for planar models; a 3D cluster takes vague or custom",
+            argument="prior",
+        )
     if name != "custom":
         return name
     from bayesik.bayes import Custom, Normal, StudentT, Uniform
@@ -104,7 +112,22 @@ def prior_for(name: str, model_file: ModelFile):
     params = {
         param: families[family](*values)
         for param, (family, *values) in model_file.priors.items()
-        if param != "sigma"
+        if param not in ("sigma", "rotation")
     }
     sigma = model_file.priors.get("sigma")
-    return Custom(params, sigma_range_m=None if sigma is None else tuple(sigma[1:]))
+    sigma_range = None if sigma is None else tuple(sigma[1:])
+    if not cluster:
+        return Custom(params, sigma_range_m=sigma_range)
+    from bayesik.bayes.rigid3d import Rigid3DCustom
+    from bayesik.kinematics import so3
+
+    rotation = model_file.priors.get("rotation")
+    mean = None
+    if rotation is not None:
+        mean = so3.matrix_from_euler(np.array(rotation[1:4]), model_file.sequence)
+    return Rigid3DCustom(
+        translation=params,
+        sigma_range_m=sigma_range,
+        rotation_mean=mean,
+        rotation_sd_rad=None if rotation is None else rotation[4],
+    )

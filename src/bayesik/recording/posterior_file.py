@@ -47,8 +47,15 @@ class PosteriorWriter:
         return dataset.assign_coords(coords)
 
     def append(self, posterior, frames, observed: dict[str, np.ndarray]) -> None:
+        """Append the posterior of frames ``frames`` with their observed markers."""
+        self.append_datasets(dict(self._datasets(posterior, frames, observed)), len(frames))
+
+    def append_datasets(self, datasets: dict, n_frames: int) -> None:
+        """Append the groups ``datasets`` (``{group: xarray.Dataset}``) of ``n_frames``
+        frames, as :meth:`append` makes them or a posterior file holds them."""
+        frames = range(n_frames)
         if not self._created:
-            for i, (group, dataset) in enumerate(self._datasets(posterior, frames, observed)):
+            for i, (group, dataset) in enumerate(datasets.items()):
                 # Compressed: per-chain sample statistics are broadcast over draws.
                 encoding = {
                     name: {
@@ -76,7 +83,6 @@ class PosteriorWriter:
             return
         import h5netcdf
 
-        datasets = dict(self._datasets(posterior, frames, observed))
         start, stop = self._frames, self._frames + len(frames)
         with h5netcdf.File(self.path, "a") as handle:
             for group, dataset in datasets.items():
@@ -116,3 +122,25 @@ class PosteriorWriter:
             shuffle=True,
         )
         created.attrs.update(encoded.attrs)
+
+
+def merge_posterior_files(paths, out_path, marker_names=None) -> pathlib.Path:
+    """Copy the posterior files ``paths`` (each as :class:`PosteriorWriter` writes
+    them, of consecutive frames) in order into one at ``out_path``, one file
+    in memory at a time."""
+    import h5netcdf
+    import xarray as xr
+
+    writer = PosteriorWriter(out_path, marker_names)
+    for path in paths:
+        with h5netcdf.File(path, "r") as handle:
+            groups = list(handle.groups)
+        datasets = {}
+        for group in groups:
+            with xr.open_dataset(path, group=group, engine="h5netcdf") as dataset:
+                dataset = dataset.load()
+            for variable in dataset.variables.values():
+                variable.encoding = {}
+            datasets[group] = dataset
+        writer.append_datasets(datasets, datasets[groups[0]].sizes["frame"])
+    return writer.path

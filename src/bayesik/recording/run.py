@@ -15,7 +15,9 @@ in chunks of frames (bounded working memory). For each chunk:
    its posterior summaries withheld rather than averaged across modes; its
    draws stay in the posterior file.
 
-Each stage's flags are those of :mod:`bayesik.recording.status`.
+Each stage's flags are those of :mod:`bayesik.recording.status`. A 3D
+cluster (``kind = "rigid3d"``) runs the same stages in
+:mod:`bayesik.recording.cluster`.
 """
 
 from __future__ import annotations
@@ -33,10 +35,10 @@ from bayesik import ls
 from bayesik.io import Recording
 from bayesik.ls import LSFit, LSResult
 from bayesik.observation import ChainObservation
-from bayesik.recording import status
+from bayesik.recording import cluster, status
 from bayesik.recording.options import BAYES_BATCH, DEFAULT_OPTIONS, FitOptions
-from bayesik.recording.posterior_file import PosteriorWriter
-from bayesik.recording.table import FrameTable
+from bayesik.recording.posterior_file import PosteriorWriter, merge_posterior_files
+from bayesik.recording.table import FrameTable, reported_parameters
 
 
 @dataclass(frozen=True)
@@ -51,7 +53,7 @@ class FitResult:
         The posterior file written (None for LS only).
     timings_s : dict
         Wall time per stage (s).
-    residual_m : ndarray, shape (n_frames, n_markers, 2)
+    residual_m : ndarray, shape (n_frames, n_markers, 2 or 3)
         Every marker's LS residual (m), NaN where missing or not fitted.
     independence : dict
         :func:`residual_independence` of those residuals.
@@ -105,9 +107,9 @@ def _record_ls(
     table.put("sigma_ls", frames, np.where(singular, np.nan, result.sigma_hat_m))
     table.put("rss_ls", frames, np.where(singular, np.nan, result.rss))
     table.put("ls_converged", frames, result.converged.astype(float))
-    table.start[frames] = np.where(singular, "", fit.start)
+    table.put_start(frames, np.where(singular, "", fit.start))
     residual = np.where(singular[:, None, None], np.nan, ls.marker_residuals(obs, result.q))
-    table.residual_m[frames] = residual
+    table.put_residual(frames, residual)
     context = status.LSFrames(
         fit=fit,
         kind=model.kind,
@@ -176,6 +178,8 @@ def _sample(obs, ls_result: LSResult, index, frames, options: FitOptions):
 def _observed(obs) -> dict[str, np.ndarray]:
     if isinstance(obs, ChainObservation):
         return {"markers": np.asarray(obs.markers_m)}
+    if obs.model.kind == "rigid3d":
+        return {"markers": np.asarray(obs.markers_m), "local": np.asarray(obs.local_m)}
     return {
         "markers_before": np.asarray(obs.markers_before_m),
         "markers_after": np.asarray(obs.markers_after_m),
@@ -198,6 +202,150 @@ def _progress(total: int, enabled: bool):
     return tqdm(total=total, unit="frame", desc="bayesik fit", file=sys.stderr, smoothing=0.1)
 
 
+@dataclass(frozen=True, eq=False)
+class FitPart:
+    """A fitted run of consecutive frames of a recording (see :func:`fit_part`).
+
+    ``table``: their :class:`~bayesik.recording.table.FrameTable`;
+    ``posterior_path``: the file their posterior went to (None: no draws
+    kept, or none sampled); ``timings_s``: wall time per stage.
+    """
+
+    table: FrameTable
+    posterior_path: pathlib.Path | None
+    timings_s: dict
+
+
+def _empty_table(recording: Recording, first: int, stop: int) -> FrameTable:
+    model = recording.model
+    names, _ = reported_parameters(recording.model_file)
+    if model.kind == "rigid3d":
+        extra, dim = cluster.CLUSTER_COLUMNS, 3
+    else:
+        extra, dim = (), 2
+    return FrameTable(stop - first, names, model.n_markers, dim, extra, first_frame=first)
+
+
+def fit_part(
+    recording: Recording,
+    first: int = 0,
+    stop: int | None = None,
+    options: FitOptions = DEFAULT_OPTIONS,
+    posterior_path=None,
+) -> FitPart:
+    """Fit frames ``first`` to ``stop - 1`` of ``recording`` (default: all), in chunks.
+
+    Each frame draws from its own random stream, so a recording fitted in
+    parts (on other processes or machines) gives what one fit gives;
+    :func:`join_parts` puts the parts together.
+
+    Parameters
+    ----------
+    recording : Recording
+    first, stop : int
+    options : FitOptions
+    posterior_path : path-like, optional
+        Where to write these frames' posterior (InferenceData, netCDF) as
+        chunks finish, so draws never accumulate in memory; None keeps none.
+    """
+    stop = recording.n_frames if stop is None else stop
+    if not 0 <= first <= stop <= recording.n_frames:
+        raise ValueError(f"frames {first} to {stop} are not within 0 to {recording.n_frames}")
+    model = recording.model
+    is_cluster = model.kind == "rigid3d"
+    table = _empty_table(recording, first, stop)
+    out_of_plane = recording.data.out_of_plane_m
+    reference = recording.reference_frame
+    if reference is not None and first <= reference < stop:
+        for flag in status.flags_of("recording"):
+            table.flag(flag, [reference], None)
+        table.put("markers_present", reference, recording.data.present[reference].sum())
+    frames_all = recording.fit_frames()
+    frames_all = frames_all[(frames_all >= first) & (frames_all < stop)]
+    writer = None
+    timings = {"ls_s": 0.0, "bayes_s": 0.0, "write_posterior_s": 0.0}
+    bar = _progress(len(frames_all), options.progress)
+    try:
+        for lo in range(0, len(frames_all), options.chunk_frames):
+            frames = frames_all[lo : lo + options.chunk_frames]
+            obs = recording.observation(frames)
+            start = time.perf_counter()
+            if is_cluster:
+                fit, eligible = cluster.record_ls(table, frames, obs, recording.model_file, options)
+            else:
+                fit = ls.fit_multistart(obs)
+                eligible = _record_ls(
+                    table,
+                    frames,
+                    obs,
+                    fit,
+                    model,
+                    options,
+                    None if out_of_plane is None else out_of_plane[frames],
+                )
+            timings["ls_s"] += time.perf_counter() - start
+            eligible &= options.bayes_every > 0 and frames % max(options.bayes_every, 1) == 0
+            if eligible.any():
+                index = np.flatnonzero(eligible)
+                start = time.perf_counter()
+                ls_q = fit.result.q[index]
+                if is_cluster:
+                    sampled = cluster.sample(obs, index, frames, options)
+                    posterior = cluster.record_bayes(
+                        table, frames[index], sampled, ls_q, recording.model_file, options
+                    )
+                    del sampled
+                else:
+                    posterior = _sample(obs, fit.result, index, frames, options)
+                    _record_bayes(table, frames[index], posterior, ls_q, options.prior_name)
+                timings["bayes_s"] += time.perf_counter() - start
+                if posterior_path is not None:
+                    start = time.perf_counter()
+                    writer = writer or PosteriorWriter(posterior_path, model.marker_names)
+                    writer.append(posterior, frames[index], _observed(obs.subset(index)))
+                    timings["write_posterior_s"] += time.perf_counter() - start
+                del posterior
+            bar.update(len(frames))
+    finally:
+        bar.close()
+    if is_cluster:
+        cluster.flag_gimbal(table, frames_all, recording.model_file.sequence)
+    return FitPart(table, writer.path if writer else None, timings)
+
+
+def join_parts(recording: Recording, parts, posterior_path=None) -> FitResult:
+    """The fit of ``recording`` from ``parts`` (:class:`FitPart` of consecutive frames
+    covering it, in order): their tables joined, the flags that judge the whole
+    recording added, and their posterior files copied in order into
+    ``posterior_path`` (a part whose file is already there is the whole)."""
+    table = FrameTable.joined([part.table for part in parts])
+    if table.first_frame != 0 or len(table.status) != recording.n_frames:
+        raise ValueError(f"the parts cover {len(table.status)} of {recording.n_frames} frames")
+    timings = {}
+    for part in parts:
+        for stage, seconds in part.timings_s.items():
+            timings[stage] = timings.get(stage, 0.0) + seconds
+    files = [part.posterior_path for part in parts if part.posterior_path is not None]
+    path = None
+    if posterior_path is not None and files:
+        path = pathlib.Path(posterior_path)
+        if files != [path]:
+            start = time.perf_counter()
+            merge_posterior_files(files, path, recording.model.marker_names)
+            timings["write_posterior_s"] = timings.get("write_posterior_s", 0.0) + (
+                time.perf_counter() - start
+            )
+    (poor_fit,) = status.flags_of("after")
+    table.flag(poor_fit, np.arange(recording.n_frames), table.values["sigma_ls"])
+    return FitResult(
+        _with_named_coordinates(table.frame(recording.data.time), recording.model_file),
+        path,
+        timings,
+        table.residual_m,
+        residual_independence(table.residual_m),
+    )
+
+
 def fit_recording(
     recording: Recording, options: FitOptions = DEFAULT_OPTIONS, posterior_path=None
 ) -> FitResult:
@@ -215,61 +363,8 @@ def fit_recording(
     -------
     FitResult
     """
-    model = recording.model
-    table = FrameTable(recording.n_frames, model.param_names, model.n_markers)
-    out_of_plane = recording.data.out_of_plane_m
-    if model.kind == "rotation":
-        reference = recording.reference_frame
-        for flag in status.flags_of("recording"):
-            table.flag(flag, [reference], None)
-        table.put("markers_present", reference, recording.data.present[reference].sum())
-    frames_all = recording.fit_frames()
-    writer = None
-    timings = {"ls_s": 0.0, "bayes_s": 0.0, "write_posterior_s": 0.0}
-    bar = _progress(len(frames_all), options.progress)
-    try:
-        for lo in range(0, len(frames_all), options.chunk_frames):
-            frames = frames_all[lo : lo + options.chunk_frames]
-            obs = recording.observation(frames)
-            start = time.perf_counter()
-            fit = ls.fit_multistart(obs)
-            eligible = _record_ls(
-                table,
-                frames,
-                obs,
-                fit,
-                model,
-                options,
-                None if out_of_plane is None else out_of_plane[frames],
-            )
-            timings["ls_s"] += time.perf_counter() - start
-            eligible &= options.bayes_every > 0 and frames % max(options.bayes_every, 1) == 0
-            if eligible.any():
-                index = np.flatnonzero(eligible)
-                start = time.perf_counter()
-                posterior = _sample(obs, fit.result, index, frames, options)
-                _record_bayes(
-                    table, frames[index], posterior, fit.result.q[index], options.prior_name
-                )
-                timings["bayes_s"] += time.perf_counter() - start
-                if posterior_path is not None:
-                    start = time.perf_counter()
-                    writer = writer or PosteriorWriter(posterior_path, model.marker_names)
-                    writer.append(posterior, frames[index], _observed(obs.subset(index)))
-                    timings["write_posterior_s"] += time.perf_counter() - start
-                del posterior
-            bar.update(len(frames))
-    finally:
-        bar.close()
-    (poor_fit,) = status.flags_of("after")
-    table.flag(poor_fit, np.arange(recording.n_frames), table.values["sigma_ls"])
-    return FitResult(
-        _with_named_coordinates(table.frame(recording.data.time), recording.model_file),
-        writer.path if writer else None,
-        timings,
-        table.residual_m,
-        residual_independence(table.residual_m),
-    )
+    part = fit_part(recording, 0, recording.n_frames, options, posterior_path)
+    return join_parts(recording, [part], posterior_path)
 
 
 def _with_named_coordinates(table: pd.DataFrame, model_file) -> pd.DataFrame:
@@ -300,7 +395,7 @@ def residual_independence(residual_m: np.ndarray) -> dict:
 
     Parameters
     ----------
-    residual_m : ndarray, shape (n_frames, n_markers, 2)
+    residual_m : ndarray, shape (n_frames, n_markers, 2 or 3)
         NaN where a marker is missing or a frame was not fitted.
 
     Returns

@@ -2,10 +2,11 @@
 
 Every flag is registered once here with its name, the meaning the README's
 table gives it (a test keeps the two equal), the stage of the fit it judges
-(``recording``, ``ls``, ``bayes`` or ``after``: the whole recording, once
-fitted), and a test. A test takes the stage's :class:`LSFrames`,
-:class:`BayesFrames` or other context and returns where the flag applies and
-its reason per frame (or None: a flag without a reason). A frame's status is
+(``recording``, ``ls``, ``bayes``, ``cluster``: a 3D cluster's angles, or
+``after``: the whole recording, once fitted), and a test. A test takes the
+stage's :class:`LSFrames`, :class:`BayesFrames` or other context and returns
+where the flag applies and its reason per frame (or None: a flag without a
+reason). A frame's status is
 ``ok`` or its flags joined by ``"; "``, in the order registered here.
 """
 
@@ -38,6 +39,11 @@ curvature, of order sigma / L; a gap of 1 sd means the chains sit elsewhere."""
 POOR_FIT_FACTOR = 3.0
 """sigma_hat above this multiple of the recording's median sigma_hat flags a frame
 (for 12 degrees of freedom, chance gives that once in ~10^9 frames)."""
+
+GIMBAL_MARGIN_RAD = np.radians(10.0)
+"""A 3D cluster's frame whose estimate or any draw has its middle angle this near
+gimbal lock is flagged: the outer angles are ill-defined there (the same margin
+as :data:`bayesik.bayes.rigid3d.GIMBAL_WARNING_RAD`)."""
 
 OUT_OF_PLANE_M = 0.03
 """A marker this far (m) along the plane's normal from its median over the recording
@@ -206,6 +212,15 @@ def bayes_frames(posterior, ls_q: np.ndarray, prior_name: str) -> BayesFrames:
     )
 
 
+@dataclass(frozen=True, eq=False)
+class GimbalFrames:
+    """A 3D cluster's frames: the smallest distance (rad) of the LS estimate's or any
+    draw's middle angle from gimbal lock of ``sequence``."""
+
+    margin: np.ndarray
+    sequence: str
+
+
 def _unless_nuts_skipped(c: BayesFrames, i: int) -> str:
     return ", 1 residual dof: NUTS not tried" if c.nuts_skipped[i] else ""
 
@@ -217,7 +232,8 @@ def _unless_nuts_skipped(c: BayesFrames, i: int) -> str:
 @register(
     "reference-frame",
     "reference-frame",
-    "rotation: the frame every other frame is estimated against; no estimates of its own",
+    "rotation (or 3D cluster listed without positions): the frame every other frame is "
+    "estimated against; no estimates of its own",
     "recording",
 )
 def _reference_frame(_):
@@ -464,6 +480,20 @@ def _bayes_far_from_ls(c: BayesFrames):
         return np.zeros(len(c.failed), dtype=bool), None
     kept = ~(c.failed | c.disagree)
     return kept & (c.far_sd > FAR_FROM_LS_SD), lambda i: f"{c.far_sd[i]:.2g} sd"
+
+
+@register(
+    "gimbal-lock",
+    "gimbal-lock(...)",
+    "3D cluster: the estimate or a posterior draw is within 10° of gimbal lock of the "
+    "angles' sequence; the outer angles are ill-defined there (the quaternion columns are not)",
+    "cluster",
+    in_figure=True,
+)
+def _gimbal_lock(c: GimbalFrames):
+    with np.errstate(invalid="ignore"):
+        where = c.margin < GIMBAL_MARGIN_RAD
+    return where, lambda i: f"{np.degrees(c.margin[i]):.3g} deg from the lock of {c.sequence}"
 
 
 @register(

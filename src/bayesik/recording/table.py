@@ -20,6 +20,18 @@ SIGMA_COLUMNS = (
 )
 
 
+def reported_parameters(model_file) -> tuple[tuple[str, ...], np.ndarray]:
+    """The parameters ``estimates.csv`` reports and which of them are angles: the
+    model's, or a 3D cluster's three angles (named by the model file, in its
+    sequence) and then ``tx, ty, tz`` unless it turns about a known point."""
+    model = model_file.model
+    if model.kind != "rigid3d":
+        return tuple(model.param_names), np.asarray(model.angle_mask, dtype=bool)
+    translation = () if model.about_m is not None else ("tx", "ty", "tz")
+    names = tuple(model_file.angle_names) + translation
+    return names, np.arange(len(names)) < 3
+
+
 def table_columns(param_names) -> list[str]:
     """Numeric columns of ``estimates.csv``, after ``frame`` (and ``time``)."""
     columns = ["markers_present"]
@@ -31,29 +43,78 @@ def table_columns(param_names) -> list[str]:
 
 
 class FrameTable:
-    """Per-frame results, filled chunk by chunk (a few hundred bytes per frame)."""
+    """Per-frame results, filled chunk by chunk (a few hundred bytes per frame).
 
-    def __init__(self, n_frames: int, param_names, n_markers: int = 0):
+    The rows are frames ``first_frame, first_frame + 1, ...`` of a recording,
+    addressed by their frame numbers (a part of a long recording fitted
+    elsewhere holds only its own; :meth:`joined` puts parts together).
+    ``extra_columns`` follow the common ones (a 3D cluster's quaternions...);
+    ``dim`` is the markers' (2, or 3 for a 3D cluster).
+    """
+
+    def __init__(
+        self,
+        n_frames: int,
+        param_names,
+        n_markers: int = 0,
+        dim: int = 2,
+        extra_columns=(),
+        first_frame: int = 0,
+    ):
         self.param_names = tuple(param_names)
-        self.values = {c: np.full(n_frames, np.nan) for c in table_columns(param_names)}
+        self.first_frame = int(first_frame)
+        columns = table_columns(param_names) + list(extra_columns)
+        self.values = {c: np.full(n_frames, np.nan) for c in columns}
         self.start = np.full(n_frames, "", dtype=object)
         self.status = [[] for _ in range(n_frames)]
         # the LS residual of every marker (m), NaN where missing or not fitted
-        self.residual_m = np.full((n_frames, n_markers, 2), np.nan)
+        self.residual_m = np.full((n_frames, n_markers, dim), np.nan)
+
+    def rows(self, frames) -> np.ndarray:
+        """The rows of frame numbers ``frames``."""
+        return np.asarray(frames) - self.first_frame
 
     def put(self, column: str, frames, values):
-        self.values[column][frames] = values
+        self.values[column][self.rows(frames)] = values
+
+    def get(self, column: str, frames) -> np.ndarray:
+        return self.values[column][self.rows(frames)]
+
+    def put_start(self, frames, values):
+        self.start[self.rows(frames)] = values
+
+    def put_residual(self, frames, values):
+        self.residual_m[self.rows(frames)] = values
 
     def flag(self, flag: Flag, frames, context) -> None:
         """Run ``flag``'s test on ``context`` and add it to the status of ``frames[i]``
         wherever it applies."""
         where, reason = flag.test(context)
-        frames = np.atleast_1d(frames)
-        for i in np.flatnonzero(np.broadcast_to(where, frames.shape)):
-            self.status[frames[i]].append(flag.message(reason, i))
+        rows = np.atleast_1d(self.rows(frames))
+        for i in np.flatnonzero(np.broadcast_to(where, rows.shape)):
+            self.status[rows[i]].append(flag.message(reason, i))
+
+    @classmethod
+    def joined(cls, parts) -> FrameTable:
+        """One table of ``parts`` (tables of consecutive frames, in order)."""
+        first = parts[0]
+        for before, after in zip(parts, parts[1:], strict=False):
+            if after.first_frame != before.first_frame + len(before.status):
+                raise ValueError(
+                    f"parts do not follow each other: frames from {before.first_frame} "
+                    f"({len(before.status)}) then from {after.first_frame}"
+                )
+        table = cls.__new__(cls)
+        table.param_names = first.param_names
+        table.first_frame = first.first_frame
+        table.values = {c: np.concatenate([p.values[c] for p in parts]) for c in first.values}
+        table.start = np.concatenate([p.start for p in parts])
+        table.status = [tokens for p in parts for tokens in p.status]
+        table.residual_m = np.concatenate([p.residual_m for p in parts])
+        return table
 
     def frame(self, time_values) -> pd.DataFrame:
-        data = {"frame": np.arange(len(self.status))}
+        data = {"frame": self.first_frame + np.arange(len(self.status))}
         if time_values is not None:
             data["time"] = time_values
         data.update(self.values)

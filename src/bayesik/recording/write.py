@@ -14,8 +14,9 @@ from bayesik.io.output import save_figure, staged_output, write_json_atomic
 from bayesik.recording.figure import plot_estimates
 from bayesik.recording.lab_outputs import coordinates_of, write_lab_outputs
 from bayesik.recording.options import DEFAULT_OPTIONS, FitOptions
-from bayesik.recording.run import FitResult, fit_recording
+from bayesik.recording.run import FitResult, fit_recording, join_parts
 from bayesik.recording.status import flag_names
+from bayesik.recording.table import reported_parameters
 
 
 def status_counts(status: pd.Series) -> dict[str, int]:
@@ -44,8 +45,12 @@ def write_fit(
     options: FitOptions = DEFAULT_OPTIONS,
     config=None,
     overwrite: bool = False,
+    parts=None,
 ):
     """Fit ``recording`` and write its outputs into ``out_dir``, all or nothing.
+
+    ``parts``: the recording already fitted in parts (:func:`~bayesik.recording.fit_part`,
+    in order, covering it, with ``options``), joined here instead of fitted.
 
     Writes ``estimates.csv``, ``posterior.nc`` (unless LS only),
     ``estimates.png``, the OpenSim files of :mod:`bayesik.recording.lab_outputs`
@@ -61,13 +66,17 @@ def write_fit(
     _refuse_inputs_inside(recording, out_dir)
     with staged_output(out_dir, overwrite=overwrite) as staging:
         posterior_path = staging / "posterior.nc" if options.bayes_every else None
-        result = fit_recording(recording, options, posterior_path)
+        if parts is None:
+            result = fit_recording(recording, options, posterior_path)
+        else:
+            result = join_parts(recording, parts, posterior_path)
         result.table.to_csv(staging / "estimates.csv", index=False, float_format="%.10g")
         files = write_lab_outputs(
             staging, recording, result.table, result.residual_m, bool(options.bayes_every)
         )
         model = recording.model
-        axes = plot_estimates(result.table, model.param_names, model.angle_mask)
+        names, mask = reported_parameters(recording.model_file)
+        axes = plot_estimates(result.table, names, mask)
         figure = axes[0].figure
         figure.suptitle(
             f"{pathlib.Path(recording.data.source).name}: {len(result.table)} frames, "
@@ -85,7 +94,8 @@ def write_fit(
         document.update(
             {
                 "model_kind": model.kind,
-                "param_names": list(model.param_names),
+                "param_names": list(names),
+                "sequence": recording.model_file.sequence,
                 "units_in": recording.units,
                 "units_out": "m, rad",
                 "reference_frame": recording.reference_frame,
@@ -102,7 +112,13 @@ def write_fit(
                 "residual_independence": result.independence,
                 "markers_file": _markers_record(recording),
                 "coordinates": [
-                    {"column": c.name, "parameter": c.parameter, "sign": c.sign, "zero": c.zero}
+                    {
+                        "column": c.name,
+                        "parameter": c.parameter,
+                        "sign": c.sign,
+                        "zero": c.zero,
+                        "is_angle": c.is_angle,
+                    }
                     for c in coordinates_of(recording.model_file)
                 ],
                 "files": sorted(
