@@ -131,6 +131,7 @@ LEVELS = {
     "cli": 5,
     "report": 4,
     "validate": 4,
+    "batch": 4,
     "study": 3,
     "recording": 3,
     "bench": 3,

@@ -1,7 +1,7 @@
 """The ``bayesik`` command: thin subcommands over the library.
 
 One module per subcommand (``demo``, ``study`` and ``reproduce``, ``fit``,
-``calibrate``, ``bench``, ``validate``), each adding its parser and running one library
+``batch``, ``calibrate``, ``bench``, ``validate``), each adding its parser and running one library
 call; :mod:`._common` holds the argument types and the one error path (exit 2
 with one line on bad usage or input). Only argument parsing happens at
 import: each subcommand loads what it needs when it runs, so ``bayesik
@@ -10,7 +10,7 @@ import: each subcommand loads what it needs when it runs, so ``bayesik
 
 from __future__ import annotations
 
-from bayesik.cli import bench, calibrate, demo, fit, study, validate
+from bayesik.cli import batch, bench, calibrate, demo, fit, study, validate
 from bayesik.cli._common import Parser, UsageError, run
 
 __all__ = ["UsageError", "build_parser", "main"]
@@ -22,6 +22,7 @@ def build_parser() -> Parser:
     demo.add_command(sub)
     study.add_commands(sub)
     fit.add_command(sub)
+    batch.add_command(sub)
     calibrate.add_command(sub)
     bench.add_command(sub)
     validate.add_command(sub)

@@ -1,0 +1,235 @@
+"""``bayesik batch``: manifests, the session table, engines that agree, faults, resume."""
+
+import os
+import pathlib
+import shutil
+import signal
+import threading
+import time
+import warnings
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from bayesik import batch
+from bayesik.batch import session as sessions
+from bayesik.cli import main
+from bayesik.io import BadInput, OutputFolderError
+
+EXAMPLES = pathlib.Path(__file__).parents[1] / "examples"
+WALK = pathlib.Path(__file__).parent / "data" / "opensim-core" / "subject01_walk1.trc"
+
+
+@pytest.fixture()
+def session_files(tmp_path):
+    """Two trials of the 2-link example (one split into parts of 50 frames), the real
+    thigh cluster of OpenSim's walk, and a trial whose marker file is bad."""
+    for name in ("chain2.toml", "chain2_markers.csv", "lab/thigh_cluster.toml"):
+        shutil.copy(EXAMPLES / name, tmp_path / pathlib.Path(name).name)
+    shutil.copy(WALK, tmp_path / "walk.trc")
+    markers = pd.read_csv(tmp_path / "chain2_markers.csv")
+    markers.iloc[:60].to_csv(tmp_path / "short.csv", index=False)
+    markers.iloc[:3, :-1].to_csv(tmp_path / "bad.csv", index=False)  # a column short
+    manifest = tmp_path / "session.csv"
+    manifest.write_text(
+        "trial,markers,model,units,seed,bayes_every\n"
+        "swing,chain2_markers.csv,chain2.toml,mm,0,4\n"
+        "short,short.csv,chain2.toml,mm,7,\n"
+        "thigh,walk.trc,thigh_cluster.toml,,,10\n"
+        "broken,bad.csv,chain2.toml,mm,,\n"
+    )
+    return manifest
+
+
+def run(manifest, out, **kwargs):
+    options = batch.SessionOptions(task_frames=kwargs.pop("task_frames", 50))
+    return batch.run_session(batch.read_manifest(manifest), out, options, **kwargs)
+
+
+# ----------------------------------------------------------------------------- manifests
+
+
+def test_a_manifest_names_its_trials_files_and_options(session_files):
+    trials = batch.read_manifest(session_files)
+    assert [t.name for t in trials] == ["swing", "short", "thigh", "broken"]
+    assert trials[0].markers == session_files.parent / "chain2_markers.csv"
+    assert trials[0].options == {"units": "mm", "seed": 0, "bayes_every": 4}
+    assert trials[2].options == {"bayes_every": 10}
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("trial,markers\nx,short.csv\n", "no column 'model'"),
+        ("trial,markers,model,colour\nx,short.csv,chain2.toml,red\n", "unknown column 'colour'"),
+        ("trial,markers,model\nx,short.csv,chain2.toml\nX,short.csv,chain2.toml\n", "twice"),
+        ("trial,markers,model\n../up,short.csv,chain2.toml\n", "not a folder name"),
+        ("trial,markers,model\nx,missing.csv,chain2.toml\n", "is not a file"),
+        ("trial,markers,model,seed\nx,short.csv,chain2.toml,1.5\n", "not an integer"),
+        ("trial,markers,model\nx,short.csv\n", "cells"),
+        ("trial,markers,model\n", "no trials"),
+    ],
+)
+def test_a_bad_manifest_is_refused_in_one_line_before_any_trial_runs(session_files, text, message):
+    session_files.write_text(text)
+    with pytest.raises(BadInput) as raised:
+        batch.read_manifest(session_files)
+    assert message in str(raised.value) and "\n" not in str(raised.value)
+
+
+def test_a_glob_makes_one_trial_per_file(session_files):
+    folder = session_files.parent
+    trials = batch.trials_from_glob(str(folder / "*.csv"), folder / "chain2.toml")
+    assert [t.name for t in trials] == ["bad", "chain2_markers", "session", "short"]
+    with pytest.raises(BadInput, match="no marker file"):
+        batch.trials_from_glob(str(folder / "*.nothing"), folder / "chain2.toml")
+
+
+# ----------------------------------------------------------------------------- a session
+
+
+@pytest.fixture()
+def serial_session(session_files, tmp_path):
+    return run(session_files, tmp_path / "serial", workers=0)
+
+
+def test_a_serial_session_fits_every_trial_and_reports_the_one_that_fails(serial_session, tmp_path):
+    table = serial_session.table
+    assert list(table.columns) == list(sessions.SESSION_COLUMNS)
+    assert list(table["trial"]) == ["swing", "short", "thigh", "broken"]
+    assert list(table["status"]) == ["ok", "ok", "ok", "failed"]
+    assert list(table["parts"][:3]) == [4, 2, 4]  # 200, 60 and 151 frames in parts of 50
+    error = table.loc[3, "error"]
+    assert "bad.csv: no column 'shank4_y'" in error and "\n" not in error
+    out = tmp_path / "serial"
+    on_disk = pd.read_csv(out / "session.csv")
+    assert list(on_disk["status"]) == list(table["status"])
+    assert (out / "session.png").is_file()
+    for trial in ("swing", "short", "thigh"):
+        files = {p.name for p in (out / "trials" / trial).iterdir()}
+        assert {"estimates.csv", "config.json", "posterior.nc", "ik.mot"} <= files
+    assert not (out / "trials" / "broken").exists()
+    assert sorted(p.name for p in (out / "trials").iterdir()) == ["short", "swing", "thigh"]
+    assert not (out / sessions.LOCK_NAME).exists()
+
+
+def test_a_session_trial_equals_bayesik_fit_of_it(serial_session, session_files, tmp_path):
+    folder = session_files.parent
+    argv = ["fit", "--model", str(folder / "chain2.toml"), "--markers", str(folder / "short.csv")]
+    argv += ["--units", "mm", "--seed", "7", "--out", str(tmp_path / "fit"), "--quiet"]
+    assert main(argv) == 0
+    one = pd.read_csv(tmp_path / "fit" / "estimates.csv")
+    pd.testing.assert_frame_equal(
+        one, pd.read_csv(tmp_path / "serial" / "trials" / "short" / "estimates.csv")
+    )
+
+
+def test_resume_skips_finished_trials_and_clears_what_a_killed_run_left(
+    serial_session, session_files, tmp_path
+):
+    out = tmp_path / "serial"
+    leftover = out / "trials" / f"{sessions.PARTS_PREFIX}swing"
+    leftover.mkdir()
+    shutil.rmtree(out / "trials" / "short")  # as if the run had stopped before it
+    with pytest.raises(OutputFolderError, match="--resume"):
+        run(session_files, out, workers=0)
+    resumed = run(session_files, out, workers=0, resume=True)
+    assert list(resumed.table["status"]) == ["ok (earlier run)", "ok", "ok (earlier run)", "failed"]
+    assert not leftover.exists()
+    before = serial_session.table.set_index("trial")
+    after = resumed.table.set_index("trial")
+    done = ["swing", "short", "thigh"]
+    for column in ("frames", "frames_ok", "flags"):
+        assert list(after.loc[done, column]) == list(before.loc[done, column])
+    # an earlier run's row is read back from its estimates.csv, written to 10 digits
+    np.testing.assert_allclose(
+        after.loc[done, "sigma_ls_median_mm"].astype(float),
+        before.loc[done, "sigma_ls_median_mm"].astype(float),
+        rtol=1e-9,
+    )
+
+
+def test_a_second_session_into_a_folder_in_use_is_refused(tmp_path):
+    out = tmp_path / "busy"
+    with sessions.session_lock(out):
+        with pytest.raises(OutputFolderError, match=f"process {os.getpid()}"):
+            with sessions.session_lock(out):
+                pass
+    # a lock left by a process that is gone is taken over
+    (out / sessions.LOCK_NAME).write_text("999999999")
+    with sessions.session_lock(out):
+        assert (out / sessions.LOCK_NAME).read_text() == str(os.getpid())
+
+
+def test_cli_batch_exit_code_and_usage(session_files, tmp_path, capsys):
+    out = tmp_path / "cli"
+    argv = ["batch", "--manifest", str(session_files), "--out", str(out), "--workers", "0"]
+    assert main([*argv, "--quiet", "--ls-only"]) == 3  # one trial failed
+    assert main(["batch", "--markers", "*.csv", "--out", str(out)]) == 2
+    assert "needs --model" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------- on Dask
+
+
+def _estimates(out, trial):
+    return pd.read_csv(out / "trials" / trial / "estimates.csv")
+
+
+def _posterior(out, trial):
+    import arviz as az
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        return az.from_netcdf(out / "trials" / trial / "posterior.nc")
+
+
+@pytest.mark.slow
+def test_a_local_cluster_gives_the_serial_estimates_and_survives_a_killed_worker(
+    serial_session, session_files, tmp_path
+):
+    distributed = pytest.importorskip("distributed")
+    out = tmp_path / "dask"
+    cluster = distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, env=sessions.WORKER_ENV, dashboard_address=":0"
+    )
+    client = distributed.Client(cluster)
+    try:
+        done = {}
+
+        def session():
+            # one part per trial here (the serial run split them into parts of 50)
+            done["result"] = run(
+                session_files, out, scheduler=cluster.scheduler_address, task_frames=5000
+            )
+
+        thread = threading.Thread(target=session)
+        thread.start()
+        killed = None
+        deadline = time.monotonic() + 120
+        while killed is None and thread.is_alive() and time.monotonic() < deadline:
+            busy = {w: keys for w, keys in client.processing().items() if "trial-swing" in keys}
+            if busy:
+                (worker,) = busy
+                pid = client.run(os.getpid, workers=[worker])[worker]
+                time.sleep(1.0)  # well into the trial
+                os.kill(pid, signal.SIGKILL)
+                killed = worker
+            time.sleep(0.05)
+        thread.join(timeout=600)
+        assert killed is not None, "never saw the trial running"
+        result = done["result"]
+    finally:
+        client.close()
+        cluster.close()
+    assert list(result.table["status"]) == ["ok", "ok", "ok", "failed"]
+    serial = tmp_path / "serial"
+    for trial in ("swing", "short", "thigh"):
+        pd.testing.assert_frame_equal(
+            _estimates(serial, trial), _estimates(out, trial), check_exact=True
+        )
+        a, b = _posterior(serial, trial), _posterior(out, trial)
+        assert a.posterior.equals(b.posterior), trial
+    assert not any(p.name.startswith(".") for p in (out / "trials").iterdir())
+    assert np.isfinite(result.table.loc[:2, "peak_memory_mb"].astype(float)).all()
