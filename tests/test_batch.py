@@ -4,6 +4,7 @@ import os
 import pathlib
 import shutil
 import signal
+import socket
 import threading
 import time
 import warnings
@@ -120,9 +121,15 @@ def test_a_session_trial_equals_bayesik_fit_of_it(serial_session, session_files,
     argv += ["--units", "mm", "--seed", "7", "--out", str(tmp_path / "fit"), "--quiet"]
     assert main(argv) == 0
     one = pd.read_csv(tmp_path / "fit" / "estimates.csv")
-    pd.testing.assert_frame_equal(
-        one, pd.read_csv(tmp_path / "serial" / "trials" / "short" / "estimates.csv")
-    )
+    pd.testing.assert_frame_equal(one, _estimates(tmp_path / "serial", "short"), check_exact=True)
+    import arviz as az
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        alone = az.from_netcdf(tmp_path / "fit" / "posterior.nc")
+    in_session = _posterior(tmp_path / "serial", "short")
+    for group in ("posterior", "sample_stats", "observed_data"):
+        assert alone[group].equals(in_session[group]), group
 
 
 def test_resume_skips_finished_trials_and_clears_what_a_killed_run_left(
@@ -152,14 +159,21 @@ def test_resume_skips_finished_trials_and_clears_what_a_killed_run_left(
 
 def test_a_second_session_into_a_folder_in_use_is_refused(tmp_path):
     out = tmp_path / "busy"
+    host = socket.gethostname()
     with sessions.session_lock(out):
-        with pytest.raises(OutputFolderError, match=f"process {os.getpid()}"):
+        with pytest.raises(OutputFolderError, match=f"{host}:{os.getpid()}"):
             with sessions.session_lock(out):
                 pass
-    # a lock left by a process that is gone is taken over
-    (out / sessions.LOCK_NAME).write_text("999999999")
+    assert not (out / sessions.LOCK_NAME).exists()
+    # a lock left by a process of this host that is gone is taken over
+    (out / sessions.LOCK_NAME).write_text(f"{host}:999999999")
     with sessions.session_lock(out):
-        assert (out / sessions.LOCK_NAME).read_text() == str(os.getpid())
+        assert (out / sessions.LOCK_NAME).read_text() == f"{host}:{os.getpid()}"
+    # one of another host (or unreadable) cannot be checked from here: refused
+    (out / sessions.LOCK_NAME).write_text("elsewhere:1")
+    with pytest.raises(OutputFolderError, match="elsewhere:1"):
+        with sessions.session_lock(out):
+            pass
 
 
 def test_cli_batch_exit_code_and_usage(session_files, tmp_path, capsys):
@@ -199,9 +213,9 @@ def test_a_local_cluster_gives_the_serial_estimates_and_survives_a_killed_worker
         done = {}
 
         def session():
-            # one part per trial here (the serial run split them into parts of 50)
+            # parts of 70 frames here, of 50 in the serial run
             done["result"] = run(
-                session_files, out, scheduler=cluster.scheduler_address, task_frames=5000
+                session_files, out, scheduler=cluster.scheduler_address, task_frames=70
             )
 
         thread = threading.Thread(target=session)
@@ -209,17 +223,40 @@ def test_a_local_cluster_gives_the_serial_estimates_and_survives_a_killed_worker
         killed = None
         deadline = time.monotonic() + 120
         while killed is None and thread.is_alive() and time.monotonic() < deadline:
-            busy = {w: keys for w, keys in client.processing().items() if "trial-swing" in keys}
-            if busy:
-                (worker,) = busy
-                pid = client.run(os.getpid, workers=[worker])[worker]
-                time.sleep(1.0)  # well into the trial
-                os.kill(pid, signal.SIGKILL)
-                killed = worker
+            for worker, keys in client.processing().items():
+                swing = [key for key in keys if key.startswith("part-swing-")]
+                if swing:
+                    pid = client.run(os.getpid, workers=[worker])[worker]
+                    time.sleep(0.5)  # into the part
+                    os.kill(pid, signal.SIGKILL)
+                    killed = swing[0]
+                    break
             time.sleep(0.05)
         thread.join(timeout=600)
-        assert killed is not None, "never saw the trial running"
+        assert killed is not None, "never saw a part of the trial running"
+        # the scheduler ran the killed task again, elsewhere
+        story = cluster.scheduler.story(killed)
+        assert sum(1 for entry in story if entry[2] == "processing") >= 2, story
         result = done["result"]
+
+        # a task whose worker dies every time (here: at once, and no retries allowed)
+        def die_on_short():
+            import bayesik.batch.session as module
+
+            original = module.fit_trial_part
+
+            def dying(plan, index):
+                if plan.trial.name == "short":
+                    os._exit(1)
+                return original(plan, index)
+
+            module.fit_trial_part = dying
+
+        cluster.scheduler.allowed_failures = 0
+        client.run(die_on_short)
+        second = run(
+            session_files, tmp_path / "dask2", scheduler=cluster.scheduler_address, task_frames=40
+        )
     finally:
         client.close()
         cluster.close()
@@ -230,6 +267,59 @@ def test_a_local_cluster_gives_the_serial_estimates_and_survives_a_killed_worker
             _estimates(serial, trial), _estimates(out, trial), check_exact=True
         )
         a, b = _posterior(serial, trial), _posterior(out, trial)
-        assert a.posterior.equals(b.posterior), trial
+        for group in ("posterior", "sample_stats", "observed_data"):
+            assert a[group].equals(b[group]), (trial, group)
     assert not any(p.name.startswith(".") for p in (out / "trials").iterdir())
     assert np.isfinite(result.table.loc[:2, "peak_memory_mb"].astype(float)).all()
+    table = second.table.set_index("trial")
+    assert table.loc["short", "status"] == "failed"
+    assert table.loc["short", "error"].startswith("its worker died each time")
+    # with no retries allowed, a task that shared the dying worker fails the same way
+    for trial in ("swing", "thigh"):
+        row = table.loc[trial]
+        assert row["status"] == "ok" or row["error"].startswith("its worker died each time")
+        assert (row["status"] == "ok") == (tmp_path / "dask2" / "trials" / trial).is_dir()
+    assert not (tmp_path / "dask2" / "trials" / "short").exists()
+    assert not any(p.name.startswith(".") for p in (tmp_path / "dask2" / "trials").iterdir())
+
+
+def test_a_manifest_with_bom_and_crlf_and_a_calibrated_trial(tmp_path):
+    lab = pathlib.Path(__file__).parent / "data" / "opensim-core"
+    template = EXAMPLES / "lab" / "leg_template.toml"
+    manifest = tmp_path / "m.csv"
+    row = f"walk,{lab / 'subject01_walk1.trc'},{lab / 'subject01_static.trc'},{template}"
+    manifest.write_bytes(b"\xef\xbb\xbftrial,markers,static,template\r\n" + row.encode() + b"\r\n")
+    (trial,) = batch.read_manifest(manifest)
+    assert trial.model is None and trial.static.name == "subject01_static.trc"
+    options = batch.SessionOptions(ls_only=True)
+    result = batch.run_session([trial], tmp_path / "out", options, workers=0)
+    assert list(result.table["status"]) == ["ok"], result.table["error"].tolist()
+    calibrated = tmp_path / "out" / "models" / "walk.toml"
+    assert calibrated.is_file()
+    config = (tmp_path / "out" / "trials" / "walk" / "config.json").read_text()
+    assert str(calibrated) in config
+    assert not (tmp_path / "out" / "trials" / "walk" / "posterior.nc").exists()  # ls_only
+
+
+def test_resume_refits_a_trial_whose_files_are_unreadable(session_files, tmp_path):
+    trials = batch.read_manifest(session_files)[1:2]  # "short"
+    out = tmp_path / "out"
+    options = batch.SessionOptions(ls_only=True)
+    batch.run_session(trials, out, options, workers=0)
+    (out / "trials" / "short" / "config.json").write_text("{ not json")
+    again = batch.run_session(trials, out, options, workers=0, resume=True)
+    assert list(again.table["status"]) == ["ok"]  # fitted again, not "earlier run"
+
+
+def test_a_glob_refuses_two_files_that_would_share_a_folder(tmp_path):
+    for folder in ("a", "b"):
+        (tmp_path / folder).mkdir()
+        (tmp_path / folder / "walk.csv").write_text("x\n")
+    with pytest.raises(BadInput, match="named twice"):
+        batch.trials_from_glob(str(tmp_path / "*" / "walk.csv"), EXAMPLES / "chain2.toml")
+
+
+def test_a_manifest_option_out_of_range_is_refused(session_files):
+    session_files.write_text("trial,markers,model,bayes_every\nx,short.csv,chain2.toml,-1\n")
+    with pytest.raises(BadInput, match="0 or more"):
+        batch.read_manifest(session_files)

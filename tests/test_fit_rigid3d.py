@@ -107,6 +107,8 @@ def test_a_cluster_without_positions_or_names_gets_the_defaults(tmp_path):
         ('plane = ["X", "Y"]\nmarkers = ["A", "B", "C"]', "takes no 'plane'"),
         ('sequence = "ZZY"\nmarkers = ["A", "B", "C"]', "sequence"),
         ('angles = ["a", "a", "b"]\nmarkers = ["A", "B", "C"]', "distinct"),
+        ('angles = ["flexion", "sigma", "b"]\nmarkers = ["A", "B", "C"]', "share"),
+        ('angles = ["angle_1", "a", "b"]\nmarkers = ["A", "B", "C"]', "share"),
         ('markers = ["A", "B", "C"]\n[priors]\nwx = { normal = [0, 1] }', "takes rotation"),
         (
             'about = [0, 0, 0]\nmarkers = ["A", "B", "C"]\n[priors]\ntx = { normal = [0, 1] }',
@@ -225,7 +227,7 @@ def test_the_ls_angles_are_those_of_gauss_newton_and_their_sd_is_the_delta_metho
 
 
 def test_bik_of_a_cluster_covers_the_truth_and_flags_missing_markers(tmp_path, model_file):
-    markers, angles, translation = simulated(120, 3)
+    markers, angles, translation = simulated(400, 3)
     markers[30:35, 1] = np.nan
     markers[60:63, 1:3] = np.nan
     options = recording.FitOptions(seed=4)
@@ -234,14 +236,21 @@ def test_bik_of_a_cluster_covers_the_truth_and_flags_missing_markers(tmp_path, m
     assert fitted.loc[61, "status"].startswith("missing(T2 T3); unidentifiable(")
     assert np.isnan(fitted.loc[61, "flexion_mean"])
     ok = fitted["status"].eq("ok").to_numpy()
-    assert ok.sum() == 112
+    assert ok.sum() == 392
     names = ["flexion", "adduction", "rotation", "tx", "ty", "tz"]
     truth = np.concatenate([angles, translation], axis=1)
     low = fitted[[f"{n}_ci_low" for n in names]].to_numpy()[ok]
     high = fitted[[f"{n}_ci_high" for n in names]].to_numpy()[ok]
     inside = (low <= truth[ok]) & (truth[ok] <= high)
-    # 112 frames x 6 coordinates at 95%: binomial sd 0.8%
-    assert 0.92 < inside.mean() < 0.98, inside.mean(axis=0)
+    # each coordinate over 392 frames with independent noise: binomial sd 1.1%
+    coverage = inside.mean(axis=0)
+    assert np.all((0.915 < coverage) & (coverage < 0.985)), dict(zip(names, coverage, strict=True))
+    # the credible cone about the mean rotation holds the true rotation 95% of the time
+    mean_rotation = so3.matrix_from_euler(
+        fitted[["flexion_mean", "adduction_mean", "rotation_mean"]].to_numpy()[ok], "ZXY"
+    )
+    distance = so3.angular_distance(mean_rotation, so3.matrix_from_euler(angles[ok], "ZXY"))
+    assert 0.915 < np.mean(distance <= fitted.loc[ok, "cone_radius"].to_numpy()) < 0.985
     # the mean rotation's angles are the reported means, its quaternion too
     mean_q = fitted[["qw_mean", "qx_mean", "qy_mean", "qz_mean"]].to_numpy()[ok]
     from_angles = so3.matrix_from_euler(
@@ -310,21 +319,31 @@ def test_reported_parameters_of_a_cluster_about_a_point(tmp_path):
     assert cluster.CLUSTER_COLUMNS[0] == "qw_ls"
 
 
-def test_a_custom_rotation_prior_from_the_model_file_pulls_the_posterior(tmp_path):
-    # the data put the cluster 20-35 deg from the prior's mean; sd 1 deg: the prior wins
+def test_a_custom_rotation_prior_from_the_model_file_pulls_as_the_gaussian_product(tmp_path):
+    # a prior about a rotation away from the data's, as tight as the data: for small
+    # spreads the posterior is near the product of two Gaussians in the tangent space
+    # at the LS rotation, the data's (the Laplace covariance, times dof / (dof - 2)
+    # for sigma integrated out) and the prior's (sd per axis, about log(R_hat^T R0))
+    markers, angles, _ = simulated(6, 8)
+    prior_angles = angles[3] + np.radians([1.5, -1.0, 0.8])
+    spec = ", ".join(f"{v:.6f}" for v in prior_angles)
     text = CLUSTER_TOML.replace(
-        "[markers]", "[priors]\nrotation = { mean = [0, 0, 0], sd = 1 }\n\n[markers]"
+        "[markers]",
+        f'[priors]\nrotation = {{ mean = [{spec}], sd = 0.012, unit = "rad" }}\n\n[markers]',
     )
     model_file = io.read_model(write(tmp_path, "c.toml", text))
-    markers, _, _ = simulated(12, 8)
-    markers = markers[4:8]  # turned away from the prior's mean
     options = recording.FitOptions(prior=recording.prior_for("custom", model_file), seed=2)
-    fitted = recording.fit_recording(make_recording(model_file, markers), options).table
-    assert (fitted["status"] == "ok").all(), fitted["status"]
-    assert (fitted["angle_ls"] > np.radians(5)).all()
-    pulled = so3.angle(
-        so3.matrix_from_euler(
-            fitted[["flexion_mean", "adduction_mean", "rotation_mean"]].to_numpy(), "ZXY"
-        )
+    fitted = recording.fit_recording(make_recording(model_file, markers[3:4]), options).table
+    assert fitted.loc[0, "status"] == "ok"
+    direct = ls_rigid3d.gauss_newton_fit(LOCAL, markers[3:4])
+    r_hat, dof = direct.rotation[0], 3 * 4 - 6
+    data_precision = np.linalg.inv(direct.cov[0, :3, :3] * dof / (dof - 2))
+    prior_precision = np.eye(3) / 0.012**2
+    pull = so3.log(r_hat.T @ so3.matrix_from_euler(prior_angles, "ZXY"))
+    expected = np.linalg.solve(data_precision + prior_precision, prior_precision @ pull)
+    mean = so3.matrix_from_euler(
+        fitted.loc[0, ["flexion_mean", "adduction_mean", "rotation_mean"]].to_numpy(float), "ZXY"
     )
-    assert (pulled < 0.6 * fitted["angle_ls"]).all()
+    got = so3.log(r_hat.T @ mean)
+    # the pull is ~1 deg; its error within 15% of it (a kappa off by 2 moves it ~30%)
+    assert np.linalg.norm(got - expected) < 0.15 * np.linalg.norm(expected), (got, expected)

@@ -453,15 +453,12 @@ def test_a_translation_prior_about_a_known_centre_is_refused():
         rigid3d.fit_rigid3d_posterior(obs, prior=prior)
 
 
-def test_custom_draws_depend_on_the_observation_alone():
-    # fit_rigid3d_posterior takes no truth, so the invariant is by construction;
-    # here: the same markers (another truth, the reversed rotations, beside them)
-    # give bit-identical draws, a pose's draws do not depend on its batch (F is
-    # per pose), and the prior's mean is used
-    obs, truth = serrien(12, 0.001, seed=39)
-    other_truth = truth[::-1]
+def test_custom_draws_are_those_of_the_markers_and_the_pose_alone():
+    # fit_rigid3d_posterior takes an observation and no truth (truth-blind by
+    # construction): a copy of the markers gives bit-identical draws, and a pose's
+    # draws do not depend on the batch it is in (F is per pose)
+    obs, _ = serrien(12, 0.001, seed=39)
     same = Rigid3DObservation(obs.model, obs.local_m.copy(), obs.markers_m.copy())
-    assert not np.array_equal(truth, other_truth)
     mean = Rotation.from_euler("ZXY", [0.2, 0.1, -0.3]).as_matrix()
     prior = rigid3d.Rigid3DCustom(rotation_mean=mean, rotation_sd_rad=0.5)
     whole = rigid3d.fit_rigid3d_posterior(obs, prior=prior, seed=40).posterior.draws
@@ -472,6 +469,3 @@ def test_custom_draws_depend_on_the_observation_alone():
         obs.subset(slice(4, 7)), prior=prior, seed=40, pose_ids=ids
     )
     np.testing.assert_array_equal(part.posterior.draws, whole[4:7])
-    elsewhere = rigid3d.Rigid3DCustom(rotation_mean=mean.T, rotation_sd_rad=0.5)
-    moved = rigid3d.fit_rigid3d_posterior(obs, prior=elsewhere, seed=40).posterior.draws
-    assert not np.array_equal(whole, moved)

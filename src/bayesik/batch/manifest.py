@@ -79,7 +79,7 @@ def read_manifest(path) -> list[Trial]:
         One line naming the row and column.
     """
     path = pathlib.Path(path)
-    base = path.parent
+    base = path.parent.absolute()  # workers elsewhere resolve nothing against our folder
     with open_text(path) as handle:
         rows = [row for row in csv.reader(handle)]
     rows = [
@@ -147,6 +147,9 @@ def read_manifest(path) -> list[Trial]:
                 raise ManifestError(
                     f"{where}: {name} {text!r} is not a{'n integer' if kind is int else ' number'}"
                 ) from None
+            problem = _option_problem(name, options[name])
+            if problem:
+                raise ManifestError(f"{where}: {name} {text!r} {problem}")
         trials.append(
             Trial(
                 cells["trial"],
@@ -160,15 +163,31 @@ def read_manifest(path) -> list[Trial]:
     return trials
 
 
+def _option_problem(name: str, value) -> str:
+    """Why a per-trial option's value cannot be used ("" if it can)."""
+    from bayesik.bayes.settings import SAMPLER_NAMES
+    from bayesik.recording.options import PRIOR_CHOICES
+    from bayesik.units import LENGTH_UNITS
+
+    choices = {"units": LENGTH_UNITS, "prior": PRIOR_CHOICES, "sampler": SAMPLER_NAMES}
+    if name in choices and value not in choices[name]:
+        return f"is not one of {', '.join(choices[name])}"
+    if name in ("bayes_every", "reference_frame", "seed") and value < 0:
+        return "must be 0 or more"
+    if name == "misfit_mm" and not 0 < value < float("inf"):
+        return "must be a positive number of mm"
+    return ""
+
+
 def trials_from_glob(pattern: str, model) -> list[Trial]:
     """One trial per marker file matching ``pattern``, all with the model file
     ``model``; each named by its file's name without the suffix (refused if
     two files share a name)."""
-    paths = sorted(pathlib.Path(p) for p in glob.glob(pattern, recursive=True))
+    paths = sorted(pathlib.Path(p).absolute() for p in glob.glob(pattern, recursive=True))
     paths = [p for p in paths if p.is_file()]
     if not paths:
         raise ManifestError(f"no marker file matches {pattern!r}")
-    model = pathlib.Path(model)
+    model = pathlib.Path(model).absolute()
     if not model.is_file():
         raise ManifestError(f"model {str(model)!r} is not a file")
     trials, seen = [], {}

@@ -88,9 +88,12 @@ class SessionOptions:
     misfit_mm: float = 2.0
     reference_frame: int | None = None
     task_frames: int = TASK_FRAMES
+    ls_only: bool = False
 
     def for_trial(self, trial: Trial) -> SessionOptions:
-        return dataclasses.replace(self, **trial.options)
+        """A trial's options: the manifest's over the session's (``ls_only`` wins)."""
+        options = dataclasses.replace(self, **trial.options)
+        return dataclasses.replace(options, bayes_every=0) if self.ls_only else options
 
 
 @dataclass(frozen=True)
@@ -268,14 +271,16 @@ def join_trial(plan: TrialPlan, parts: list) -> dict:
         failed = [part for part in parts if isinstance(part, PartFailure)]
         if failed:
             return _row(plan, start, error=failed[0].reason)
+        # the parts' own task time and memory are the session table's, not the fit's
+        task_s = sum(part.timings_s.pop("task_s") for part in parts)
+        peaks = [part.timings_s.pop("peak_memory_mb") for part in parts]
         recording = _recording(plan)
         options = _fit_options(plan.options, recording.model_file)
         result = write_fit(
             recording, plan.folder, options, _config(plan), overwrite=True, parts=parts
         )
         row = _row(plan, start, result)
-        row["wall_s"] += sum(part.timings_s.pop("task_s") for part in parts)
-        peaks = [part.timings_s.pop("peak_memory_mb") for part in parts]
+        row["wall_s"] += task_s
         row["peak_memory_mb"] = max(row["peak_memory_mb"], *peaks)
         return row
     except Exception as problem:
@@ -349,30 +354,41 @@ def _clean_leftovers(trials_dir: pathlib.Path) -> None:
 
 @contextlib.contextmanager
 def session_lock(out: pathlib.Path):
-    """Hold ``out`` for this session: a second session into it is refused in one line
-    (a lock left by a process that is gone is taken over)."""
+    """Hold ``out`` for this session: a second session into it is refused in one line.
+
+    The lock file names its holder (``host:pid``) and is put in place whole
+    (written beside, then hard-linked: the link fails if a lock exists). A lock
+    of a process on this host that is gone is taken over; one of another host,
+    or unreadable, is not (its holder cannot be checked from here).
+    """
+    import socket
+    import tempfile
+
     out.mkdir(parents=True, exist_ok=True)
     lock = out / LOCK_NAME
-    for _ in range(2):
-        try:
-            handle = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-            break
-        except FileExistsError:
-            try:
-                pid = int(lock.read_text().strip() or 0)
-            except (OSError, ValueError):
-                pid = 0
-            if pid and _alive(pid):
-                raise OutputFolderError(
-                    f"{out} is in use by another bayesik batch (process {pid}); wait for it "
-                    f"to finish, or remove {lock} if that process is gone"
-                ) from None
-            lock.unlink(missing_ok=True)
-    else:
-        raise OutputFolderError(f"{out}: could not take the lock {lock}")
+    holder = f"{socket.gethostname()}:{os.getpid()}"
+    handle, temp = tempfile.mkstemp(prefix=f"{LOCK_NAME}.", dir=out)
     try:
-        os.write(handle, str(os.getpid()).encode())
+        os.write(handle, holder.encode())
         os.close(handle)
+        for attempt in range(2):
+            try:
+                os.link(temp, lock)
+                break
+            except FileExistsError:
+                text = lock.read_text(errors="replace").strip() if lock.exists() else ""
+                host, _, pid = text.rpartition(":")
+                stale = host == socket.gethostname() and pid.isdigit() and not _alive(int(pid))
+                if attempt == 0 and stale:
+                    lock.unlink(missing_ok=True)
+                    continue
+                raise OutputFolderError(
+                    f"{out} is in use by another bayesik batch ({text or 'holder unknown'}); "
+                    f"wait for it to finish, or remove {lock} if it is gone"
+                ) from None
+    finally:
+        pathlib.Path(temp).unlink(missing_ok=True)
+    try:
         yield
     finally:
         lock.unlink(missing_ok=True)
@@ -433,11 +449,19 @@ def _serial(plans: list[TrialPlan], progress: _Progress, record) -> None:
 
 
 def _on_dask(client, plans: list[TrialPlan], progress: _Progress, record) -> None:
+    """Submit every trial's tasks and record each trial as its last task ends.
+
+    Task keys carry a token of this session, so two sessions on one scheduler
+    never share a task; a part's result is let go once its trial is joined.
+    """
+    import uuid
+
     from distributed import as_completed
 
-    futures = {}
+    token = uuid.uuid4().hex[:8]
+    futures, parts_of = {}, {}
     for plan in plans:
-        name = plan.trial.name
+        name = f"{plan.trial.name}-{token}"
         if len(plan.parts) == 1:
             future = client.submit(fit_trial, plan, key=f"trial-{name}", pure=False)
             futures[future] = ("trial", plan, plan.n_frames)
@@ -448,24 +472,39 @@ def _on_dask(client, plans: list[TrialPlan], progress: _Progress, record) -> Non
         ]
         for future, (first, stop) in zip(parts, plan.parts, strict=True):
             futures[future] = ("part", plan, stop - first)
+        parts_of[plan.trial.name] = parts
         future = client.submit(join_trial, plan, parts, key=f"join-{name}", pure=False)
         futures[future] = ("trial", plan, 0)
-    for future in as_completed(list(futures)):
-        kind, plan, n_frames = futures[future]
+    completed = as_completed(list(futures))
+    for future in completed:
+        kind, plan, n_frames = futures.pop(future)
         progress.frames(n_frames)
         if kind == "part":
             continue
+        parts = parts_of.pop(plan.trial.name, [])
         try:
             row = future.result()
-        except Exception as problem:  # the worker died (killed, out of memory) every time
+        except Exception as problem:  # its worker died (killed, out of memory) every time
+            client.cancel(parts)
+            distributed_wait(parts)
             shutil.rmtree(plan.parts_folder, ignore_errors=True)
             reason = one_line(problem)
             if type(problem).__name__ == "KilledWorker":
                 reason = "its worker died each time it was tried (killed, or out of memory)"
             row = _row(plan, time.perf_counter(), error=reason)
             row.update(wall_s=math.nan, peak_memory_mb=math.nan, worker="")
+        del future, parts
         record(row)
         progress.trial()
+
+
+def distributed_wait(futures) -> None:
+    """Wait until ``futures`` have finished or been cancelled."""
+    from distributed import wait
+
+    if futures:
+        with contextlib.suppress(Exception):  # cancelled ones raise once they are
+            wait(futures)
 
 
 def default_workers() -> int:
@@ -487,8 +526,13 @@ def dask_client(workers: int | None, scheduler: str | None):
         with Client(scheduler) as client:
             yield client
         return
+    import dask
+
     n = workers or default_workers()
+    # pre-spawn: set before the worker process imports anything (env= comes later)
+    environ = {**dask.config.get("distributed.nanny.pre-spawn-environ", {}), **WORKER_ENV}
     with (
+        dask.config.set({"distributed.nanny.pre-spawn-environ": environ}),
         LocalCluster(
             n_workers=n,
             threads_per_worker=1,
@@ -535,7 +579,7 @@ def run_session(
         One progress bar for the session (frames, and trials done), on stderr.
     """
     start = time.perf_counter()
-    out = pathlib.Path(out)
+    out = pathlib.Path(out).absolute()
     if out.exists() and not out.is_dir():
         raise OutputFolderError(f"{out} is a file, not a folder")
     if out.is_dir() and any(out.iterdir()) and not (resume or overwrite):
@@ -551,11 +595,14 @@ def run_session(
         for trial in trials:
             folder = trials_dir / trial.name
             if resume and finished(folder):
-                rows[trial.name] = resumed_row(trial, folder)
-                continue
+                try:
+                    rows[trial.name] = resumed_row(trial, folder)
+                    continue
+                except Exception:  # unreadable: fitted again
+                    pass
             try:
                 plans.append(plan_trial(trial, options, out))
-            except BadInput as problem:
+            except Exception as problem:  # the trial fails, the session goes on
                 rows[trial.name] = {
                     **dict.fromkeys(SESSION_COLUMNS, ""),
                     "trial": trial.name,
@@ -622,9 +669,13 @@ def plot_session(out: pathlib.Path, table: pd.DataFrame, max_trials: int = 60) -
     ax = figure.subplots()
     for trial, name, estimates in curves:
         x = np.linspace(0, 100, len(estimates))
-        bayes = estimates[f"{name}_mean"].notna().any()
-        centre = estimates[f"{name}_{'mean' if bayes else 'ls'}"].to_numpy(dtype=float)
-        if bayes:
+        mean = estimates[f"{name}_mean"].to_numpy(dtype=float)
+        bayes = np.isfinite(mean)
+        ls_values = estimates[f"{name}_ls"].to_numpy(dtype=float)
+        # the posterior mean where B-IK ran (every K-th frame), LS between
+        centre = np.where(bayes, mean, ls_values)
+        band = bayes if bayes.any() else np.isfinite(ls_values)
+        if bayes.any():  # the band over the frames B-IK ran on
             low = estimates[f"{name}_ci_low"].to_numpy(dtype=float)
             high = estimates[f"{name}_ci_high"].to_numpy(dtype=float)
         elif f"{name}_ls_sd" in estimates:
@@ -634,7 +685,9 @@ def plot_session(out: pathlib.Path, table: pd.DataFrame, max_trials: int = 60) -
             low = high = centre
         scale = 1.0 if name.endswith("_deg") else np.degrees(1.0)
         (line,) = ax.plot(x, centre * scale, lw=0.8, label=trial if len(curves) <= 12 else None)
-        ax.fill_between(x, low * scale, high * scale, color=line.get_color(), alpha=0.2, lw=0)
+        ax.fill_between(
+            x[band], low[band] * scale, high[band] * scale, color=line.get_color(), alpha=0.2, lw=0
+        )
     names = sorted({name for _, name, _ in curves})
     ax.set_xlabel("% of the trial")
     ax.set_ylabel(f"{', '.join(n.removesuffix('_deg') for n in names)} (deg)")

@@ -91,7 +91,7 @@ STANDARDISE_PASSES = 5
 """Passes of :func:`_standardise_with_prior` under a prior with Gaussian parts: the
 first on the LS fit's RSS, each further one on the misfit the last one's mean
 adds (its sigma settles by the fourth or fifth in the cases measured)."""
-GIMBAL_WARNING_RAD = np.radians(10.0)
+GIMBAL_WARNING_RAD = so3.GIMBAL_MARGIN_RAD
 """Cardan intervals warn when a draw's middle angle is this near gimbal lock."""
 
 
@@ -423,6 +423,16 @@ class Rigid3DPosterior:
         cosine = np.clip(np.einsum("ncdi,ni->ncd", axes, axis), -1.0, 1.0)
         return axis, np.quantile(np.arccos(cosine), level, axis=(1, 2))
 
+    def euler_draws(self, sequence: str):
+        """The mean rotation's angles in ``sequence`` (n, 3), every draw's on the branch
+        nearest them (n, chains, draws, 3) (rad), and each pose's smallest distance
+        of a draw from gimbal lock (rad, (n,); see :func:`~bayesik.kinematics.so3.lock_margin`)."""
+        mean = so3.euler_from_matrix(self.mean_rotation(), sequence)
+        draws = so3.euler_from_matrix(self.rotation_draws(), sequence)
+        margin = so3.lock_margin(draws[..., 1], sequence).min(axis=(1, 2))
+        offset = draws - mean[:, None, None]
+        return mean, mean[:, None, None] + (offset + np.pi) % (2 * np.pi) - np.pi, margin
+
     def euler_intervals(self, sequence: str, level: float = 0.95):
         """Cardan/Euler angles of the mean rotation and their intervals (rad).
 
@@ -432,13 +442,9 @@ class Rigid3DPosterior:
         :data:`GIMBAL_WARNING_RAD` of gimbal lock, where the outer angles are
         ill-defined and their intervals wide.
         """
-        mean = so3.euler_from_matrix(self.mean_rotation(), sequence)
-        draws = so3.euler_from_matrix(self.rotation_draws(), sequence)
-        offset = draws - mean[:, None, None]
-        unwrapped = mean[:, None, None] + (offset + np.pi) % (2 * np.pi) - np.pi
+        mean, unwrapped, margin = self.euler_draws(sequence)
         tail = 0.5 * (1 - level)
         low, high = np.quantile(unwrapped, [tail, 1 - tail], axis=(1, 2))
-        margin = so3.lock_margin(draws[..., 1], sequence).min(axis=(1, 2))
         near = np.flatnonzero(margin < GIMBAL_WARNING_RAD)
         if len(near):
             warnings.warn(
@@ -463,13 +469,14 @@ def fit_rigid3d_posterior(
     fallback: bool = True,
     progress: bool = False,
     use_likelihood: bool = True,
+    fit=None,
 ) -> Rigid3DPosterior:
     """B-IK for a 3D cluster: the posterior of every pose of ``obs``.
 
     The arguments are those of :func:`bayesik.bayes.fit_posterior`; ``prior``
     one of :data:`PRIOR_NAMES` or a :class:`Rigid3DCustom`. The LS fit is
     :func:`~bayesik.ls.rigid3d.gauss_newton_fit` (about the model's centre,
-    if it has one).
+    if it has one), or ``fit``, that fit of ``obs`` already made.
 
     The sampler is standardised on the LS fit's Laplace covariance combined
     with the prior's Gaussian parts (a custom prior's Normal and Student-t
@@ -506,7 +513,8 @@ def fit_rigid3d_posterior(
             "a cluster rotating about a known centre has no translation: "
             f"drop the custom prior's {sorted(prior.translation)}"
         )
-    fit = ls_rigid3d.gauss_newton_fit(obs.local_m, obs.markers_m, about=obs.model.about_m)
+    if fit is None:
+        fit = ls_rigid3d.gauss_newton_fit(obs.local_m, obs.markers_m, about=obs.model.about_m)
     laplace = _laplace(obs, fit)
     sigma_hat = np.where(np.isfinite(fit.sigma_hat_m), fit.sigma_hat_m, 1e-3)
     rows = prior_rows(prior, laplace.q, sigma_hat)

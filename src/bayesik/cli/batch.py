@@ -63,7 +63,16 @@ def add_command(subparsers) -> None:
         metavar="K",
         help="B-IK on every K-th frame only (default 1; 0: LS only)",
     )
-    batch.add_argument("--ls-only", action="store_true", help="skip B-IK")
+    batch.add_argument(
+        "--ls-only", action="store_true", help="skip B-IK (whatever the manifest says)"
+    )
+    batch.add_argument(
+        "--reference-frame",
+        type=non_negative_int,
+        default=None,
+        metavar="K",
+        help="as for fit (a manifest's reference_frame column overrides it)",
+    )
     batch.add_argument(
         "--chunk-frames", type=positive_int, default=None, metavar="N", help="as for fit"
     )
@@ -96,7 +105,9 @@ def run(args) -> int:
         prior=args.prior,
         sampler=args.sampler,
         seed=args.seed,
-        bayes_every=0 if args.ls_only else args.bayes_every,
+        bayes_every=args.bayes_every,
+        ls_only=args.ls_only,
+        reference_frame=args.reference_frame,
         chunk_frames=args.chunk_frames,
         misfit_mm=args.misfit_mm,
         task_frames=args.task_frames or TASK_FRAMES,

@@ -481,6 +481,13 @@ TOP_KEYS = ("kind", "name", "description", "priors", "plane", "coordinates")
 RIGID3D_KEYS = ("kind", "name", "description", "priors", "markers", "about", "sequence", "angles")
 """Keys of a 3D cluster's model file."""
 
+RESERVED_STEMS = frozenset(
+    {"frame", "time", "markers", "tx", "ty", "tz", "sigma", "ess", "rss", "ls", "bayes"}
+    | {"qw", "qx", "qy", "qz", "angle", "cone", "gimbal", "status"}
+)
+"""Stems of estimates.csv's own columns: an angle named with one (``sigma``,
+``angle_x``) would write over them."""
+
 DEFAULT_SEQUENCE = "ZXY"
 """A 3D cluster's angles by default: Cardan ``ZXY`` about rotating axes, the order
 of Wu et al. (2002) for the lower limb (flexion about Z, then X, then Y) with
@@ -533,6 +540,12 @@ def _read_rigid3d(document: dict, reader: ModelReader) -> ModelFile:
             reader.fail(("angles",), f"angles must name the 3 angles of {sequence}, got {angles!r}")
         angle_names = tuple(reader.name(a, ("angles",), "an angle's name") for a in angles)
         for name in angle_names:
+            if name.split("_")[0] in RESERVED_STEMS:
+                reader.fail(
+                    ("angles",),
+                    f"angle name {name!r} would share estimates.csv's columns of "
+                    f"{name.split('_')[0]!r}: choose another",
+                )
             if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name) or angle_names.count(name) > 1:
                 reader.fail(
                     ("angles",),

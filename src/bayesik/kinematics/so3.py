@@ -273,6 +273,12 @@ def gimbal_margin(r, sequence: str, xp=np):
     return lock_margin(euler_from_matrix(r, sequence, xp=xp)[..., 1], sequence, xp=xp)
 
 
+GIMBAL_MARGIN_RAD = np.radians(10.0)
+"""Within this of gimbal lock (:func:`lock_margin`) a sequence's outer angles are
+ill-defined enough to warn of: B-IK's Cardan intervals warn, ``fit`` flags
+``gimbal-lock``."""
+
+
 def lock_margin(middle_angle, sequence: str, xp=np):
     """How far (rad) a middle angle of :func:`euler_from_matrix` is from gimbal lock:
     ``pi/2 - |b|`` for a Cardan sequence, ``min(b, pi - b)`` for an Euler one."""

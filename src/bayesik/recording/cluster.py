@@ -25,6 +25,7 @@ where the estimate or a draw is near the sequence's lock.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -34,6 +35,7 @@ from bayesik.kinematics import so3
 from bayesik.ls import LSFit, LSResult
 from bayesik.ls import rigid3d as ls_rigid3d
 from bayesik.recording import status
+from bayesik.recording.options import BAYES_BATCH
 from bayesik.recording.table import FrameTable, reported_parameters
 
 CLUSTER_COLUMNS = (
@@ -107,16 +109,16 @@ def ls_fit(obs) -> tuple[LSFit, object]:
     return lsfit, fit
 
 
-def record_ls(table: FrameTable, frames, obs, model_file, options) -> tuple[LSFit, np.ndarray]:
-    """Write the LS columns and flags of ``frames``; returns the fit and the frames
-    B-IK can sample."""
+def record_ls(table: FrameTable, frames, obs, model_file, options):
+    """Write the LS columns and flags of ``frames``; returns the fit as the flags read
+    it (:class:`~bayesik.ls.LSFit`), the fit itself, and the frames B-IK can sample."""
+    from bayesik.recording.run import record_ls_common
+
     lsfit, fit = ls_fit(obs)
     model = obs.model
     names, _ = reported_parameters(model_file)
     present = np.all(np.isfinite(obs.markers_m), axis=-1)
-    table.put("markers_present", frames, present.sum(axis=-1))
     singular = ~np.isfinite(fit.rss)
-    dof = lsfit.n_coords - model.n_params
     angles, angles_sd = angles_and_sd(fit.rotation, fit.cov, model_file.sequence)
     for j, name in enumerate(names[:3]):
         table.put(f"{name}_ls", frames, angles[:, j])
@@ -131,27 +133,10 @@ def record_ls(table: FrameTable, frames, obs, model_file, options) -> tuple[LSFi
         table.put(f"q{axis}_ls", frames, quaternion[:, j])
     table.put("angle_ls", frames, so3.angle(fit.rotation))
     table.put("gimbal_margin", frames, so3.lock_margin(angles[:, 1], model_file.sequence))
-    table.put("sigma_ls", frames, fit.sigma_hat_m)
-    table.put("rss_ls", frames, fit.rss)
-    table.put("ls_converged", frames, fit.converged.astype(float))
-    table.put_start(frames, np.where(singular, "", "svd"))
     predicted = np.einsum("nij,nkj->nki", fit.rotation, obs.local_m) + _translation(fit, obs)
     residual = np.where(present[..., None], obs.markers_m - predicted, np.nan)
-    table.put_residual(frames, residual)
-    context = status.LSFrames(
-        fit=lsfit,
-        kind=model.kind,
-        marker_names=np.array(model.marker_names),
-        present=present,
-        singular=singular,
-        dof=dof,
-        groups=[(name, index) for name, index, _ in model.marker_groups()],
-        residual_m=np.linalg.norm(residual, axis=-1),
-        misfit_sigma_m=options.misfit_sigma_m,
-    )
-    for flag in status.flags_of("ls"):
-        table.flag(flag, frames, context)
-    return lsfit, ~singular & (dof > 0)
+    eligible = record_ls_common(table, frames, lsfit, model, present, singular, residual, options)
+    return lsfit, fit, eligible
 
 
 def _translation(fit, obs) -> np.ndarray:
@@ -162,8 +147,9 @@ def _translation(fit, obs) -> np.ndarray:
     return (about - np.einsum("nij,j->ni", fit.rotation, about))[:, None]
 
 
-def sample(obs, index, frames, options):
-    """B-IK of frames ``frames[index]`` of ``obs``."""
+def sample(obs, index, frames, options, fit):
+    """B-IK of frames ``frames[index]`` of ``obs``, about their LS ``fit`` (the
+    :class:`~bayesik.ls.rigid3d.RigidPose3DResult` of ``obs``)."""
     from bayesik.bayes.rigid3d import fit_rigid3d_posterior
 
     with np.errstate(all="ignore"), warnings.catch_warnings():
@@ -175,8 +161,22 @@ def sample(obs, index, frames, options):
             seed=options.seed,
             pose_ids=frames[index],
             n_chains=options.n_chains,
+            chunk_size=BAYES_BATCH,
             progress=False,
+            fit=subset_fit(fit, index),
         )
+
+
+def subset_fit(fit, index):
+    """The LS fit of poses ``index`` only."""
+    return dataclasses.replace(
+        fit,
+        **{
+            name: getattr(fit, name)[index]
+            for name in ("rotation", "translation", "rss", "sigma_hat_m", "cov", "converged")
+            + ("n_iter", "jtj")
+        },
+    )
 
 
 def reported_posterior(posterior, model_file) -> tuple[Posterior, np.ndarray, np.ndarray]:
@@ -184,13 +184,8 @@ def reported_posterior(posterior, model_file) -> tuple[Posterior, np.ndarray, np
     file's sequence, taken on the branch nearest the mean rotation's, then the
     translation; with the mean rotation's angles (n, 3) and each frame's
     smallest distance from gimbal lock over its draws (rad)."""
-    sequence = model_file.sequence
     names, mask = reported_parameters(model_file)
-    mean = so3.euler_from_matrix(posterior.mean_rotation(), sequence)
-    draws = so3.euler_from_matrix(posterior.rotation_draws(), sequence)
-    margin = so3.lock_margin(draws[..., 1], sequence).min(axis=(1, 2))
-    offset = draws - mean[:, None, None]
-    draws = mean[:, None, None] + (offset + np.pi) % (2 * np.pi) - np.pi
+    mean, draws, margin = posterior.euler_draws(model_file.sequence)
     engine = posterior.posterior
     if len(names) > 3:
         draws = np.concatenate([draws, engine.draws[..., 3:]], axis=-1)
@@ -212,6 +207,8 @@ def record_bayes(table: FrameTable, frames, posterior, ls_q, model_file, options
     """Write the B-IK columns and flags of ``frames`` (``ls_q``: their LS estimates in
     the sampler's parameters); returns the reported posterior (the draws the
     posterior file keeps)."""
+    from bayesik.recording.run import put_posterior_columns
+
     with np.errstate(all="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         verdict = status.bayes_frames(posterior.posterior, ls_q, options.prior_name)
@@ -219,22 +216,7 @@ def record_bayes(table: FrameTable, frames, posterior, ls_q, model_file, options
         reported, mean_angles, margin = reported_posterior(posterior, model_file)
         mean = reported.mean.copy()
         mean[:, :3] = mean_angles  # the mean rotation's, not a mean of angles
-        low, high = reported.interval(0.95)
-        rhat, ess = reported.rhat, reported.ess_bulk
-        for j, name in enumerate(reported.param_names):
-            table.put(f"{name}_mean", frames, np.where(withhold, np.nan, mean[:, j]))
-            table.put(f"{name}_sd", frames, np.where(withhold, np.nan, reported.sd[:, j]))
-            table.put(f"{name}_ci_low", frames, np.where(withhold, np.nan, low[:, j]))
-            table.put(f"{name}_ci_high", frames, np.where(withhold, np.nan, high[:, j]))
-            table.put(f"{name}_rhat", frames, rhat[:, j])
-            table.put(f"{name}_ess_bulk", frames, ess[:, j])
-        sigma_low, sigma_high = reported.sigma_interval(0.95)
-        table.put("sigma_mean", frames, np.where(withhold, np.nan, reported.sigma_mean))
-        table.put("sigma_ci_low", frames, np.where(withhold, np.nan, sigma_low))
-        table.put("sigma_ci_high", frames, np.where(withhold, np.nan, sigma_high))
-        table.put("sigma_rhat", frames, rhat[:, -1])
-        table.put("sigma_ess_bulk", frames, ess[:, -1])
-        table.put("ess_tail_min", frames, np.nanmin(reported.ess_tail, axis=-1))
+        put_posterior_columns(table, frames, reported, withhold, mean)
         quaternion = so3.quaternion_from_matrix(posterior.mean_rotation())
         for j, axis in enumerate("wxyz"):
             table.put(f"q{axis}_mean", frames, np.where(withhold, np.nan, quaternion[:, j]))
@@ -243,10 +225,7 @@ def record_bayes(table: FrameTable, frames, posterior, ls_q, model_file, options
         table.put("angle_ci_high", frames, np.where(withhold, np.nan, angle[:, 1]))
         cone = posterior.cone_radius(0.95)
         table.put("cone_radius", frames, np.where(withhold, np.nan, cone))
-        ls_margin = table.get("gimbal_margin", frames)
-        table.put("gimbal_margin", frames, np.fmin(ls_margin, margin))
-        fallback = np.asarray(reported.sample_stats.get("fallback", np.zeros(len(frames))))
-        table.put("bayes_fallback", frames, fallback.astype(float))
+        table.put("gimbal_margin", frames, np.fmin(table.get("gimbal_margin", frames), margin))
         for flag in status.flags_of("bayes"):
             table.flag(flag, frames, verdict)
     return reported

@@ -85,18 +85,25 @@ class PosteriorWriter:
 
         start, stop = self._frames, self._frames + len(frames)
         with h5netcdf.File(self.path, "a") as handle:
-            for group, dataset in datasets.items():
+            for group in set(handle.groups) | set(datasets):
+                dataset = datasets.get(group)
                 target = handle[group]
                 target.resize_dimension("frame", stop)
-                for name, variable in dataset.variables.items():
+                written = set()
+                for name, variable in () if dataset is None else dataset.variables.items():
                     if "frame" not in variable.dims:
                         continue
                     if name not in target.variables:
                         self._add_variable(target, name, variable, start)
-                    axis = variable.dims.index("frame")
-                    where = [slice(None)] * variable.ndim
-                    where[axis] = slice(start, stop)
-                    target.variables[name][tuple(where)] = np.asarray(variable.values)
+                    target.variables[name][_rows(variable.dims, start, stop)] = np.asarray(
+                        variable.values
+                    )
+                    written.add(name)
+                # a statistic this chunk lacks is 0 for its frames, as for those before it
+                for name, variable in target.variables.items():
+                    if "frame" in variable.dimensions and name not in written:
+                        where = _rows(variable.dimensions, start, stop)
+                        variable[where] = np.zeros_like(variable[where])
         self._frames = stop
 
     @staticmethod
@@ -122,6 +129,13 @@ class PosteriorWriter:
             shuffle=True,
         )
         created.attrs.update(encoded.attrs)
+
+
+def _rows(dims, start: int, stop: int) -> tuple:
+    """The index of frames ``start`` to ``stop - 1`` in a variable of dimensions ``dims``."""
+    where = [slice(None)] * len(dims)
+    where[list(dims).index("frame")] = slice(start, stop)
+    return tuple(where)
 
 
 def merge_posterior_files(paths, out_path, marker_names=None) -> pathlib.Path:

@@ -94,21 +94,39 @@ def _record_ls(
 ) -> np.ndarray:
     """Write the LS columns and flags of ``frames``; returns the frames B-IK can sample."""
     result = fit.result
-    names = result.param_names
-    present = _present(obs)
-    table.put("markers_present", frames, present.sum(axis=-1))
     singular = ls.is_singular(fit.jtj)
-    dof = fit.n_coords - len(names)
     q = np.where(singular[:, None], np.nan, result.q)
     sd = result.sd
-    for j, name in enumerate(names):
+    for j, name in enumerate(result.param_names):
         table.put(f"{name}_ls", frames, q[:, j])
         table.put(f"{name}_ls_sd", frames, sd[:, j])
+    residual = np.where(singular[:, None, None], np.nan, ls.marker_residuals(obs, result.q))
+    return record_ls_common(
+        table, frames, fit, model, _present(obs), singular, residual, options, out_of_plane
+    )
+
+
+def record_ls_common(
+    table: FrameTable,
+    frames,
+    fit: LSFit,
+    model,
+    present,
+    singular,
+    residual,
+    options: FitOptions,
+    out_of_plane=None,
+) -> np.ndarray:
+    """The LS columns every model has (markers present, sigma-hat, RSS, convergence,
+    start, residuals) and the LS flags of ``frames``; returns the frames B-IK can
+    sample (identifiable, with residual degrees of freedom)."""
+    result = fit.result
+    dof = fit.n_coords - len(result.param_names)
+    table.put("markers_present", frames, present.sum(axis=-1))
     table.put("sigma_ls", frames, np.where(singular, np.nan, result.sigma_hat_m))
     table.put("rss_ls", frames, np.where(singular, np.nan, result.rss))
     table.put("ls_converged", frames, result.converged.astype(float))
     table.put_start(frames, np.where(singular, "", fit.start))
-    residual = np.where(singular[:, None, None], np.nan, ls.marker_residuals(obs, result.q))
     table.put_residual(frames, residual)
     context = status.LSFrames(
         fit=fit,
@@ -133,28 +151,36 @@ def _record_bayes(table: FrameTable, frames, posterior, ls_q, prior_name: str) -
     with np.errstate(all="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         verdict = status.bayes_frames(posterior, ls_q, prior_name)
-        withhold = verdict.failed | verdict.disagree
-        low, high = posterior.interval(0.95)
-        mean, sd = posterior.mean, posterior.sd
-        rhat, ess = posterior.rhat, posterior.ess_bulk
-        for j, name in enumerate(posterior.param_names):
-            table.put(f"{name}_mean", frames, np.where(withhold, np.nan, mean[:, j]))
-            table.put(f"{name}_sd", frames, np.where(withhold, np.nan, sd[:, j]))
-            table.put(f"{name}_ci_low", frames, np.where(withhold, np.nan, low[:, j]))
-            table.put(f"{name}_ci_high", frames, np.where(withhold, np.nan, high[:, j]))
-            table.put(f"{name}_rhat", frames, rhat[:, j])
-            table.put(f"{name}_ess_bulk", frames, ess[:, j])
-        sigma_low, sigma_high = posterior.sigma_interval(0.95)
-        table.put("sigma_mean", frames, np.where(withhold, np.nan, posterior.sigma_mean))
-        table.put("sigma_ci_low", frames, np.where(withhold, np.nan, sigma_low))
-        table.put("sigma_ci_high", frames, np.where(withhold, np.nan, sigma_high))
-        table.put("sigma_rhat", frames, rhat[:, -1])
-        table.put("sigma_ess_bulk", frames, ess[:, -1])
-        table.put("ess_tail_min", frames, np.nanmin(posterior.ess_tail, axis=-1))
-        fallback = np.asarray(posterior.sample_stats.get("fallback", np.zeros(len(frames))))
-        table.put("bayes_fallback", frames, fallback.astype(float))
+        put_posterior_columns(table, frames, posterior, verdict.failed | verdict.disagree)
         for flag in status.flags_of("bayes"):
             table.flag(flag, frames, verdict)
+
+
+def put_posterior_columns(table: FrameTable, frames, posterior, withhold, mean=None) -> None:
+    """Each parameter's and sigma's posterior columns of ``frames``: summaries (NaN
+    where ``withhold``), R-hat and ESS, and whether NUTS drew the frame; ``mean``
+    (n, p) in place of the posterior's arithmetic means, where those are not the
+    summary (a 3D cluster's angles: those of its mean rotation)."""
+    low, high = posterior.interval(0.95)
+    mean = posterior.mean if mean is None else mean
+    sd = posterior.sd
+    rhat, ess = posterior.rhat, posterior.ess_bulk
+    for j, name in enumerate(posterior.param_names):
+        table.put(f"{name}_mean", frames, np.where(withhold, np.nan, mean[:, j]))
+        table.put(f"{name}_sd", frames, np.where(withhold, np.nan, sd[:, j]))
+        table.put(f"{name}_ci_low", frames, np.where(withhold, np.nan, low[:, j]))
+        table.put(f"{name}_ci_high", frames, np.where(withhold, np.nan, high[:, j]))
+        table.put(f"{name}_rhat", frames, rhat[:, j])
+        table.put(f"{name}_ess_bulk", frames, ess[:, j])
+    sigma_low, sigma_high = posterior.sigma_interval(0.95)
+    table.put("sigma_mean", frames, np.where(withhold, np.nan, posterior.sigma_mean))
+    table.put("sigma_ci_low", frames, np.where(withhold, np.nan, sigma_low))
+    table.put("sigma_ci_high", frames, np.where(withhold, np.nan, sigma_high))
+    table.put("sigma_rhat", frames, rhat[:, -1])
+    table.put("sigma_ess_bulk", frames, ess[:, -1])
+    table.put("ess_tail_min", frames, np.nanmin(posterior.ess_tail, axis=-1))
+    fallback = np.asarray(posterior.sample_stats.get("fallback", np.zeros(len(frames))))
+    table.put("bayes_fallback", frames, fallback.astype(float))
 
 
 def _sample(obs, ls_result: LSResult, index, frames, options: FitOptions):
@@ -271,9 +297,11 @@ def fit_part(
             obs = recording.observation(frames)
             start = time.perf_counter()
             if is_cluster:
-                fit, eligible = cluster.record_ls(table, frames, obs, recording.model_file, options)
+                fit, rigid, eligible = cluster.record_ls(
+                    table, frames, obs, recording.model_file, options
+                )
             else:
-                fit = ls.fit_multistart(obs)
+                fit, rigid = ls.fit_multistart(obs), None
                 eligible = _record_ls(
                     table,
                     frames,
@@ -290,7 +318,7 @@ def fit_part(
                 start = time.perf_counter()
                 ls_q = fit.result.q[index]
                 if is_cluster:
-                    sampled = cluster.sample(obs, index, frames, options)
+                    sampled = cluster.sample(obs, index, frames, options, rigid)
                     posterior = cluster.record_bayes(
                         table, frames[index], sampled, ls_q, recording.model_file, options
                     )

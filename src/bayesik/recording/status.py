@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bayesik.kinematics import angle_difference
+from bayesik.kinematics import angle_difference, so3
 from bayesik.ls import LSFit, undetermined_parameters
 from bayesik.recording.options import MISFIT_SIGMA_M
 
@@ -40,10 +40,6 @@ POOR_FIT_FACTOR = 3.0
 """sigma_hat above this multiple of the recording's median sigma_hat flags a frame
 (for 12 degrees of freedom, chance gives that once in ~10^9 frames)."""
 
-GIMBAL_MARGIN_RAD = np.radians(10.0)
-"""A 3D cluster's frame whose estimate or any draw has its middle angle this near
-gimbal lock is flagged: the outer angles are ill-defined there (the same margin
-as :data:`bayesik.bayes.rigid3d.GIMBAL_WARNING_RAD`)."""
 
 OUT_OF_PLANE_M = 0.03
 """A marker this far (m) along the plane's normal from its median over the recording
@@ -492,7 +488,7 @@ def _bayes_far_from_ls(c: BayesFrames):
 )
 def _gimbal_lock(c: GimbalFrames):
     with np.errstate(invalid="ignore"):
-        where = c.margin < GIMBAL_MARGIN_RAD
+        where = c.margin < so3.GIMBAL_MARGIN_RAD
     return where, lambda i: f"{np.degrees(c.margin[i]):.3g} deg from the lock of {c.sequence}"
 
 
