@@ -18,6 +18,12 @@ __all__ = ["UsageError", "build_parser", "main"]
 
 def build_parser() -> Parser:
     parser = Parser(prog="bayesik", description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--debug",
+        action="store_true",
+        help="anywhere on the line: let an unexpected error's traceback through (also "
+        "BAYESIK_DEBUG=1)",
+    )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     demo.add_command(sub)
     study.add_commands(sub)

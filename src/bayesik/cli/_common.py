@@ -1,14 +1,20 @@
 """What every subcommand shares: argument types, the usage error, and the one error path.
 
-Exit codes: 0 on success; 2 on bad usage or input, with a one-line message on
-stderr and no traceback; 130 on Ctrl-C, with a line saying what it left.
+Exit codes: 0 on success; 2 on bad usage or input (or a file system or memory
+that refuses), with a one-line message on stderr and no traceback; 1 on an
+unexpected error, one line too (the traceback with ``--debug``); 130 on Ctrl-C
+or SIGTERM, with a line saying what it left.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import shlex
+import signal
 import sys
+import threading
 
 
 class UsageError(Exception):
@@ -22,24 +28,60 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message}")
 
 
-def positive_int(text: str) -> int:
+INT_MAX = 2**31 - 1
+"""The largest count or index any argument takes."""
+
+SEED_MAX = 2**32 - 1
+"""Seeds are 0 to this (what every random generator here takes whole)."""
+
+
+def _whole(text: str, low: int, high: int) -> int:
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {value}")
+    if not low <= value <= high:
+        raise argparse.ArgumentTypeError(f"must be {low} to {high}, got {value}")
     return value
+
+
+def positive_int(text: str) -> int:
+    """A count: 1 to :data:`INT_MAX`."""
+    return _whole(text, 1, INT_MAX)
 
 
 def non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
-    return value
+    """An index or a count that may be 0: 0 to :data:`INT_MAX`."""
+    return _whole(text, 0, INT_MAX)
+
+
+def seed_int(text: str) -> int:
+    """A seed: 0 to :data:`SEED_MAX`."""
+    return _whole(text, 0, SEED_MAX)
+
+
+def count_up_to(high: int):
+    """An argument type for a count of 1 to ``high`` (a size that must fit in memory
+    and time: ``--n``)."""
+
+    def count(text: str) -> int:
+        return _whole(text, 1, high)
+
+    count.__name__ = f"count_up_to_{high}"
+    return count
+
+
+def out_path(text: str) -> str:
+    """An output path: not empty (an empty one would mean the current folder)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty path; name a folder (. for this one)")
+    return text
+
+
+def add_seed(parser, what: str = "seed") -> None:
+    parser.add_argument(
+        "--seed", type=seed_int, default=0, help=f"{what} (0 to {SEED_MAX}; default 0)"
+    )
 
 
 def add_quiet(parser, what: str = "no progress bar") -> None:
@@ -62,23 +104,90 @@ INTERRUPTED = {
 """What Ctrl-C leaves behind, by command (others: just ``interrupted``)."""
 
 
+DEBUG_VARIABLE = "BAYESIK_DEBUG"
+"""``BAYESIK_DEBUG=1`` (or ``--debug``) lets an unexpected error's traceback through."""
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt():
+    """SIGTERM (what a scheduler or ``kill`` sends) handled as Ctrl-C: the same
+    clean-up runs and the same line is printed. Only in the main thread."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _os_message(problem: OSError) -> str:
+    where = f" ({problem.filename})" if problem.filename else ""
+    reason = problem.strerror or str(problem) or type(problem).__name__
+    return f"{reason}{where}"
+
+
 def run(parser: argparse.ArgumentParser, argv: list[str] | None) -> int:
-    """Parse ``argv`` and run its subcommand through the one error path."""
+    """Parse ``argv`` and run its subcommand through the one error path.
+
+    Bad usage or input, a file system that refuses (full, read-only, a name
+    too long), memory that runs out or input nested too deeply: one line on
+    stderr, exit 2. Anything else: one line, exit 1, and its traceback only
+    under ``--debug`` or ``BAYESIK_DEBUG=1``. Ctrl-C or SIGTERM: exit 130.
+    """
     from bayesik.io.errors import BadInput, bad_input_message
 
     args = None
+    argv = sys.argv[1:] if argv is None else list(argv)
+    debug = "--debug" in argv or os.environ.get(DEBUG_VARIABLE, "") not in ("", "0")
+    argv = [arg for arg in argv if arg != "--debug"]  # taken anywhere on the line
+
+    def prefix() -> str:
+        command = getattr(args, "command", None)
+        return f"bayesik {command}" if command else "bayesik"
+
     try:
-        args = parser.parse_args(argv)
-        args.command_line = shlex.join(["bayesik", *(sys.argv[1:] if argv is None else argv)])
-        return args.run(args)
+        with sigterm_as_interrupt():
+            args = parser.parse_args(argv)
+            args.command_line = shlex.join(["bayesik", *argv])
+            return args.run(args)
     except UsageError as problem:
         print(str(problem).splitlines()[0], file=sys.stderr)
         return 2
     except BadInput as problem:
-        command = getattr(args, "command", None)
-        prefix = f"bayesik {command}" if command else "bayesik"
-        print(f"{prefix}: {bad_input_message(problem)}", file=sys.stderr)
+        print(f"{prefix()}: {bad_input_message(problem)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(INTERRUPTED.get(getattr(args, "command", None), "interrupted"), file=sys.stderr)
         return 130
+    except OSError as problem:  # the disk is full, read-only, a name too long...
+        if debug:
+            raise
+        print(f"{prefix()}: {_os_message(problem)}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        if debug:
+            raise
+        print(f"{prefix()}: out of memory; try a smaller --n or --chunk-frames", file=sys.stderr)
+        return 2
+    except RecursionError:
+        if debug:
+            raise
+        print(f"{prefix()}: input nested too deeply to read", file=sys.stderr)
+        return 2
+    except Exception as problem:
+        if debug:
+            raise
+        text = str(problem).strip().splitlines()
+        detail = f": {text[0]}" if text else ""
+        print(
+            f"{prefix()}: internal error, {type(problem).__name__}{detail} (rerun with "
+            f"--debug for the traceback, and please report it)",
+            file=sys.stderr,
+        )
+        return 1

@@ -7,7 +7,15 @@ reported in ``session.csv`` and the others go on.
 
 from __future__ import annotations
 
-from bayesik.cli._common import UsageError, add_overwrite, add_quiet, non_negative_int, positive_int
+from bayesik.cli._common import (
+    UsageError,
+    add_overwrite,
+    add_quiet,
+    add_seed,
+    non_negative_int,
+    out_path,
+    positive_int,
+)
 from bayesik.units import LENGTH_UNITS
 
 SOME_FAILED = 3
@@ -32,7 +40,9 @@ def add_command(subparsers) -> None:
         "--markers", metavar="GLOB", help="marker files (quote the glob), one trial each"
     )
     batch.add_argument("--model", help="with --markers: the model file every trial uses")
-    batch.add_argument("--out", required=True, help="the session's folder (created if needed)")
+    batch.add_argument(
+        "--out", required=True, type=out_path, help="the session's folder (created if needed)"
+    )
     engine = batch.add_mutually_exclusive_group()
     engine.add_argument(
         "--workers",
@@ -55,7 +65,7 @@ def add_command(subparsers) -> None:
     batch.add_argument("--units", choices=tuple(LENGTH_UNITS), default=None, help="of a .csv")
     batch.add_argument("--prior", default="vague", help="vague (default), ls-normal or custom")
     batch.add_argument("--sampler", default="default", help="B-IK sampler (default: default)")
-    batch.add_argument("--seed", type=int, default=0, help="B-IK seed (default 0)")
+    add_seed(batch, "B-IK seed")
     batch.add_argument(
         "--bayes-every",
         type=non_negative_int,

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import sys
 
-from bayesik.cli._common import add_overwrite, add_quiet, positive_int
+from bayesik.cli._common import (
+    add_overwrite,
+    add_quiet,
+    add_seed,
+    count_up_to,
+    out_path,
+    positive_int,
+)
 from bayesik.models import MODEL_NAMES
 
 
@@ -13,8 +20,8 @@ def add_command(subparsers) -> None:
         "bench", help="time every LS method and B-IK sampler on the same simulated poses"
     )
     bench.add_argument("--model", choices=MODEL_NAMES + ("rotation3d",), required=True)
-    bench.add_argument("--n", type=positive_int, default=1000, help="poses")
-    bench.add_argument("--out", required=True, help="output folder (gets bench.csv)")
+    bench.add_argument("--n", type=count_up_to(1_000_000), default=1000, help="poses, 1 to 1000000")
+    bench.add_argument("--out", required=True, type=out_path, help="output folder (gets bench.csv)")
     bench.add_argument("--repeats", type=positive_int, default=3, help="timed repeats (median)")
     bench.add_argument(
         "--subset",
@@ -25,7 +32,7 @@ def add_command(subparsers) -> None:
             "bayes-metropolis-paper"
         ),
     )
-    bench.add_argument("--seed", type=int, default=0)
+    add_seed(bench)
     add_overwrite(bench)
     add_quiet(bench, "no progress messages")
     bench.set_defaults(run=run)

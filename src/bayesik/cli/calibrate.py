@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from bayesik.cli._common import add_overwrite
+from bayesik.cli._common import add_overwrite, out_path
 
 
 def add_command(subparsers) -> None:
@@ -16,7 +16,9 @@ def add_command(subparsers) -> None:
     )
     calibrate.add_argument("--template", required=True, help="TEMPLATE.toml: joints and segments")
     calibrate.add_argument("--static", required=True, help="the static trial, a .trc or .c3d")
-    calibrate.add_argument("--out", required=True, help="the model file to write (MODEL.toml)")
+    calibrate.add_argument(
+        "--out", required=True, type=out_path, help="the model file to write (MODEL.toml)"
+    )
     add_overwrite(calibrate)
     calibrate.set_defaults(run=run)
 

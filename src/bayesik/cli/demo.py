@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from bayesik.cli._common import positive_int
+from bayesik.cli._common import add_seed, count_up_to
 from bayesik.models import MODEL_NAMES
 
 
@@ -11,8 +11,10 @@ def add_command(subparsers) -> None:
         "demo", help="LS-IK on simulated poses: estimates and their errors"
     )
     demo.add_argument("--model", choices=MODEL_NAMES, default="chain3")
-    demo.add_argument("--n", type=positive_int, default=1000)
-    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument(
+        "--n", type=count_up_to(1_000_000), default=1000, help="poses, 1 to 1000000 (default 1000)"
+    )
+    add_seed(demo)
     demo.set_defaults(run=run)
 
 

@@ -7,7 +7,14 @@ succeeds.
 
 from __future__ import annotations
 
-from bayesik.cli._common import add_overwrite, add_quiet, non_negative_int, positive_int
+from bayesik.cli._common import (
+    add_overwrite,
+    add_quiet,
+    add_seed,
+    non_negative_int,
+    out_path,
+    positive_int,
+)
 from bayesik.recording.options import MISFIT_SIGMA_M, PRIOR_CHOICES
 from bayesik.units import LENGTH_UNITS
 
@@ -27,7 +34,9 @@ def add_command(subparsers) -> None:
         help="the markers: a .trc or .c3d file (a planar model then says its plane), or a "
         ".csv of <marker>_x,<marker>_y[,<marker>_z for a 3D cluster][,time]",
     )
-    fit.add_argument("--out", required=True, help="folder for the results (created if needed)")
+    fit.add_argument(
+        "--out", required=True, type=out_path, help="folder for the results (created if needed)"
+    )
     fit.add_argument(
         "--units",
         choices=tuple(LENGTH_UNITS),
@@ -45,7 +54,7 @@ def add_command(subparsers) -> None:
         default="vague",
         help="vague (default), ls-normal (planar), or custom (the [priors] table of MODEL.toml)",
     )
-    fit.add_argument("--seed", type=int, default=0, help="B-IK seed (default 0)")
+    add_seed(fit, "B-IK seed")
     fit.add_argument(
         "--reference-frame",
         type=non_negative_int,
@@ -120,6 +129,8 @@ def run(args) -> int:
             f"config.json{', posterior.nc' if result.posterior_path else ''}, the OpenSim "
             f"files (ik*.mot, *.sto) to {args.out}"
         )
+        if bayes and result.posterior_path is None:
+            print("note: B-IK could sample no frame (see each frame's status): no posterior.nc")
         if result.independence.get("independent") is False:
             print(f"note: {result.independence['note']}")
     return 0

@@ -2,7 +2,15 @@
 
 from __future__ import annotations
 
-from bayesik.cli._common import UsageError, add_overwrite, add_quiet, positive_int
+from bayesik.cli._common import (
+    UsageError,
+    add_overwrite,
+    add_quiet,
+    add_seed,
+    count_up_to,
+    out_path,
+    positive_int,
+)
 from bayesik.models import MODEL_NAMES
 from bayesik.study.configs import CONFIG_NAMES
 
@@ -13,11 +21,14 @@ ROTATION3D_ONLY = ("serrien-2020",)
 
 
 def _add_study_options(parser, config_help: str, config_default) -> None:
-    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--out", required=True, type=out_path, help="output folder")
     parser.add_argument(
-        "--n", type=positive_int, default=1000, help="simulations per model (per sigma in 3D)"
+        "--n",
+        type=count_up_to(100_000),
+        default=1000,
+        help="simulations per model (per sigma in 3D), 1 to 100000 (default 1000)",
     )
-    parser.add_argument("--seed", type=int, default=0)
+    add_seed(parser)
     parser.add_argument(
         "--config", choices=CONFIG_NAMES + ROTATION3D_ONLY, default=config_default, help=config_help
     )

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 
-from bayesik.cli._common import add_overwrite, add_quiet, positive_int
+from bayesik.cli._common import add_overwrite, add_quiet, add_seed, count_up_to, out_path
 
 
 def add_command(subparsers) -> None:
@@ -17,14 +17,17 @@ def add_command(subparsers) -> None:
         help="check that the numbers are right: efficiency, calibration, SBC, samplers, geometry",
         description="Run every validation check; write DIR/validate.md with tables and figures.",
     )
-    validate.add_argument("--out", required=True, help="output folder (created if needed)")
+    validate.add_argument(
+        "--out", required=True, type=out_path, help="output folder (created if needed)"
+    )
     validate.add_argument(
         "--n",
-        type=positive_int,
+        type=count_up_to(100_000),
         default=None,
-        help="simulations per model for calibration, SBC and priors (default 1000; quick 40)",
+        help="simulations per model for calibration, SBC and priors, 1 to 100000 (default "
+        "1000; quick 40)",
     )
-    validate.add_argument("--seed", type=int, default=0)
+    add_seed(validate)
     validate.add_argument("--quick", action="store_true", help="small sizes: a smoke run")
     add_overwrite(validate)
     add_quiet(validate, "no progress messages")

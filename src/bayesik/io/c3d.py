@@ -26,7 +26,7 @@ import struct
 import numpy as np
 
 from bayesik.io.marker_table import LabFileError, MarkerTable
-from bayesik.io.text import os_errors_named
+from bayesik.io.text import os_errors_named, refuse_special
 from bayesik.units import LENGTH_UNITS
 
 MODEL_OUTPUT_GROUPS = ("ANGLES", "FORCES", "MOMENTS", "POWERS", "SCALARS", "REACTIONS")
@@ -43,6 +43,8 @@ _ERRORS_OF_EZC3D = (OSError, RuntimeError, ValueError, IndexError, TypeError)
 
 def _header_bytes(path, source: str) -> bytes:
     """The first 512-byte block and the parameter block's first bytes; missing files refused."""
+    with os_errors_named(source):
+        refuse_special(path)
     with os_errors_named(source), open(path, "rb") as handle:
         head = handle.read(512)
         if len(head) < 512:

@@ -58,7 +58,28 @@ class NonNumericError(BadInput):
 
 
 class InfiniteValueError(BadInput):
-    """A cell that is infinite (or overflows to infinity)."""
+    """A cell that is infinite (or overflows to infinity), or a position too far to be one."""
+
+
+MAX_POSITION_M = 1e9
+"""A marker coordinate beyond this (m) is no position a lab records: refused, as an
+infinity is (its square would overflow the sums of LS and B-IK)."""
+
+
+def refuse_far_positions(positions_m, marker_names, source: str) -> None:
+    """Refuse any coordinate of ``positions_m`` (frames, markers, dims) beyond
+    :data:`MAX_POSITION_M`, naming the first: its frame (from 0) and marker."""
+    import numpy as np
+
+    with np.errstate(invalid="ignore"):
+        far = np.argwhere(np.abs(np.asarray(positions_m)) > MAX_POSITION_M)
+    if len(far):
+        frame, marker, axis = far[0][:3] if far.shape[1] >= 3 else (*far[0], 0)
+        value = np.asarray(positions_m)[tuple(far[0])]
+        raise InfiniteValueError(
+            f"{source}: frame {frame}, marker {marker_names[marker]!r}: {value:g} m is over "
+            f"{MAX_POSITION_M:g} m from the origin, no marker position (are the units right?)"
+        )
 
 
 class UnitsError(BadInput):

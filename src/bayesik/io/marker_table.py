@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bayesik.io.errors import BadInput, LabFileError
+from bayesik.io.errors import BadInput, LabFileError, refuse_far_positions
 from bayesik.io.markers import MISSING_TOKENS
 
 MARKER_TABLE_SUFFIXES = (".trc", ".c3d")
@@ -68,6 +68,7 @@ class MarkerTable:
             raise ValueError(f"positions_m must be (n_frames, n_labels, 3), not {positions.shape}")
         if positions.shape[1] != len(self.labels):
             raise ValueError(f"{len(self.labels)} labels for {positions.shape[1]} trajectories")
+        refuse_far_positions(positions, self.labels, self.source)
         positions.flags.writeable = False
         object.__setattr__(self, "positions_m", positions)
         object.__setattr__(self, "labels", tuple(self.labels))

@@ -23,6 +23,7 @@ from bayesik.io.errors import (
     InfiniteValueError,
     NonNumericError,
     UnknownMarkerError,
+    refuse_far_positions,
 )
 from bayesik.io.text import open_text
 from bayesik.units import LENGTH_UNITS
@@ -91,9 +92,14 @@ def _column_map(header: list[str], model, source: str, model_source: str):
     found: dict[str, dict[str, int]] = {}
     for index, raw in enumerate(header):
         name = raw.strip()
-        if name in seen:
-            raise ColumnNameError(f"{source}: column {name!r} appears twice")
-        seen[name] = index
+        if name.lower() in seen:  # thigh1_x beside thigh1_X would mean one coordinate twice
+            other = header[seen[name.lower()]].strip()
+            if other == name:
+                raise ColumnNameError(f"{source}: column {name!r} appears twice")
+            raise ColumnNameError(
+                f"{source}: columns {other!r} and {name!r} differ only in case: which is it?"
+            )
+        seen[name.lower()] = index
         if name.lower() == "time":
             time_column = index
             continue
@@ -217,6 +223,7 @@ def read_markers(
         raise EmptyFileError(f"{source}: a header but no frames")
     values = np.concatenate(blocks)
     markers = values[:, columns] * LENGTH_UNITS[units]
+    refuse_far_positions(markers, model.marker_names, source)
     markers[~np.all(np.isfinite(markers), axis=-1)] = np.nan
     time = None if time_column is None else values[:, time_column]
     return MarkerData(markers, time, source)

@@ -31,6 +31,10 @@ LENGTH_SCALE_LIMIT = 30.0
 """A segment's length and its markers' distance from its proximal joint may differ by
 at most this factor: beyond it one of them is in other units (mm against m)."""
 
+MAX_SIZE_M = 1e3
+"""A segment length or local position beyond this (m) describes no body: refused
+(``length = 1e308`` would overflow every sum after it)."""
+
 COINCIDENT_M = 1e-6
 """Markers closer than this to each other coincide (m): 1 um, far below any
 motion-capture resolution."""
@@ -272,6 +276,8 @@ class ModelReader:
             or value <= 0
         ):
             self.fail(path, f"{what} must be a positive number of metres, got {value!r}")
+        if value > MAX_SIZE_M:
+            self.fail(path, f"{what} is {value:g} m, over {MAX_SIZE_M:g} m: no body segment")
         return float(value)
 
     def position(self, value, path: tuple, what: str, dim: int = 2) -> tuple[float, ...]:
@@ -283,6 +289,8 @@ class ModelReader:
             or not all(math.isfinite(x) for x in value)
         ):
             self.fail(path, f"{what} must be {_POINT[dim]} in metres, got {value!r}")
+        if any(abs(x) > MAX_SIZE_M for x in value):
+            self.fail(path, f"{what} is over {MAX_SIZE_M:g} m from its origin: no body's marker")
         return tuple(float(x) for x in value)
 
     def markers(self, value, path: tuple, where: str, positions_required: bool, dim: int = 2):
@@ -374,6 +382,8 @@ def parse_toml(text: str, source: str) -> tuple[dict, ModelReader]:
     """:func:`read_toml` of text already read (``source`` names it in errors)."""
     try:
         document = tomllib.loads(text)
+    except RecursionError:
+        raise ModelFileError(f"{source}: tables nested too deeply to read") from None
     except tomllib.TOMLDecodeError as problem:
         hint = _toml_hint(text, problem)
         raise ModelFileError(f"{source}: not valid TOML: {problem}{hint}") from None

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import contextlib
+import os
+import stat
 
 from bayesik.io.errors import InputFileError
 
@@ -20,6 +22,15 @@ def os_errors_named(source: str):
         raise InputFileError(f"{source}: cannot read ({problem.strerror})") from None
 
 
+def refuse_special(path) -> None:
+    """Refuse what is not a regular file (a FIFO would wait for a writer for ever,
+    ``/dev/zero`` never ends) with an InputFileError; a missing file or a folder
+    is left to ``open`` to name."""
+    info = os.stat(path)
+    if not stat.S_ISREG(info.st_mode) and not stat.S_ISDIR(info.st_mode):
+        raise InputFileError(f"{path}: not a regular file (a pipe or a device); give a file")
+
+
 @contextlib.contextmanager
 def open_text(path, newline: str | None = ""):
     """``path`` opened as UTF-8 text, a byte-order mark skipped.
@@ -34,6 +45,7 @@ def open_text(path, newline: str | None = ""):
         is not UTF-8 (also when that shows only while reading it).
     """
     with os_errors_named(str(path)):
+        refuse_special(path)
         handle = open(path, newline=newline, encoding="utf-8-sig")  # noqa: SIM115
     with handle, os_errors_named(str(path)):
         try:

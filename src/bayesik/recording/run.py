@@ -142,7 +142,9 @@ def record_ls_common(
     )
     for flag in status.flags_of("ls"):
         table.flag(flag, frames, context)
-    return ~singular & (dof > 0)
+    with np.errstate(invalid="ignore"):
+        noise_free = result.sigma_hat_m < status.NOISE_FREE_M
+    return ~singular & (dof > 0) & ~noise_free
 
 
 def _record_bayes(table: FrameTable, frames, posterior, ls_q, prior_name: str) -> None:

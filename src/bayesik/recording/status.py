@@ -21,6 +21,10 @@ from bayesik.kinematics import angle_difference, so3
 from bayesik.ls import LSFit, undetermined_parameters
 from bayesik.recording.options import MISFIT_SIGMA_M
 
+NOISE_FREE_M = 1e-9
+"""sigma-hat below this (1 nm, a thousandth of any motion-capture resolution) means
+the markers fit the model exactly: the posterior has no width to sample."""
+
 SECOND_MINIMUM_CHI2 = 9.0
 """A distinct LS minimum with ``Delta RSS / sigma_hat^2`` below this is flagged: its
 likelihood is within ``exp(-4.5) ~ 1/90`` of the best, enough to hold posterior mass."""
@@ -280,6 +284,20 @@ def _noise_undetermined(c: LSFrames):
     return c.ok & (
         c.dof <= 0
     ), lambda i: f"{int(c.fit.n_coords[i])} coordinates for {n_params} parameters"
+
+
+@register(
+    "noise-free",
+    "noise-free(...)",
+    "σ̂ under 1 nm: the markers fit exactly (simulated data?); the LS pose is exact, no B-IK "
+    "(a posterior of zero width cannot be sampled)",
+    "ls",
+)
+def _noise_free(c: LSFrames):
+    sigma = c.fit.result.sigma_hat_m
+    with np.errstate(invalid="ignore"):
+        where = c.ok & (c.dof > 0) & (sigma < NOISE_FREE_M)
+    return where, lambda i: f"sigma_hat {sigma[i]:.2g} m"
 
 
 @register(

@@ -1,0 +1,302 @@
+"""Hostile inputs and environments: every failure one line, the right exit code,
+nothing half-written; and a seeded fuzz of the model and marker files."""
+
+import contextlib
+import errno
+import io as stdio
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from bayesik.cli import main
+
+EXAMPLES = pathlib.Path(__file__).parents[1] / "examples"
+MODEL = EXAMPLES / "chain2.toml"
+MARKERS = EXAMPLES / "chain2_markers.csv"
+CLI = [sys.executable, "-c", "import sys; from bayesik.cli import main; sys.exit(main())"]
+
+
+def run_cli(argv) -> tuple[int, str]:
+    err = stdio.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(stdio.StringIO()):
+        code = main([str(a) for a in argv])
+    return code, err.getvalue()
+
+
+def one_line(text: str) -> bool:
+    return text.count("\n") == 1 and text.endswith("\n") and "Traceback" not in text
+
+
+@pytest.fixture()
+def small_markers(tmp_path) -> pathlib.Path:
+    lines = MARKERS.read_text().splitlines()
+    path = tmp_path / "small.csv"
+    path.write_text("\n".join(lines[:11]) + "\n")
+    return path
+
+
+def fit_argv(model, markers, out, *more):
+    return ["fit", "--model", model, "--markers", markers, "--units", "mm", "--out", out, *more]
+
+
+# ----------------------------------------------------------------------------- arguments
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["demo", "--seed", "-1"], "must be 0 to 4294967295"),
+        (["demo", "--seed", str(2**63)], "must be 0 to 4294967295"),
+        (["demo", "--n", "1e9"], "expected a whole number"),
+        (["demo", "--n", "10000000"], "must be 1 to 1000000"),
+        (["study", "--model", "chain1", "--n", "1000000000", "--out", "x"], "1 to 100000"),
+        (
+            [
+                "fit",
+                "--model",
+                MODEL,
+                "--markers",
+                MARKERS,
+                "--out",
+                "o",
+                "--bayes-every",
+                str(2**70),
+            ],
+            "must be 0 to 2147483647",
+        ),  # fmt: skip
+        (["fit", "--model", MODEL, "--markers", MARKERS, "--out", ""], "an empty path"),
+    ],
+)
+def test_an_argument_out_of_its_stated_range_is_one_line_and_exit_2(argv, message):
+    code, err = run_cli(argv)
+    assert code == 2 and one_line(err) and message in err, err
+
+
+def test_an_unexpected_error_is_one_line_exit_1_and_its_traceback_only_under_debug(
+    monkeypatch, small_markers, tmp_path
+):
+    import bayesik.recording
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("a bug\nwith a second line")
+
+    monkeypatch.setattr(bayesik.recording, "write_fit", broken)
+    code, err = run_cli(fit_argv(MODEL, small_markers, tmp_path / "o", "--ls-only"))
+    assert code == 1 and one_line(err)
+    assert "internal error, RuntimeError: a bug" in err and "--debug" in err
+    with pytest.raises(RuntimeError, match="a bug"):
+        main([*map(str, fit_argv(MODEL, small_markers, tmp_path / "o", "--ls-only")), "--debug"])
+
+
+@pytest.mark.parametrize(
+    "code_, expected",
+    [(errno.ENOSPC, "No space left on device"), (errno.ENAMETOOLONG, "File name too long")],
+)
+def test_a_file_system_that_refuses_is_one_line_exit_2(
+    monkeypatch, small_markers, tmp_path, code_, expected
+):
+    import bayesik.recording
+
+    def refuse(*args, **kwargs):
+        raise OSError(code_, os.strerror(code_), str(tmp_path / "o"))
+
+    monkeypatch.setattr(bayesik.recording, "write_fit", refuse)
+    code, err = run_cli(fit_argv(MODEL, small_markers, tmp_path / "o", "--ls-only"))
+    assert code == 2 and one_line(err) and expected in err, err
+
+
+# ----------------------------------------------------------------------------- files
+
+
+def test_a_pipe_or_a_device_as_input_is_refused_not_waited_on(tmp_path, small_markers):
+    fifo = tmp_path / "model.toml"
+    os.mkfifo(fifo)
+    for model, markers in ((fifo, small_markers), (MODEL, "/dev/zero")):
+        # in a child process: were the pipe opened, the test would hang, not fail
+        result = subprocess.run(
+            [*CLI, *map(str, fit_argv(model, markers, tmp_path / "o"))],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert result.returncode == 2, result.stderr
+        assert one_line(result.stderr) and "not a regular file" in result.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_model_nested_too_deeply_is_one_line(tmp_path, small_markers):
+    model = tmp_path / "deep.toml"
+    model.write_text('kind = "chain"\nx = ' + "[" * 5000 + "]" * 5000 + "\n")
+    code, err = run_cli(fit_argv(model, small_markers, tmp_path / "o"))
+    assert code == 2 and one_line(err), err
+    assert "nested too deeply" in err or "not valid TOML" in err
+
+
+@pytest.mark.parametrize("first, second", [("thigh1_x", "thigh1_X"), ("time", "Time")])
+def test_columns_that_differ_only_in_case_are_refused(tmp_path, small_markers, first, second):
+    lines = small_markers.read_text().splitlines()
+    header = lines[0].split(",")
+    if first == "time":
+        header = ["time", *header[1:]]
+    header.append(second)
+    body = [line + "," + line.split(",")[1] for line in lines[1:]]
+    path = tmp_path / "cased.csv"
+    path.write_text("\n".join([",".join(header), *body]) + "\n")
+    code, err = run_cli(fit_argv(MODEL, path, tmp_path / "o"))
+    assert code == 2 and one_line(err) and "differ only in case" in err, err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("cell", ["1e308", "-1.7e308", "2e12"])
+def test_a_coordinate_too_far_to_be_a_position_is_refused(tmp_path, small_markers, cell):
+    lines = small_markers.read_text().splitlines()
+    cells = lines[3].split(",")
+    cells[2] = cell  # in mm: 2e12 mm is 2e9 m
+    lines[3] = ",".join(cells)
+    path = tmp_path / "far.csv"
+    path.write_text("\n".join(lines) + "\n")
+    code, err = run_cli(fit_argv(MODEL, path, tmp_path / "o"))
+    assert code == 2 and one_line(err) and "no marker position" in err, err
+
+
+def test_a_segment_too_long_to_be_one_is_refused(tmp_path, small_markers):
+    model = tmp_path / "long.toml"
+    model.write_text(MODEL.read_text().replace("length = 0.45", "length = 1e308", 1))
+    assert "1e308" in model.read_text()
+    code, err = run_cli(fit_argv(model, small_markers, tmp_path / "o"))
+    assert code == 2 and one_line(err) and "no body segment" in err, err
+
+
+def test_noise_free_markers_get_their_exact_pose_at_once_and_say_why_no_posterior(tmp_path, capsys):
+    from bayesik.io import read_model
+    from bayesik.kinematics import chain_markers
+
+    model = read_model(MODEL).model
+    markers = chain_markers(np.array([[0.0, 0.9, -1.4, -0.6]] * 3), model)
+    header = ",".join(f"{n}_{a}" for n in model.marker_names for a in "xy")
+    rows = [",".join(f"{v:.17g}" for v in frame.ravel()) for frame in markers]
+    path = tmp_path / "exact.csv"
+    path.write_text("\n".join([header, *rows]) + "\n")
+    assert (
+        main(["fit", "--model", str(MODEL), "--markers", str(path), "--out", str(tmp_path / "o")])
+        == 0
+    )
+    out = capsys.readouterr().out
+    assert "no posterior.nc" in out
+    import pandas as pd
+
+    table = pd.read_csv(tmp_path / "o" / "estimates.csv")
+    assert table["status"].str.startswith("noise-free(sigma_hat").all(), table["status"]
+    assert not (tmp_path / "o" / "posterior.nc").exists()
+
+
+# ----------------------------------------------------------------------------- signals
+
+
+@pytest.mark.slow
+def test_sigterm_to_fit_is_ctrl_c_and_leaves_no_staging_folder(tmp_path):
+    out = tmp_path / "out"
+    process = subprocess.Popen(
+        [*CLI, *map(str, fit_argv(MODEL, MARKERS, out))],
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+    )
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not any(tmp_path.glob(".bayesik-staging-*")):
+        time.sleep(0.05)  # until the fit has made its staging folder
+    assert any(tmp_path.glob(".bayesik-staging-*")), "fit never staged"
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 130, err
+    assert "interrupted" in err.splitlines()[-1]
+    assert not any(tmp_path.glob(".bayesik-staging-*")) and not out.exists()
+
+
+# ----------------------------------------------------------------------------- fuzz
+
+
+hypothesis = pytest.importorskip("hypothesis")
+st = hypothesis.strategies
+
+CELLS = st.one_of(
+    st.sampled_from(["", "nan", "NA", "inf", "-inf", "1e308", "-1e300", "0", "x", '"', ",", "1,5"]),
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+    st.text(max_size=6),
+)
+
+
+def mutate_lines(lines: list[str], data) -> list[str]:
+    lines = list(lines)
+    for _ in range(data.draw(st.integers(1, 3))):
+        if not lines:
+            break
+        i = data.draw(st.integers(0, len(lines) - 1))
+        kind = data.draw(st.sampled_from(["drop", "twice", "cell", "cut", "junk"]))
+        if kind == "drop":
+            del lines[i]
+        elif kind == "twice":
+            lines.insert(i, lines[i])
+        elif kind == "cut":
+            lines[i] = lines[i][: data.draw(st.integers(0, max(len(lines[i]) - 1, 0)))]
+        elif kind == "junk":
+            lines.insert(i, data.draw(st.text(max_size=20)))
+        else:
+            parts = lines[i].replace("=", ",").split(",")
+            j = data.draw(st.integers(0, len(parts) - 1))
+            parts[j] = data.draw(CELLS)
+            lines[i] = (
+                ",".join(parts) if "=" not in lines[i] else lines[i].split("=")[0] + "= " + parts[j]
+            )
+    return lines
+
+
+def check_contract(model, markers, out) -> None:
+    code, err = run_cli(fit_argv(model, markers, out, "--ls-only", "--quiet"))
+    assert code in (0, 2), err
+    if code == 2:
+        assert one_line(err), err
+        assert not out.exists(), "a refused run wrote its folder"
+    else:
+        assert (out / "estimates.csv").is_file()
+        assert err == "", err  # --quiet: not a warning on stderr either
+
+
+FUZZ = hypothesis.settings(
+    max_examples=60,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=list(hypothesis.HealthCheck),
+    database=None,
+)
+
+
+@pytest.mark.slow
+@FUZZ
+@hypothesis.given(data=st.data())
+def test_fuzzed_model_files_are_fitted_or_refused_in_one_line(tmp_path_factory, data):
+    folder = tmp_path_factory.mktemp("fuzz-model")
+    lines = mutate_lines(MODEL.read_text().splitlines(), data)
+    model = folder / "model.toml"
+    model.write_text("\n".join(lines) + "\n", errors="surrogatepass")
+    markers = folder / "markers.csv"
+    markers.write_text("\n".join(MARKERS.read_text().splitlines()[:6]) + "\n")
+    check_contract(model, markers, folder / "out")
+
+
+@pytest.mark.slow
+@FUZZ
+@hypothesis.given(data=st.data(), crlf=st.booleans(), bom=st.booleans())
+def test_fuzzed_marker_files_are_fitted_or_refused_in_one_line(tmp_path_factory, data, crlf, bom):
+    folder = tmp_path_factory.mktemp("fuzz-markers")
+    lines = mutate_lines(MARKERS.read_text().splitlines()[:6], data)
+    text = ("\r\n" if crlf else "\n").join(lines) + "\n"
+    markers = folder / "markers.csv"
+    markers.write_bytes((b"\xef\xbb\xbf" if bom else b"") + text.encode("utf-8", "surrogatepass"))
+    check_contract(MODEL, markers, folder / "out")
