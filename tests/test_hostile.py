@@ -196,6 +196,25 @@ def test_noise_free_markers_get_their_exact_pose_at_once_and_say_why_no_posterio
     assert not (tmp_path / "o" / "posterior.nc").exists()
 
 
+@pytest.mark.parametrize(
+    "entry, message",
+    [
+        ("rx = { normal = [1e6, 1e-9] }", "a pose, not a distance"),
+        ("rx = { normal = [0.0, 1e-12] }", "no data can resolve"),
+        ("rx = { student_t = [0, 1e-12, 1e-3] }", "degrees of freedom of at least 1"),
+        ("phi1 = { uniform = [0.0, 1e-12] }", "no data can resolve"),
+    ],
+)
+def test_a_prior_that_cannot_be_sampled_is_refused_not_sampled_for_ever(
+    tmp_path, small_markers, entry, message
+):
+    model = tmp_path / "degenerate.toml"
+    model.write_text(MODEL.read_text().replace("[priors]\n", f"[priors]\n{entry}\n"))
+    argv = [*fit_argv(model, small_markers, tmp_path / "o"), "--prior", "custom"]
+    code, err = run_cli(argv)
+    assert code == 2 and one_line(err) and message in err, err
+
+
 # ----------------------------------------------------------------------------- signals
 
 
@@ -212,6 +231,7 @@ def test_sigterm_to_fit_is_ctrl_c_and_leaves_no_staging_folder(tmp_path):
     while time.monotonic() < deadline and not any(tmp_path.glob(".bayesik-staging-*")):
         time.sleep(0.05)  # until the fit has made its staging folder
     assert any(tmp_path.glob(".bayesik-staging-*")), "fit never staged"
+    time.sleep(1.5)  # into the sampling, where JAX's callbacks run (one swallowed Ctrl-C)
     process.send_signal(signal.SIGTERM)
     _, err = process.communicate(timeout=120)
     assert process.returncode == 130, err
@@ -300,3 +320,45 @@ def test_fuzzed_marker_files_are_fitted_or_refused_in_one_line(tmp_path_factory,
     markers = folder / "markers.csv"
     markers.write_bytes((b"\xef\xbb\xbf" if bom else b"") + text.encode("utf-8", "surrogatepass"))
     check_contract(MODEL, markers, folder / "out")
+
+
+def _corrupted(tmp_path, how: str):
+    """The 2-link example with one of the mistakes a fuzzing run found marked ``ok``."""
+    import pandas as pd
+
+    model, markers = tmp_path / "model.toml", tmp_path / "markers.csv"
+    model.write_text(MODEL.read_text())
+    table = pd.read_csv(MARKERS)
+    if how == "segment length 0.40 for 0.45":
+        model.write_text(MODEL.read_text().replace("length = 0.45", "length = 0.40", 1))
+    elif how == "x and y of a marker swapped":
+        table = table.rename(columns={"thigh1_x": "thigh1_y", "thigh1_y": "thigh1_x"})
+    elif how == "one marker in metres among millimetres":
+        table[["shank1_x", "shank1_y"]] /= 1000.0
+    elif how == "two labels swapped":
+        swap = {f"thigh2_{a}": f"shank3_{a}" for a in "xy"}
+        table = table.rename(columns={**swap, **{v: k for k, v in swap.items()}})
+    table.to_csv(markers, index=False)
+    return model, markers
+
+
+@pytest.mark.parametrize(
+    "how",
+    [
+        "segment length 0.40 for 0.45",
+        "x and y of a marker swapped",
+        "one marker in metres among millimetres",
+        "two labels swapped",
+    ],
+)
+def test_a_silent_mistake_in_the_files_is_flagged_in_every_frame(tmp_path, how):
+    import pandas as pd
+
+    model, markers = _corrupted(tmp_path, how)
+    code, err = run_cli(fit_argv(model, markers, tmp_path / "o", "--ls-only", "--quiet"))
+    if how == "two labels swapped":  # refused outright by the spacing check
+        assert code == 2 and one_line(err) and "as far apart" in err, err
+        return
+    assert code == 0, err
+    status = pd.read_csv(tmp_path / "o" / "estimates.csv")["status"]
+    assert status.str.contains("misfit").mean() > 0.95, status.value_counts().head()

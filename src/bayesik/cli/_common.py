@@ -108,22 +108,58 @@ DEBUG_VARIABLE = "BAYESIK_DEBUG"
 """``BAYESIK_DEBUG=1`` (or ``--debug``) lets an unexpected error's traceback through."""
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
+class _Interrupts:
+    """SIGINT and SIGTERM as KeyboardInterrupt, delivered until one lands.
+
+    Python drops an exception raised in a signal handler that runs inside a
+    callback (JAX's garbage-collection callback is one), so a single Ctrl-C
+    could be swallowed and the run go on to exit 0. After the first signal a
+    thread sends it again every 0.2 s until the interrupt is handled.
+    """
+
+    def __init__(self):
+        self.pending = threading.Event()
+        self.handled = threading.Event()
+        self.thread = None
+
+    def handler(self, signum, frame):
+        if self.handled.is_set():
+            return
+        if not self.pending.is_set():
+            self.pending.set()
+            self.thread = threading.Thread(target=self._resend, args=(signum,), daemon=True)
+            self.thread.start()
+        raise KeyboardInterrupt
+
+    def _resend(self, signum) -> None:
+        while not self.handled.wait(0.2):
+            os.kill(os.getpid(), signum)
+
+    def done(self) -> None:
+        self.handled.set()
+        if self.thread is not None:
+            self.thread.join()
 
 
 @contextlib.contextmanager
 def sigterm_as_interrupt():
-    """SIGTERM (what a scheduler or ``kill`` sends) handled as Ctrl-C: the same
-    clean-up runs and the same line is printed. Only in the main thread."""
+    """SIGTERM (what a scheduler or ``kill`` sends) handled as Ctrl-C, and either
+    delivered until it lands (:class:`_Interrupts`): the same clean-up runs and
+    the same line is printed. Only in the main thread."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.signal(signal.SIGTERM, _interrupt)
+    interrupts = _Interrupts()
+    previous = {
+        signum: signal.signal(signum, interrupts.handler)
+        for signum in (signal.SIGINT, signal.SIGTERM)
+    }
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        interrupts.done()
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 def _os_message(problem: OSError) -> str:

@@ -42,6 +42,14 @@ motion-capture resolution."""
 _POINT = {2: "[x, y]", 3: "[x, y, z]"}
 
 PRIOR_FAMILIES = {"uniform": 2, "normal": 2, "student_t": 3}
+
+MIN_PRIOR_WIDTH = 1e-9
+"""A prior's width, sd or scale (m or rad) below this is narrower than any marker
+data resolve (a nanometre): it would pin the pose, and sampling it never ends."""
+
+MIN_PRIOR_DOF = 1.0
+"""A Student-t prior needs at least this many degrees of freedom (1: Cauchy's tails);
+fewer give tails no sampler here can cover."""
 """The families of a ``[priors]`` entry and how many numbers each takes."""
 
 
@@ -605,9 +613,11 @@ def _read_rigid3d_priors(table, model: Rigid3DModel, sequence: str, reader: Mode
         reader.fail(
             path, f"mean of the prior of rotation must be 3 angles of {sequence}, got {mean!r}"
         )
+    factor = ANGLE_UNITS[unit]
     if isinstance(sd, bool) or not isinstance(sd, int | float) or not 0 < sd < math.inf:
         reader.fail(path, f"sd of the prior of rotation must be a positive angle, got {sd!r}")
-    factor = ANGLE_UNITS[unit]
+    if sd * factor < MIN_PRIOR_WIDTH:
+        reader.fail(path, f"sd of the prior of rotation must be at least {MIN_PRIOR_WIDTH:g} rad")
     priors["rotation"] = ("fisher", *(float(v) * factor for v in mean), float(sd) * factor)
     return priors
 
@@ -733,14 +743,22 @@ def _read_priors(table, param_names, angle_mask, reader: ModelReader) -> dict:
             )
         factor = UNITS[unit]
         scaled = [v * factor for v in values[:2]] + list(values[2:])
+        width = scaled[1] - scaled[0] if family in ("uniform", "range") else scaled[1]
         if family == "uniform" and not scaled[0] < scaled[1]:
             problem = "low < high"
         elif family == "range" and not 0 < scaled[0] < scaled[1]:
             problem = "0 < low < high"
         elif family in ("normal", "student_t") and not scaled[1] > 0:
             problem = "a positive sd (scale)"
-        elif family == "student_t" and not scaled[2] > 0:
-            problem = "positive degrees of freedom"
+        elif family == "student_t" and not scaled[2] >= MIN_PRIOR_DOF:
+            problem = f"degrees of freedom of at least {MIN_PRIOR_DOF:g} (1 is Cauchy's)"
+        elif width < MIN_PRIOR_WIDTH:
+            problem = (
+                f"a width (sd, scale) of at least {MIN_PRIOR_WIDTH:g} m or rad: narrower, no "
+                "data can resolve it and it cannot be sampled"
+            )
+        elif name != "sigma" and max(abs(v) for v in scaled[:2]) > MAX_SIZE_M:
+            problem = f"values within {MAX_SIZE_M:g} m or rad (a pose, not a distance to the stars)"
         else:
             problem = ""
         if problem:
