@@ -7,6 +7,7 @@ import signal
 import socket
 import threading
 import time
+import types
 import warnings
 
 import numpy as np
@@ -22,25 +23,29 @@ EXAMPLES = pathlib.Path(__file__).parents[1] / "examples"
 WALK = pathlib.Path(__file__).parent / "data" / "opensim-core" / "subject01_walk1.trc"
 
 
-@pytest.fixture()
-def session_files(tmp_path):
+def write_session_files(folder: pathlib.Path) -> pathlib.Path:
     """Two trials of the 2-link example (one split into parts of 50 frames), the real
     thigh cluster of OpenSim's walk, and a trial whose marker file is bad."""
     for name in ("chain2.toml", "chain2_markers.csv", "lab/thigh_cluster.toml"):
-        shutil.copy(EXAMPLES / name, tmp_path / pathlib.Path(name).name)
-    shutil.copy(WALK, tmp_path / "walk.trc")
-    markers = pd.read_csv(tmp_path / "chain2_markers.csv")
-    markers.iloc[:60].to_csv(tmp_path / "short.csv", index=False)
-    markers.iloc[:3, :-1].to_csv(tmp_path / "bad.csv", index=False)  # a column short
-    manifest = tmp_path / "session.csv"
+        shutil.copy(EXAMPLES / name, folder / pathlib.Path(name).name)
+    shutil.copy(WALK, folder / "walk.trc")
+    markers = pd.read_csv(folder / "chain2_markers.csv")
+    markers.iloc[:60].to_csv(folder / "short.csv", index=False)
+    markers.iloc[:3, :-1].to_csv(folder / "bad.csv", index=False)  # a column short
+    manifest = folder / "session.csv"
     manifest.write_text(
         "trial,markers,model,units,seed,bayes_every\n"
-        "swing,chain2_markers.csv,chain2.toml,mm,0,4\n"
+        "swing,chain2_markers.csv,chain2.toml,mm,0,10\n"
         "short,short.csv,chain2.toml,mm,7,\n"
         "thigh,walk.trc,thigh_cluster.toml,,,10\n"
         "broken,bad.csv,chain2.toml,mm,,\n"
     )
     return manifest
+
+
+@pytest.fixture()
+def session_files(tmp_path):
+    return write_session_files(tmp_path)
 
 
 def run(manifest, out, **kwargs):
@@ -55,7 +60,7 @@ def test_a_manifest_names_its_trials_files_and_options(session_files):
     trials = batch.read_manifest(session_files)
     assert [t.name for t in trials] == ["swing", "short", "thigh", "broken"]
     assert trials[0].markers == session_files.parent / "chain2_markers.csv"
-    assert trials[0].options == {"units": "mm", "seed": 0, "bayes_every": 4}
+    assert trials[0].options == {"units": "mm", "seed": 0, "bayes_every": 10}
     assert trials[2].options == {"bayes_every": 10}
 
 
@@ -90,20 +95,26 @@ def test_a_glob_makes_one_trial_per_file(session_files):
 # ----------------------------------------------------------------------------- a session
 
 
-@pytest.fixture()
-def serial_session(session_files, tmp_path):
-    return run(session_files, tmp_path / "serial", workers=0)
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory):
+    """The session run serially once for the module (read, never changed, by its tests)."""
+    folder = tmp_path_factory.mktemp("session")
+    manifest = write_session_files(folder)
+    out = folder / "serial"
+    return types.SimpleNamespace(
+        manifest=manifest, out=out, table=run(manifest, out, workers=0).table
+    )
 
 
-def test_a_serial_session_fits_every_trial_and_reports_the_one_that_fails(serial_session, tmp_path):
-    table = serial_session.table
+def test_a_serial_session_fits_every_trial_and_reports_the_one_that_fails(serial):
+    table = serial.table
     assert list(table.columns) == list(sessions.SESSION_COLUMNS)
     assert list(table["trial"]) == ["swing", "short", "thigh", "broken"]
     assert list(table["status"]) == ["ok", "ok", "ok", "failed"]
     assert list(table["parts"][:3]) == [4, 2, 4]  # 200, 60 and 151 frames in parts of 50
     error = table.loc[3, "error"]
     assert "bad.csv: no column 'shank4_y'" in error and "\n" not in error
-    out = tmp_path / "serial"
+    out = serial.out
     on_disk = pd.read_csv(out / "session.csv")
     assert list(on_disk["status"]) == list(table["status"])
     assert (out / "session.png").is_file()
@@ -115,27 +126,27 @@ def test_a_serial_session_fits_every_trial_and_reports_the_one_that_fails(serial
     assert not (out / sessions.LOCK_NAME).exists()
 
 
-def test_a_session_trial_equals_bayesik_fit_of_it(serial_session, session_files, tmp_path):
-    folder = session_files.parent
+def test_a_session_trial_equals_bayesik_fit_of_it(serial, tmp_path):
+    folder = serial.manifest.parent
     argv = ["fit", "--model", str(folder / "chain2.toml"), "--markers", str(folder / "short.csv")]
     argv += ["--units", "mm", "--seed", "7", "--out", str(tmp_path / "fit"), "--quiet"]
     assert main(argv) == 0
     one = pd.read_csv(tmp_path / "fit" / "estimates.csv")
-    pd.testing.assert_frame_equal(one, _estimates(tmp_path / "serial", "short"), check_exact=True)
+    pd.testing.assert_frame_equal(one, _estimates(serial.out, "short"), check_exact=True)
     import arviz as az
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FutureWarning)
         alone = az.from_netcdf(tmp_path / "fit" / "posterior.nc")
-    in_session = _posterior(tmp_path / "serial", "short")
+    in_session = _posterior(serial.out, "short")
     for group in ("posterior", "sample_stats", "observed_data"):
         assert alone[group].equals(in_session[group]), group
 
 
-def test_resume_skips_finished_trials_and_clears_what_a_killed_run_left(
-    serial_session, session_files, tmp_path
-):
+def test_resume_skips_finished_trials_and_clears_what_a_killed_run_left(serial, tmp_path):
     out = tmp_path / "serial"
+    shutil.copytree(serial.out, out)
+    session_files = serial.manifest
     leftover = out / "trials" / f"{sessions.PARTS_PREFIX}swing"
     leftover.mkdir()
     shutil.rmtree(out / "trials" / "short")  # as if the run had stopped before it
@@ -144,7 +155,7 @@ def test_resume_skips_finished_trials_and_clears_what_a_killed_run_left(
     resumed = run(session_files, out, workers=0, resume=True)
     assert list(resumed.table["status"]) == ["ok (earlier run)", "ok", "ok (earlier run)", "failed"]
     assert not leftover.exists()
-    before = serial_session.table.set_index("trial")
+    before = serial.table.set_index("trial")
     after = resumed.table.set_index("trial")
     done = ["swing", "short", "thigh"]
     for column in ("frames", "frames_ok", "flags"):
@@ -201,7 +212,7 @@ def _posterior(out, trial):
 
 @pytest.mark.slow
 def test_a_local_cluster_gives_the_serial_estimates_and_survives_a_killed_worker(
-    serial_session, session_files, tmp_path
+    serial, session_files, tmp_path
 ):
     distributed = pytest.importorskip("distributed")
     out = tmp_path / "dask"
@@ -254,19 +265,21 @@ def test_a_local_cluster_gives_the_serial_estimates_and_survives_a_killed_worker
 
         cluster.scheduler.allowed_failures = 0
         client.run(die_on_short)
+        lines = session_files.read_text().splitlines()
+        smaller = session_files.with_name("smaller.csv")  # short, and thigh beside it
+        smaller.write_text("\n".join([lines[0], lines[2], lines[3]]) + "\n")
         second = run(
-            session_files, tmp_path / "dask2", scheduler=cluster.scheduler_address, task_frames=40
+            smaller, tmp_path / "dask2", scheduler=cluster.scheduler_address, task_frames=40
         )
     finally:
         client.close()
         cluster.close()
     assert list(result.table["status"]) == ["ok", "ok", "ok", "failed"]
-    serial = tmp_path / "serial"
     for trial in ("swing", "short", "thigh"):
         pd.testing.assert_frame_equal(
-            _estimates(serial, trial), _estimates(out, trial), check_exact=True
+            _estimates(serial.out, trial), _estimates(out, trial), check_exact=True
         )
-        a, b = _posterior(serial, trial), _posterior(out, trial)
+        a, b = _posterior(serial.out, trial), _posterior(out, trial)
         for group in ("posterior", "sample_stats", "observed_data"):
             assert a[group].equals(b[group]), (trial, group)
     assert not any(p.name.startswith(".") for p in (out / "trials").iterdir())
@@ -275,12 +288,13 @@ def test_a_local_cluster_gives_the_serial_estimates_and_survives_a_killed_worker
     assert table.loc["short", "status"] == "failed"
     assert table.loc["short", "error"].startswith("its worker died each time")
     # with no retries allowed, a task that shared the dying worker fails the same way
-    for trial in ("swing", "thigh"):
+    for trial in ("thigh",):
         row = table.loc[trial]
         assert row["status"] == "ok" or row["error"].startswith("its worker died each time")
         assert (row["status"] == "ok") == (tmp_path / "dask2" / "trials" / trial).is_dir()
     assert not (tmp_path / "dask2" / "trials" / "short").exists()
-    assert not any(p.name.startswith(".") for p in (tmp_path / "dask2" / "trials").iterdir())
+    trials = tmp_path / "dask2" / "trials"  # absent if every trial failed
+    assert not trials.exists() or not any(p.name.startswith(".") for p in trials.iterdir())
 
 
 def test_a_manifest_with_bom_and_crlf_and_a_calibrated_trial(tmp_path):

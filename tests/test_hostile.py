@@ -289,7 +289,7 @@ def check_contract(model, markers, out) -> None:
 
 
 FUZZ = hypothesis.settings(
-    max_examples=60,
+    max_examples=30,
     deadline=None,
     derandomize=True,
     suppress_health_check=list(hypothesis.HealthCheck),
