@@ -18,6 +18,7 @@ from bayesik import batch
 from bayesik.batch import session as sessions
 from bayesik.cli import main
 from bayesik.io import BadInput, OutputFolderError
+from bayesik.io.output import folder_lock, lock_path
 
 EXAMPLES = pathlib.Path(__file__).parents[1] / "examples"
 WALK = pathlib.Path(__file__).parent / "data" / "opensim-core" / "subject01_walk1.trc"
@@ -123,7 +124,7 @@ def test_a_serial_session_fits_every_trial_and_reports_the_one_that_fails(serial
         assert {"estimates.csv", "config.json", "posterior.nc", "ik.mot"} <= files
     assert not (out / "trials" / "broken").exists()
     assert sorted(p.name for p in (out / "trials").iterdir()) == ["short", "swing", "thigh"]
-    assert not (out / sessions.LOCK_NAME).exists()
+    assert not lock_path(out).exists()
 
 
 def test_a_session_trial_equals_bayesik_fit_of_it(serial, tmp_path):
@@ -168,22 +169,22 @@ def test_resume_skips_finished_trials_and_clears_what_a_killed_run_left(serial, 
     )
 
 
-def test_a_second_session_into_a_folder_in_use_is_refused(tmp_path):
+def test_a_second_run_into_a_folder_in_use_is_refused(tmp_path):
     out = tmp_path / "busy"
     host = socket.gethostname()
-    with sessions.session_lock(out):
+    with folder_lock(out, "batch"):
         with pytest.raises(OutputFolderError, match=f"{host}:{os.getpid()}"):
-            with sessions.session_lock(out):
+            with folder_lock(out, "batch"):
                 pass
-    assert not (out / sessions.LOCK_NAME).exists()
+    assert not lock_path(out).exists()
     # a lock left by a process of this host that is gone is taken over
-    (out / sessions.LOCK_NAME).write_text(f"{host}:999999999")
-    with sessions.session_lock(out):
-        assert (out / sessions.LOCK_NAME).read_text() == f"{host}:{os.getpid()}"
+    lock_path(out).write_text(f"{host}:999999999")
+    with folder_lock(out, "batch"):
+        assert lock_path(out).read_text() == f"{host}:{os.getpid()}"
     # one of another host (or unreadable) cannot be checked from here: refused
-    (out / sessions.LOCK_NAME).write_text("elsewhere:1")
+    lock_path(out).write_text("elsewhere:1")
     with pytest.raises(OutputFolderError, match="elsewhere:1"):
-        with sessions.session_lock(out):
+        with folder_lock(out, "batch"):
             pass
 
 

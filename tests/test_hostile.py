@@ -362,3 +362,19 @@ def test_a_silent_mistake_in_the_files_is_flagged_in_every_frame(tmp_path, how):
     assert code == 0, err
     status = pd.read_csv(tmp_path / "o" / "estimates.csv")["status"]
     assert status.str.contains("misfit").mean() > 0.95, status.value_counts().head()
+
+
+@pytest.mark.parametrize("command", ["fit", "study", "reproduce"])
+def test_a_second_run_into_an_output_folder_in_use_is_refused(tmp_path, small_markers, command):
+    from bayesik.io.output import folder_lock, lock_path
+
+    out = tmp_path / "busy"
+    argv = {
+        "fit": fit_argv(MODEL, small_markers, out, "--ls-only"),
+        "study": ["study", "--model", "chain1", "--n", "2", "--out", out],
+        "reproduce": ["reproduce", "--n", "2", "--out", out],
+    }[command]
+    with folder_lock(out, command):
+        code, err = run_cli(argv)
+    assert code == 2 and one_line(err) and "in use by another bayesik run" in err, err
+    assert not out.exists() and not lock_path(out).exists()

@@ -37,14 +37,13 @@ import pandas as pd
 
 from bayesik.batch.manifest import Trial
 from bayesik.io.errors import BadInput, OutputFolderError, bad_input_message
-from bayesik.io.output import STAGING_PREFIX
+from bayesik.io.output import STAGING_PREFIX, folder_lock
 from bayesik.io.tables import write_csv_atomic
 
 TASK_FRAMES = 5000
 """Frames per task: a longer trial is split into parts of this many frames."""
 
 PARTS_PREFIX = ".parts-"
-LOCK_NAME = ".bayesik-batch.lock"
 
 WORKER_ENV = {
     "OMP_NUM_THREADS": "1",
@@ -352,58 +351,6 @@ def _clean_leftovers(trials_dir: pathlib.Path) -> None:
             shutil.rmtree(entry, ignore_errors=True)
 
 
-@contextlib.contextmanager
-def session_lock(out: pathlib.Path):
-    """Hold ``out`` for this session: a second session into it is refused in one line.
-
-    The lock file names its holder (``host:pid``) and is put in place whole
-    (written beside, then hard-linked: the link fails if a lock exists). A lock
-    of a process on this host that is gone is taken over; one of another host,
-    or unreadable, is not (its holder cannot be checked from here).
-    """
-    import socket
-    import tempfile
-
-    out.mkdir(parents=True, exist_ok=True)
-    lock = out / LOCK_NAME
-    holder = f"{socket.gethostname()}:{os.getpid()}"
-    handle, temp = tempfile.mkstemp(prefix=f"{LOCK_NAME}.", dir=out)
-    try:
-        os.write(handle, holder.encode())
-        os.close(handle)
-        for attempt in range(2):
-            try:
-                os.link(temp, lock)
-                break
-            except FileExistsError:
-                text = lock.read_text(errors="replace").strip() if lock.exists() else ""
-                host, _, pid = text.rpartition(":")
-                stale = host == socket.gethostname() and pid.isdigit() and not _alive(int(pid))
-                if attempt == 0 and stale:
-                    lock.unlink(missing_ok=True)
-                    continue
-                raise OutputFolderError(
-                    f"{out} is in use by another bayesik batch ({text or 'holder unknown'}); "
-                    f"wait for it to finish, or remove {lock} if it is gone"
-                ) from None
-    finally:
-        pathlib.Path(temp).unlink(missing_ok=True)
-    try:
-        yield
-    finally:
-        lock.unlink(missing_ok=True)
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 # ----------------------------------------------------------------------------- running
 
 
@@ -586,7 +533,8 @@ def run_session(
         raise OutputFolderError(
             f"{out} holds files: --resume continues that session, --overwrite refits it"
         )
-    with session_lock(out):
+    with folder_lock(out, "batch"):
+        out.mkdir(parents=True, exist_ok=True)
         trials_dir = out / "trials"
         _clean_leftovers(trials_dir)
         rows: dict[str, dict] = {}

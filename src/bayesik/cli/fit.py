@@ -121,7 +121,10 @@ def run(args) -> int:
         "units": args.units,
         "prior_spec": recording.model_file.priors if args.prior == "custom" else None,
     }
-    result = write_fit(recording, args.out, options, config, overwrite=args.overwrite)
+    from bayesik.io.output import folder_lock
+
+    with folder_lock(args.out, "fit"):
+        result = write_fit(recording, args.out, options, config, overwrite=args.overwrite)
     if not args.quiet:
         counts = result.table["status"].eq("ok").sum()
         print(

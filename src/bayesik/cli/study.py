@@ -63,9 +63,16 @@ def _resume_or_overwrite(args) -> None:
 
 
 def run_study(args) -> int:
-    from bayesik.study.runner import run_study as study
+    from bayesik.io.output import folder_lock
 
     _resume_or_overwrite(args)
+    with folder_lock(args.out, "study"):
+        return _run_study(args)
+
+
+def _run_study(args) -> int:
+    from bayesik.study.runner import run_study as study
+
     if args.model == ROTATION3D:
         return _run_rotation3d(args)
     if args.config in ROTATION3D_ONLY:
@@ -108,11 +115,18 @@ def _run_rotation3d(args) -> int:
 
 
 def run_reproduce(args) -> int:
+    from bayesik.io.output import folder_lock
+
+    _resume_or_overwrite(args)
+    with folder_lock(args.out, "reproduce"):
+        return _run_reproduce(args)
+
+
+def _run_reproduce(args) -> int:
     from bayesik.report import write_report
     from bayesik.study import rotation3d
     from bayesik.study.reproduce import run_reproduction
 
-    _resume_or_overwrite(args)
     if args.config in ROTATION3D_ONLY:
         raise UsageError(
             f"bayesik reproduce: --config {args.config} is the 3D study's alone: "

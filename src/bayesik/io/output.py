@@ -206,3 +206,77 @@ def staged_output(out_dir, overwrite: bool = False):
             os.replace(staging, out)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+
+
+LOCK_SUFFIX = ".bayesik-lock"
+
+
+def lock_path(out) -> Path:
+    """Where :func:`folder_lock` holds ``out``: beside it (``.<name>.bayesik-lock``), so
+    that a folder replaced whole (as ``fit`` replaces its own) keeps its lock."""
+    out = Path(out).expanduser().absolute()
+    return out.parent / f".{out.name}{LOCK_SUFFIX}"
+
+
+@contextlib.contextmanager
+def folder_lock(out, command: str):
+    """Hold the output folder ``out`` for one run of ``bayesik command``: a second run
+    into it is refused in one line, naming the holder.
+
+    The lock file names its holder (``host:pid``) and is put in place whole
+    (written beside, then hard-linked: the link fails if a lock exists). A lock
+    of a process on this host that is gone is taken over; one of another host,
+    or unreadable, is not (its holder cannot be checked from here).
+
+    Raises
+    ------
+    OutputFolderError
+    """
+    import socket
+
+    lock = lock_path(out)
+    holder = f"{socket.gethostname()}:{os.getpid()}"
+    try:
+        lock.parent.mkdir(parents=True, exist_ok=True)
+        handle, temp = tempfile.mkstemp(prefix=f"{lock.name}.", dir=lock.parent)
+    except OSError as problem:
+        raise OutputFolderError(
+            f"cannot write beside output folder {out}: {problem.strerror}"
+        ) from None
+    try:
+        os.write(handle, holder.encode())
+        os.close(handle)
+        for attempt in range(2):
+            try:
+                os.link(temp, lock)
+                break
+            except FileExistsError:
+                try:
+                    text = lock.read_text(errors="replace").strip()
+                except OSError:
+                    text = ""
+                host, _, pid = text.rpartition(":")
+                stale = host == socket.gethostname() and pid.isdigit() and not _alive(int(pid))
+                if attempt == 0 and stale:
+                    lock.unlink(missing_ok=True)
+                    continue
+                raise OutputFolderError(
+                    f"{Path(out)} is in use by another bayesik run ({text or 'holder unknown'}); "
+                    f"wait for it to end, or remove {lock} if it is gone"
+                ) from None
+    finally:
+        Path(temp).unlink(missing_ok=True)
+    try:
+        yield
+    finally:
+        lock.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
