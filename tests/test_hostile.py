@@ -378,3 +378,13 @@ def test_a_second_run_into_an_output_folder_in_use_is_refused(tmp_path, small_ma
         code, err = run_cli(argv)
     assert code == 2 and one_line(err) and "in use by another bayesik run" in err, err
     assert not out.exists() and not lock_path(out).exists()
+
+
+def test_study_resume_on_an_unreadable_record_is_one_line(tmp_path):
+    out = tmp_path / "study"
+    argv = ["study", "--model", "chain1", "--config", "truth-blind", "--n", "2", "--out", out]
+    assert run_cli([*argv, "--quiet"])[0] == 0
+    (manifest,) = out.rglob("manifest.json")
+    manifest.write_text('{"model": "chain1", "n":')  # cut short
+    code, err = run_cli([*argv, "--quiet", "--resume"])
+    assert code == 2 and one_line(err) and "unreadable" in err, err

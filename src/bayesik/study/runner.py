@@ -175,7 +175,13 @@ def _prepare_chunks(chunk_dir: Path, settings: dict, resume: bool) -> None:
     remove_stale_temporaries(chunk_dir)
     manifest = chunk_dir / MANIFEST
     if resume and manifest.exists():
-        written = json.loads(manifest.read_text())
+        try:
+            written = json.loads(manifest.read_text())
+        except (OSError, ValueError):  # cut short by a kill, or edited
+            raise ResumeMismatchError(
+                f"cannot resume in {chunk_dir.parent}: its record of the study "
+                f"({manifest.name}) is unreadable; run it without resuming to start again"
+            ) from None
         if written != settings:
             keys = settings.keys() | written.keys()
             differ = sorted(k for k in keys if settings.get(k) != written.get(k))
