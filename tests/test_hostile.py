@@ -388,3 +388,48 @@ def test_study_resume_on_an_unreadable_record_is_one_line(tmp_path):
     manifest.write_text('{"model": "chain1", "n":')  # cut short
     code, err = run_cli([*argv, "--quiet", "--resume"])
     assert code == 2 and one_line(err) and "unreadable" in err, err
+
+
+WORKER_PARENT = """
+import multiprocessing, os, sys, time
+from concurrent import futures
+from bayesik.study.reproduce import die_with_parent
+
+def pid_then_sleep():
+    time.sleep(0.2)
+    return os.getpid()
+
+def sleep():
+    time.sleep(600)
+
+if __name__ == "__main__":
+    context = multiprocessing.get_context("spawn")
+    pool = futures.ProcessPoolExecutor(
+        1, mp_context=context, initializer=die_with_parent, initargs=(os.getpid(),)
+    )
+    print(pool.submit(pid_then_sleep).result(), flush=True)
+    pool.submit(sleep)
+    time.sleep(600)
+"""
+
+
+@pytest.mark.slow
+def test_reproduces_workers_end_when_the_run_is_killed(tmp_path):
+    script = tmp_path / "parent.py"
+    script.write_text(WORKER_PARENT)
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    worker = int(parent.stdout.readline())
+    os.kill(parent.pid, signal.SIGKILL)  # the parent alone, as a scheduler's kill might
+    parent.wait(timeout=60)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        try:
+            os.kill(worker, 0)
+        except ProcessLookupError:
+            break
+        with contextlib.suppress(ChildProcessError):
+            os.waitpid(worker, os.WNOHANG)  # not our child; reaped by init
+        time.sleep(0.1)
+    else:
+        os.kill(worker, signal.SIGKILL)
+        pytest.fail("the worker outlived its parent by 30 s")

@@ -5,11 +5,12 @@ from __future__ import annotations
 import multiprocessing
 import os
 import queue
+import time
 from concurrent import futures
 from pathlib import Path
 
 from bayesik import __version__
-from bayesik.io.output import prepare_output_folder, write_json_atomic
+from bayesik.io.output import prepare_output_folder, remove_stale_temporaries, write_json_atomic
 from bayesik.io.tables import concatenate_csv
 from bayesik.models import MODEL_NAMES, model_by_name
 from bayesik.study.configs import CONFIG_NAMES, config_by_name
@@ -69,6 +70,7 @@ def run_reproduction(
     if n <= 0:
         raise ValueError(f"n must be positive, got {n}")
     out = prepare_output_folder(out_dir, overwrite=overwrite, resume=resume)
+    remove_stale_temporaries(out)  # a killed run's half-written figures (.fig6.*.tmp.png)
     studies = [(config, model) for config in configs for model in models]
     from tqdm.auto import tqdm
 
@@ -145,6 +147,34 @@ def _run_job_in_worker(job, counts) -> None:
     _run_job(job, _QueueBar(counts))
 
 
+PARENT_POLL_S = 1.0
+"""How often a worker checks that the run that started it is still there (s)."""
+
+
+def die_with_parent(parent: int) -> None:
+    """Worker initializer: end this process when ``parent`` (the run) is gone, so that
+    killing ``reproduce`` does not leave its workers running on. Linux is asked to
+    send SIGTERM at the parent's death (``PR_SET_PDEATHSIG``); elsewhere, and as a
+    second guard, a thread checks every :data:`PARENT_POLL_S` seconds."""
+    import signal
+    import threading
+
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="die-with-parent").start()
+
+
 def _run_in_processes(jobs, workers: int, bar) -> None:
     """Run ``jobs`` on ``workers`` fresh processes, advancing ``bar`` as their chunks finish.
 
@@ -154,7 +184,9 @@ def _run_in_processes(jobs, workers: int, bar) -> None:
     context = multiprocessing.get_context("spawn")  # no fork of a process running JAX
     with context.Manager() as manager:
         counts = manager.Queue()
-        with futures.ProcessPoolExecutor(workers, mp_context=context) as pool:
+        with futures.ProcessPoolExecutor(
+            workers, mp_context=context, initializer=die_with_parent, initargs=(os.getpid(),)
+        ) as pool:
             pending = {pool.submit(_run_job_in_worker, job, counts) for job in jobs}
             try:
                 while pending:
