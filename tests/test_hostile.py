@@ -298,6 +298,7 @@ FUZZ = hypothesis.settings(
 
 
 @pytest.mark.slow
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # NumPy's would reach a user's stderr
 @FUZZ
 @hypothesis.given(data=st.data())
 def test_fuzzed_model_files_are_fitted_or_refused_in_one_line(tmp_path_factory, data):
@@ -311,6 +312,7 @@ def test_fuzzed_model_files_are_fitted_or_refused_in_one_line(tmp_path_factory, 
 
 
 @pytest.mark.slow
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # NumPy's would reach a user's stderr
 @FUZZ
 @hypothesis.given(data=st.data(), crlf=st.booleans(), bom=st.booleans())
 def test_fuzzed_marker_files_are_fitted_or_refused_in_one_line(tmp_path_factory, data, crlf, bom):
@@ -433,3 +435,49 @@ def test_reproduces_workers_end_when_the_run_is_killed(tmp_path):
     else:
         os.kill(worker, signal.SIGKILL)
         pytest.fail("the worker outlived its parent by 30 s")
+
+
+def test_an_ls_only_fit_over_an_old_result_leaves_no_stale_posterior(tmp_path, small_markers):
+    out = tmp_path / "o"
+    assert run_cli(fit_argv(MODEL, small_markers, out, "--quiet", "--bayes-every", "5"))[0] == 0
+    assert (out / "posterior.nc").exists()
+    code, err = run_cli(fit_argv(MODEL, small_markers, out, "--quiet", "--ls-only", "--overwrite"))
+    assert code == 0, err
+    assert not (out / "posterior.nc").exists()  # the folder is replaced as a set
+
+
+def test_a_csv_with_cr_only_line_endings_reads_as_with_lf(tmp_path, small_markers):
+    from bayesik.io import read_markers, read_model
+
+    model = read_model(MODEL).model
+    cr = tmp_path / "cr.csv"
+    cr.write_bytes(small_markers.read_bytes().replace(b"\n", b"\r"))
+    a = read_markers(small_markers, model, "mm").markers_m
+    b = read_markers(cr, model, "mm").markers_m
+    np.testing.assert_array_equal(a, b)
+
+
+WALK = pathlib.Path(__file__).parent / "data" / "opensim-core" / "subject01_walk1.trc"
+THIGH = EXAMPLES / "lab" / "thigh_cluster.toml"
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # NumPy's would reach a user's stderr
+@FUZZ
+@hypothesis.given(data=st.data())
+def test_fuzzed_trc_files_are_fitted_or_refused_in_one_line(tmp_path_factory, data):
+    # the real walk's header and first frames, mutated, read into the thigh cluster
+    folder = tmp_path_factory.mktemp("fuzz-trc")
+    lines = WALK.read_text().splitlines()[:12]
+    lines = [line.replace("\t", ",") for line in lines]  # mutate_lines splits on commas
+    lines = [line.replace(",", "\t") for line in mutate_lines(lines, data)]
+    markers = folder / "walk.trc"
+    markers.write_text("\n".join(lines) + "\n", errors="surrogatepass")
+    code, err = run_cli(["fit", "--model", THIGH, "--markers", markers, "--out", folder / "out",
+                         "--ls-only", "--quiet"])  # fmt: skip
+    assert code in (0, 2), err
+    if code == 2:
+        assert one_line(err), err
+        assert not (folder / "out").exists()
+    else:
+        assert err == "", err

@@ -273,7 +273,8 @@ def gauss_newton_fit(local, observed, about=None, start_rotation=None) -> RigidP
         jacobian = _jacobian(r, lc[active], weight[active], centre)[..., :3]  # t profiled out
         jtj = np.einsum("nri,nrj->nij", jacobian, jacobian)
         jtr = np.einsum("nri,nr->ni", jacobian, residual.reshape(len(r), -1))
-        ok = np.linalg.det(jtj) > 0
+        with np.errstate(invalid="ignore"):  # a frame without markers: NaN, not ok
+            ok = np.linalg.det(jtj) > 0
         step = np.zeros_like(jtr)
         step[ok] = -np.linalg.solve(jtj[ok], jtr[ok][..., None])[..., 0]
         rotation[active] = r @ so3.exp(step)
