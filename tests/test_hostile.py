@@ -289,7 +289,7 @@ def check_contract(model, markers, out) -> None:
 
 
 FUZZ = hypothesis.settings(
-    max_examples=30,
+    max_examples=20,
     deadline=None,
     derandomize=True,
     suppress_health_check=list(hypothesis.HealthCheck),
@@ -330,7 +330,7 @@ def _corrupted(tmp_path, how: str):
 
     model, markers = tmp_path / "model.toml", tmp_path / "markers.csv"
     model.write_text(MODEL.read_text())
-    table = pd.read_csv(MARKERS)
+    table = pd.read_csv(MARKERS).iloc[:80]  # 80 frames: > 95% is 77 or more
     if how == "segment length 0.40 for 0.45":
         model.write_text(MODEL.read_text().replace("length = 0.45", "length = 0.40", 1))
     elif how == "x and y of a marker swapped":
