@@ -473,11 +473,4 @@ def test_fuzzed_trc_files_are_fitted_or_refused_in_one_line(tmp_path_factory, da
     lines = [line.replace(",", "\t") for line in mutate_lines(lines, data)]
     markers = folder / "walk.trc"
     markers.write_text("\n".join(lines) + "\n", errors="surrogatepass")
-    code, err = run_cli(["fit", "--model", THIGH, "--markers", markers, "--out", folder / "out",
-                         "--ls-only", "--quiet"])  # fmt: skip
-    assert code in (0, 2), err
-    if code == 2:
-        assert one_line(err), err
-        assert not (folder / "out").exists()
-    else:
-        assert err == "", err
+    check_contract(THIGH, markers, folder / "out")  # --units mm: the file's own
