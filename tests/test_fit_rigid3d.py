@@ -15,7 +15,6 @@ from bayesik.cli import main
 from bayesik.io.opensim import read_storage
 from bayesik.kinematics import so3
 from bayesik.ls import rigid3d as ls_rigid3d
-from bayesik.recording import cluster
 from bayesik.recording import status as flags
 
 DATA = pathlib.Path(__file__).parent / "data"
@@ -316,7 +315,6 @@ def test_reported_parameters_of_a_cluster_about_a_point(tmp_path):
     model_file = io.read_model(write(tmp_path, "m.toml", text))
     names, mask = recording.table.reported_parameters(model_file)
     assert names == ("rot1_X", "rot2_Y", "rot3_Z") and mask.all()
-    assert cluster.CLUSTER_COLUMNS[0] == "qw_ls"
 
 
 def test_a_custom_rotation_prior_from_the_model_file_pulls_as_the_gaussian_product(tmp_path):

@@ -134,8 +134,7 @@ def test_a_model_nested_too_deeply_is_one_line(tmp_path, small_markers):
     model = tmp_path / "deep.toml"
     model.write_text('kind = "chain"\nx = ' + "[" * 5000 + "]" * 5000 + "\n")
     code, err = run_cli(fit_argv(model, small_markers, tmp_path / "o"))
-    assert code == 2 and one_line(err), err
-    assert "nested too deeply" in err or "not valid TOML" in err
+    assert code == 2 and one_line(err) and "tables nested too deeply" in err, err
 
 
 @pytest.mark.parametrize("first, second", [("thigh1_x", "thigh1_X"), ("time", "Time")])

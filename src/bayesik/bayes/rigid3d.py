@@ -350,18 +350,6 @@ def rotation_prior_gaussian(prior: Rigid3DCustom, r_hat: np.ndarray):
     return mean, prior.rotation_sd_rad, inside
 
 
-def _laplace(obs: Rigid3DObservation, fit) -> LSResult:
-    """The LS fit in the sampler's parameters: ``w = 0`` about ``R_hat``, then ``t``."""
-    p = obs.model.n_params
-    q = np.zeros((obs.n_poses, p))
-    if p == 6:
-        q[:, 3:] = fit.translation
-    return LSResult(
-        "nlls", q, obs.model.param_names, fit.rss, fit.sigma_hat_m, fit.cov,
-        fit.converged, fit.n_iter, fit.duration_s,
-    )  # fmt: skip
-
-
 @dataclass(frozen=True, eq=False)
 class Rigid3DPosterior:
     """The posterior of a batch of 3D cluster poses.
@@ -515,7 +503,7 @@ def fit_rigid3d_posterior(
         )
     if fit is None:
         fit = ls_rigid3d.gauss_newton_fit(obs.local_m, obs.markers_m, about=obs.model.about_m)
-    laplace = _laplace(obs, fit)
+    laplace = fit.in_tangent(obs.model.param_names)
     sigma_hat = np.where(np.isfinite(fit.sigma_hat_m), fit.sigma_hat_m, 1e-3)
     rows = prior_rows(prior, laplace.q, sigma_hat)
     rate = SERRIEN_RATE_M2 if prior == "serrien" else 0.0

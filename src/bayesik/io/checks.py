@@ -100,16 +100,19 @@ def check_rotation_reference(data: MarkerData, reference_frame: int) -> None:
         )
     markers = data.markers_m[reference_frame]
     present = markers[data.present[reference_frame]]
-    centred = present - present.mean(axis=0) if len(present) else present
-    # the spread along the widest and the second widest direction
-    spread = np.linalg.svd(centred, compute_uv=False) if len(present) else np.zeros(2)
-    spread = np.pad(spread, (0, 2))[:2] / np.sqrt(max(len(present), 1))
-    if markers.shape[-1] == 3 and (len(present) < 3 or spread[1] < COINCIDENT_M):
-        raise UnidentifiableRotationError(
-            f"{data.source}: reference frame {reference_frame} has {len(present)} markers "
-            f"present, {spread[1] * 1e3:.3g} mm off their line: a 3D cluster needs 3 markers "
-            "not on one line"
-        )
+    if markers.shape[-1] == 3:
+        # the rms spread across the line the markers lie nearest (0 with fewer than 3)
+        off_line = 0.0
+        if len(present) >= 3:
+            centred = present - present.mean(axis=0)
+            off_line = np.linalg.svd(centred, compute_uv=False)[1] / np.sqrt(len(present))
+        if off_line < COINCIDENT_M:
+            raise UnidentifiableRotationError(
+                f"{data.source}: reference frame {reference_frame} has {len(present)} markers "
+                f"present, {off_line * 1e3:.3g} mm off their line: a 3D cluster needs 3 "
+                "markers not on one line"
+            )
+        return
     spread = (
         np.max(np.linalg.norm(present - present.mean(axis=0), axis=-1)) if len(present) else 0.0
     )

@@ -19,6 +19,7 @@ p)`` (Serrien et al.'s design, a rotation about the origin, is ``about=0``).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -27,6 +28,7 @@ import numpy as np
 
 from bayesik.kinematics import so3
 from bayesik.ls.laplace import laplace_covariance
+from bayesik.ls.result import LSResult
 
 STEP_TOLERANCE = 1e-14
 """Gauss-Newton stops when the rotation step is below this (rad): a hundred times
@@ -77,6 +79,27 @@ class RigidPose3DResult:
     @property
     def n_poses(self) -> int:
         return self.rotation.shape[0]
+
+    def subset(self, index) -> RigidPose3DResult:
+        """The fit of poses ``index`` only."""
+        per_pose = ("rotation", "translation", "rss", "sigma_hat_m", "converged", "n_iter")
+        fields = {name: getattr(self, name)[index] for name in per_pose}
+        for name in ("cov", "jtj"):
+            value = getattr(self, name)
+            fields[name] = None if value is None else value[index]
+        return dataclasses.replace(self, **fields)
+
+    def in_tangent(self, param_names) -> LSResult:
+        """The fit as an :class:`~bayesik.ls.LSResult` in the coordinates B-IK samples:
+        ``w = 0`` about the estimate (``R = R_hat exp([w]x)``), then ``t`` when
+        ``param_names`` has it; its ``cov`` is the Laplace covariance of both."""
+        q = np.zeros((self.n_poses, len(param_names)))
+        if len(param_names) == 6:
+            q[:, 3:] = self.translation
+        return LSResult(
+            "nlls", q, tuple(param_names), self.rss, self.sigma_hat_m, self.cov,
+            self.converged, self.n_iter, self.duration_s,
+        )  # fmt: skip
 
     @property
     def rotation_vector(self) -> np.ndarray:

@@ -32,11 +32,16 @@ import numpy as np
 
 from bayesik.bayes.posterior import Posterior
 from bayesik.kinematics import so3
-from bayesik.ls import LSFit, LSResult
+from bayesik.ls import LSFit
 from bayesik.ls import rigid3d as ls_rigid3d
 from bayesik.recording import status
 from bayesik.recording.options import BAYES_BATCH
-from bayesik.recording.table import FrameTable, reported_parameters
+from bayesik.recording.table import (
+    FrameTable,
+    put_posterior_columns,
+    record_ls_common,
+    reported_parameters,
+)
 
 CLUSTER_COLUMNS = (
     "qw_ls",
@@ -84,15 +89,10 @@ def ls_fit(obs) -> tuple[LSFit, object]:
     :mod:`~bayesik.recording.status` read it (in the sampler's parameters: ``w =
     0`` about the estimate, then ``t``), and the fit itself."""
     fit = ls_rigid3d.gauss_newton_fit(obs.local_m, obs.markers_m, about=obs.model.about_m)
-    n, p = obs.n_poses, obs.model.n_params
-    q = np.zeros((n, p))
-    if p == 6:
-        q[:, 3:] = fit.translation
-    q[~np.isfinite(fit.rss)] = np.nan
-    result = LSResult(
-        "nlls", q, obs.model.param_names, fit.rss, fit.sigma_hat_m, fit.cov,
-        fit.converged, fit.n_iter, fit.duration_s,
-    )  # fmt: skip
+    n = obs.n_poses
+    result = fit.in_tangent(obs.model.param_names)
+    undetermined = ~np.isfinite(fit.rss)[:, None]
+    result = dataclasses.replace(result, q=np.where(undetermined, np.nan, result.q))
     k = np.all(np.isfinite(obs.markers_m), axis=-1).sum(axis=-1)
     never = np.zeros(n, dtype=bool)
     lsfit = LSFit(
@@ -112,8 +112,6 @@ def ls_fit(obs) -> tuple[LSFit, object]:
 def record_ls(table: FrameTable, frames, obs, model_file, options):
     """Write the LS columns and flags of ``frames``; returns the fit as the flags read
     it (:class:`~bayesik.ls.LSFit`), the fit itself, and the frames B-IK can sample."""
-    from bayesik.recording.run import record_ls_common
-
     lsfit, fit = ls_fit(obs)
     model = obs.model
     names, _ = reported_parameters(model_file)
@@ -163,20 +161,8 @@ def sample(obs, index, frames, options, fit):
             n_chains=options.n_chains,
             chunk_size=BAYES_BATCH,
             progress=False,
-            fit=subset_fit(fit, index),
+            fit=fit.subset(index),
         )
-
-
-def subset_fit(fit, index):
-    """The LS fit of poses ``index`` only."""
-    return dataclasses.replace(
-        fit,
-        **{
-            name: getattr(fit, name)[index]
-            for name in ("rotation", "translation", "rss", "sigma_hat_m", "cov", "converged")
-            + ("n_iter", "jtj")
-        },
-    )
 
 
 def reported_posterior(posterior, model_file) -> tuple[Posterior, np.ndarray, np.ndarray]:
@@ -207,8 +193,6 @@ def record_bayes(table: FrameTable, frames, posterior, ls_q, model_file, options
     """Write the B-IK columns and flags of ``frames`` (``ls_q``: their LS estimates in
     the sampler's parameters); returns the reported posterior (the draws the
     posterior file keeps)."""
-    from bayesik.recording.run import put_posterior_columns
-
     with np.errstate(all="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         verdict = status.bayes_frames(posterior.posterior, ls_q, options.prior_name)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from bayesik.ls import LSFit
+from bayesik.recording import status
 from bayesik.recording.status import SEPARATOR, Flag
 
 SUMMARY_SUFFIXES = ("ls", "ls_sd", "mean", "sd", "ci_low", "ci_high", "rhat", "ess_bulk")
@@ -125,3 +127,71 @@ class FrameTable:
         table["ls_start"] = self.start
         table["status"] = [SEPARATOR.join(tokens) if tokens else "ok" for tokens in self.status]
         return table
+
+
+def record_ls_common(
+    table: FrameTable,
+    frames,
+    fit: LSFit,
+    model,
+    present,
+    singular,
+    residual,
+    options,
+    out_of_plane=None,
+) -> np.ndarray:
+    """The LS columns every model has (markers present, sigma-hat, RSS, convergence,
+    start, residuals) and the LS flags of ``frames``; returns the frames B-IK can
+    sample (identifiable, with residual degrees of freedom)."""
+    result = fit.result
+    dof = fit.n_coords - len(result.param_names)
+    table.put("markers_present", frames, present.sum(axis=-1))
+    table.put("sigma_ls", frames, np.where(singular, np.nan, result.sigma_hat_m))
+    table.put("rss_ls", frames, np.where(singular, np.nan, result.rss))
+    table.put("ls_converged", frames, result.converged.astype(float))
+    table.put_start(frames, np.where(singular, "", fit.start))
+    table.put_residual(frames, residual)
+    context = status.LSFrames(
+        fit=fit,
+        kind=model.kind,
+        marker_names=np.array(model.marker_names),
+        present=present,
+        singular=singular,
+        dof=dof,
+        groups=[(name, index) for name, index, _ in model.marker_groups()],
+        residual_m=np.linalg.norm(residual, axis=-1),
+        misfit_sigma_m=options.misfit_sigma_m,
+        out_of_plane_m=out_of_plane,
+    )
+    for flag in status.flags_of("ls"):
+        table.flag(flag, frames, context)
+    with np.errstate(invalid="ignore"):
+        noise_free = result.sigma_hat_m < status.NOISE_FREE_M
+    return ~singular & (dof > 0) & ~noise_free
+
+
+def put_posterior_columns(table: FrameTable, frames, posterior, withhold, mean=None) -> None:
+    """Each parameter's and sigma's posterior columns of ``frames``: summaries (NaN
+    where ``withhold``), R-hat and ESS, and whether NUTS drew the frame; ``mean``
+    (n, p) in place of the posterior's arithmetic means, where those are not the
+    summary (a 3D cluster's angles: those of its mean rotation)."""
+    low, high = posterior.interval(0.95)
+    mean = posterior.mean if mean is None else mean
+    sd = posterior.sd
+    rhat, ess = posterior.rhat, posterior.ess_bulk
+    for j, name in enumerate(posterior.param_names):
+        table.put(f"{name}_mean", frames, np.where(withhold, np.nan, mean[:, j]))
+        table.put(f"{name}_sd", frames, np.where(withhold, np.nan, sd[:, j]))
+        table.put(f"{name}_ci_low", frames, np.where(withhold, np.nan, low[:, j]))
+        table.put(f"{name}_ci_high", frames, np.where(withhold, np.nan, high[:, j]))
+        table.put(f"{name}_rhat", frames, rhat[:, j])
+        table.put(f"{name}_ess_bulk", frames, ess[:, j])
+    sigma_low, sigma_high = posterior.sigma_interval(0.95)
+    table.put("sigma_mean", frames, np.where(withhold, np.nan, posterior.sigma_mean))
+    table.put("sigma_ci_low", frames, np.where(withhold, np.nan, sigma_low))
+    table.put("sigma_ci_high", frames, np.where(withhold, np.nan, sigma_high))
+    table.put("sigma_rhat", frames, rhat[:, -1])
+    table.put("sigma_ess_bulk", frames, ess[:, -1])
+    table.put("ess_tail_min", frames, np.nanmin(posterior.ess_tail, axis=-1))
+    fallback = np.asarray(posterior.sample_stats.get("fallback", np.zeros(len(frames))))
+    table.put("bayes_fallback", frames, fallback.astype(float))
