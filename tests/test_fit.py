@@ -272,20 +272,29 @@ def test_fallback_resamples_exactly_the_failing_poses_and_keeps_diagnostics_righ
         np.testing.assert_allclose(ours, theirs, rtol=1e-12)
 
 
-def _quadrature_moments(obs, laplace, half_width_sd=12.0, n_grid=101):
-    """Posterior mean and sd of (rx, ry, dphi) of a one-pose rotation under ``vague``,
-    by quadrature on a CoR grid: the CoR box is +-100 mm about the LS CoR, and
-    sigma (log-uniform on [0.1, 10] sigma-hat) is integrated exactly,
+def _quadrature_moments(obs, laplace, half_width_sd=12.0, n_grid=121):
+    """Posterior mean, sd and kurtosis of (rx, ry, dphi) of a one-pose rotation under
+    ``vague``, by quadrature on a CoR grid: the CoR over the prior's whole box about
+    the LS CoR (100 mm, or 20 Laplace sd where wider), dphi over +-``half_width_sd``
+    sd, points sinh-spaced (dense at the mode, sparse in the tails); sigma
+    (log-uniform on [0.1, 10] sigma-hat) is integrated exactly,
     ``∫ s^-n exp(-RSS / 2 s^2) ds / s ∝ RSS^(-n/2) ΔP(n/2, ·)``. No sampler and
     no change of variables: an independent check of both."""
     from scipy import special
 
+    from bayesik.bayes.priors import Vague
     from bayesik.kinematics import rotate_about
 
     q0, sd = laplace.q[0], laplace.sd[0]
-    half = half_width_sd * sd
-    axes = [np.linspace(m - h, m + h, n_grid) for m, h in zip(q0, half, strict=True)]
+    half = np.append(Vague().half_widths(laplace)[0, :2], half_width_sd * sd[2])
+    axes, volumes = [], []
+    for m, h, s in zip(q0, half, sd, strict=True):
+        scale = 0.25 * s
+        u = np.linspace(-np.arcsinh(h / scale), np.arcsinh(h / scale), n_grid)
+        axes.append(m + scale * np.sinh(u))
+        volumes.append(scale * np.cosh(u))  # dx/du
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    volume = np.einsum("i,j,k->ijk", *volumes).ravel()
     before, after = obs.markers_before_m[0], obs.markers_after_m[0]
     predicted = rotate_about(before[None], grid[:, :2], grid[:, 2])
     rss = np.sum((after[None] - predicted) ** 2, axis=(-2, -1))
@@ -293,17 +302,20 @@ def _quadrature_moments(obs, laplace, half_width_sd=12.0, n_grid=101):
     sigma_hat = laplace.sigma_hat_m[0]
     x_low, x_high = rss / (2 * (0.1 * sigma_hat) ** 2), rss / (2 * (10 * sigma_hat) ** 2)
     mass = special.gammainc(n / 2, x_low) - special.gammainc(n / 2, x_high)
-    inside = np.all(np.abs(grid[:, :2] - q0[:2]) <= 0.1, axis=-1) & (mass > 0)
+    inside = mass > 0
     log_w = np.full(len(grid), -np.inf)
     log_w[inside] = -n / 2 * np.log(rss[inside]) + np.log(mass[inside])
-    w = np.exp(log_w - log_w.max())
-    # the grid must hold the posterior: its faces carry a negligible share
-    cube = w.reshape((n_grid,) * 3)
-    faces = max(np.abs(np.take(cube, i, axis=a)).max() for a in range(3) for i in (0, -1))
+    density = np.exp(log_w - log_w.max())
+    # the grid must hold the posterior in dphi (the CoR ends where the prior's box does)
+    cube = density.reshape((n_grid,) * 3)
+    faces = max(np.abs(np.take(cube, i, axis=2)).max() for i in (0, -1))
     assert faces < 1e-4, faces
+    w = density * volume
     w /= w.sum()
     mean = w @ grid
-    return mean, np.sqrt(w @ (grid - mean) ** 2)
+    centred = grid - mean
+    var = w @ centred**2
+    return mean, np.sqrt(var), (w @ centred**4) / var**2
 
 
 def _small_turn(seed, dphi_deg, sigma=2e-3):
@@ -323,20 +335,21 @@ def _small_turn(seed, dphi_deg, sigma=2e-3):
 def test_rotation_posterior_matches_quadrature_in_cor_space(case):
     # the sampler moves in translation coordinates with a Jacobian; quadrature
     # in the CoR itself must agree within Monte Carlo error: 5 se of the mean,
-    # and the sd within 5 se of an sd, sd * sqrt((kurtosis - 1) / (4 ESS)) with
-    # kurtosis <= 9 for these t-like posteriors. The small turns make the
-    # Jacobian matter: with it left out, all three of them fail.
+    # and the sd within 5 se of an sd, sd * sqrt((kurtosis - 1) / (4 ESS)), the
+    # kurtosis the quadrature's (the small turns' CoR tails are heavy, out to
+    # the vague box). The small turns make the Jacobian matter: with it left
+    # out, all three of them fail.
     if case.startswith("sim"):
         _, obs = simulate(RotationModel(), "code-2021", [int(case[3:])], seed=11)
     else:
         dphi = float(case[4:6])
         obs = _small_turn({"turn12-a": 1, "turn12-b": 2, "turn20": 3}[case], dphi)
     laplace = ls.fit_rotation_ls(obs)
-    mean, sd = _quadrature_moments(obs, laplace)
+    mean, sd, kurtosis = _quadrature_moments(obs, laplace)
     post = fit_posterior(obs, seed=5)
     ess = post.ess_bulk[0, :3]
     z_mean = (post.mean[0] - mean) / (sd / np.sqrt(ess))
-    z_sd = (post.sd[0] - sd) / (sd * np.sqrt(8 / (4 * ess)))
+    z_sd = (post.sd[0] - sd) / (sd * np.sqrt((kurtosis - 1) / (4 * ess)))
     assert np.all(np.abs(z_mean) < 5), z_mean
     assert np.all(np.abs(z_sd) < 5), z_sd
 
@@ -439,3 +452,67 @@ def test_the_nuts_fallback_skips_poses_it_does_not_converge(monkeypatch):
     assert all(
         reason(i).endswith("1 residual dof: NUTS not tried") for i in np.flatnonzero(flagged)
     )
+
+
+def test_the_rotations_sigma_is_the_marker_noise_and_covers_it():
+    # both frames are noisy: the residual sd is sqrt(2) sigma; LS sigma-hat and the
+    # posterior are reported divided by sqrt(2) (95% covered 73.7% before, issue 20)
+    from scipy import stats
+
+    from bayesik.study.tidy import pose_rows
+
+    model = RotationModel()
+    truth, obs = simulate(model, "code-2021", 256, seed=7)
+    fit = ls.fit_rotation_ls(obs)
+    posterior = fit_posterior(obs, centre=fit, seed=3)
+    rows = pose_rows("truth-blind", "rotation", truth, {"ls": fit, "bayes": posterior})
+    sigma_ls = rows.loc[rows["method"] == "ls", "sigma_estimate"].to_numpy()
+    np.testing.assert_allclose(sigma_ls, fit.sigma_hat_m / np.sqrt(2), rtol=1e-12)
+    low, high = posterior.sigma_interval(0.95)
+    covered = np.mean((low <= truth.sigma_m) & (truth.sigma_m <= high))
+    lo, hi = stats.binom(256, 0.95).ppf([0.0005, 0.9995]) / 256
+    assert lo <= covered <= hi, (covered, lo, hi)
+    # and sigma-hat's median ratio to sigma_true is near 1 (it was near sqrt 2)
+    assert 0.9 < np.median(sigma_ls / truth.sigma_m) < 1.1
+
+
+def test_the_vague_box_widens_to_20_laplace_sd_where_the_data_leave_a_position_wide():
+    from bayesik.bayes.priors import MAX_HALF_WIDTH_M, Vague
+
+    q = np.zeros((4, 3))
+    sd = np.array([[1e-3, 1e-3, 0.1], [0.02, 1e-3, 0.1], [np.nan, 1e-3, 0.1], [1e3, 1, 0.1]])
+    laplace = ls.LSResult("ls", q, ("rx", "ry", "dphi"), np.zeros(4), np.ones(4), None,
+                          np.ones(4, bool), np.ones(4, int), 0.0)  # fmt: skip
+    laplace = replace(laplace, cov=np.stack([np.diag(row**2) for row in np.nan_to_num(sd)]))
+    widths = Vague().half_widths(laplace)[:, :2]
+    np.testing.assert_allclose(widths[0], [0.1, 0.1])
+    np.testing.assert_allclose(widths[1], [0.4, 0.1])  # 20 x 20 mm
+    np.testing.assert_allclose(widths[3], [MAX_HALF_WIDTH_M, 20.0])
+    rows = Vague().arrays(np.array([False, False, True]), laplace, laplace)
+    np.testing.assert_allclose(rows.b[1, 0] - rows.a[1, 0], 0.8)
+    assert "20 Laplace sd" in Vague().statement()
+
+
+def test_poses_whose_proposal_does_not_fit_go_to_nuts_even_when_they_converged(monkeypatch):
+    # issue 20: where the IMH proposal's tails are too light (Pareto k-hat over the
+    # bound) the chain can pass R-hat and ESS and still be biased in the tails
+    from bayesik.bayes import fallback
+    from bayesik.recording import status
+
+    model = paper_chain(1)
+    truth, obs = simulate(model, "code-2021", 8, seed=3)
+    first = fit_posterior(obs, seed=0)
+    k = np.asarray(first.sample_stats["pareto_k"])
+    assert first.converged().all() and not first.sample_stats["fallback"].any()
+    assert np.all(k < fallback.PARETO_K_MAX)  # under the paper's design the proposal fits
+    bound = np.sort(k)[3]  # as if the four largest were over it
+    monkeypatch.setattr(fallback, "PARETO_K_MAX", bound)
+    monkeypatch.setattr("bayesik.bayes.settings.PARETO_K_MAX", bound)
+    post = fit_posterior(obs, seed=0)
+    np.testing.assert_array_equal(post.sample_stats["fallback"], k > bound)
+    assert not post.sample_stats["extended"].any()  # the same proposal, longer: no use
+    np.testing.assert_array_equal(post.draws[k <= bound], first.draws[k <= bound])
+    verdict = status.bayes_frames(post, ls.fit_chain_ls(obs).q, "vague")
+    flagged, reason = status._bayes_proposal_tails(verdict)
+    np.testing.assert_array_equal(flagged, k > bound)
+    assert reason(int(np.argmax(k))).endswith("NUTS drew the frame")

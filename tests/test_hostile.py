@@ -473,3 +473,278 @@ def test_fuzzed_trc_files_are_fitted_or_refused_in_one_line(tmp_path_factory, da
     markers = folder / "walk.trc"
     markers.write_text("\n".join(lines) + "\n", errors="surrogatepass")
     check_contract(THIGH, markers, folder / "out")  # --units mm: the file's own
+
+
+# ----------------------------------------------------------------------------- replacing a set
+
+
+def _old_result(out: pathlib.Path) -> dict[str, bytes]:
+    out.mkdir()
+    (out / "estimates.csv").write_text("old\n")
+    (out / "report.md").write_text("old report\n")
+    return {path.name: path.read_bytes() for path in out.iterdir()}
+
+
+def _held(out: pathlib.Path) -> dict[str, bytes]:
+    return {path.name: path.read_bytes() for path in out.iterdir()}
+
+
+def test_a_result_folder_is_exchanged_whole_in_one_step(tmp_path, monkeypatch):
+    from bayesik.io import output
+
+    out = tmp_path / "o"
+    _old_result(out)
+    steps = []
+    real_replace = os.replace
+    monkeypatch.setattr(output.os, "replace", lambda *a: steps.append(a) or real_replace(*a))
+    with output.staged_output(out, overwrite=True) as staging:
+        (staging / "estimates.csv").write_text("new\n")
+    assert _held(out) == {"estimates.csv": b"new\n"}
+    assert steps == []  # one renameat2(RENAME_EXCHANGE), no pair of renames
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o"]
+
+
+def test_a_kill_between_the_fallbacks_two_renames_is_undone_by_the_next_run(
+    tmp_path, monkeypatch, small_markers
+):
+    from bayesik.io import output
+
+    out = tmp_path / "o"
+    old = _old_result(out)
+    monkeypatch.setattr(output, "_exchange", lambda first, second: False)  # as on some mounts
+    real_replace = os.replace
+
+    def killed_after_the_first(source, target):
+        if pathlib.Path(target).parent != tmp_path:  # the old set, moved aside
+            return real_replace(source, target)
+        raise KeyboardInterrupt  # the kill, before the new set is moved in
+
+    monkeypatch.setattr(output.os, "replace", killed_after_the_first)
+    with pytest.raises(KeyboardInterrupt), output.staged_output(out, overwrite=True) as staging:
+        (staging / "estimates.csv").write_text("new\n")
+    monkeypatch.setattr(output.os, "replace", real_replace)
+    assert not out.exists()  # what a SIGKILL there leaves: the old set is aside
+    assert any(p.name.startswith(".bayesik-staging-o.old.") for p in tmp_path.iterdir())
+    # the next run into it puts the old set back as it takes the lock, then refuses it
+    code, err = run_cli(fit_argv(MODEL, small_markers, out, "--ls-only"))
+    assert code == 2 and "not empty" in err, err
+    assert _held(out) == old
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o", "small.csv"]
+
+
+def test_a_study_that_fails_over_an_overwritten_folder_puts_the_old_contents_back(
+    tmp_path, monkeypatch
+):
+    import bayesik.study.runner as runner
+
+    out = tmp_path / "o"
+    old = _old_result(out)
+
+    def broken(*args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(out))
+
+    monkeypatch.setattr(runner, "run_chunk", broken)
+    argv = ["study", "--model", "chain1", "--n", "2", "--out", out, "--overwrite", "--quiet"]
+    code, err = run_cli(argv)
+    assert code == 2 and one_line(err) and "No space left" in err, err
+    assert _held(out) == old
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o"]
+    monkeypatch.undo()
+    assert run_cli(argv)[0] == 0  # and once it succeeds, the old contents are gone
+    held = [path.name for path in out.iterdir()]
+    assert "report.md" not in held and "table1.csv" in held
+
+
+@pytest.fixture()
+def small_disk(tmp_path):
+    """A real 256 kB file system (tmpfs), mounted for the test: needs root."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mounted = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(disk)], capture_output=True
+    )
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.decode().strip()}")
+    try:
+        yield disk
+    finally:
+        subprocess.run(["umount", "-l", str(disk)], check=False)
+
+
+def _fill(disk: pathlib.Path, leave: int) -> None:
+    """Fill ``disk`` until about ``leave`` bytes are free."""
+    free = os.statvfs(disk).f_bavail * os.statvfs(disk).f_frsize
+    (disk / "filler").write_bytes(b"\0" * max(free - leave, 0))
+
+
+def test_a_full_disk_is_one_line_exit_2_and_leaves_the_old_result_intact(small_disk, small_markers):
+    out = small_disk / "o"
+    old = _old_result(out)
+    _fill(small_disk, leave=24_000)  # the lock and a few small files fit, the figure not
+    code, err = run_cli(fit_argv(MODEL, small_markers, out, "--ls-only", "--overwrite", "--quiet"))
+    assert code == 2 and one_line(err) and "No space left on device" in err, err
+    assert _held(out) == old
+    assert sorted(p.name for p in small_disk.iterdir()) == ["filler", "o"]  # no staging, no lock
+
+
+def test_a_name_too_long_for_the_file_system_is_one_line_exit_2(tmp_path, small_markers):
+    out = tmp_path / ("r" * 300)
+    code, err = run_cli(fit_argv(MODEL, small_markers, out, "--ls-only", "--quiet"))
+    assert code == 2 and one_line(err) and "File name too long" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["small.csv"]
+
+
+# ----------------------------------------------------------------------------- wide fuzz, cheap
+
+READ_FUZZ = hypothesis.settings(FUZZ, max_examples=150)
+"""The readers alone, in this process: many cases for little time."""
+
+
+def read_or_refuse(read) -> None:
+    """``read()`` returns, or raises BadInput with a one-line message; nothing else."""
+    from bayesik.io import BadInput
+
+    try:
+        read()
+    except BadInput as problem:
+        assert str(problem) and "\n" not in str(problem), repr(str(problem))
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@READ_FUZZ
+@hypothesis.given(data=st.data())
+def test_many_fuzzed_model_files_are_read_or_refused_in_one_line(tmp_path_factory, data):
+    from bayesik.io import read_model
+
+    source = data.draw(st.sampled_from([MODEL, THIGH, EXAMPLES / "rotation.toml"]))
+    model = tmp_path_factory.mktemp("read-model") / "model.toml"
+    model.write_text("\n".join(mutate_lines(source.read_text().splitlines(), data)) + "\n")
+    read_or_refuse(lambda: read_model(model))
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@READ_FUZZ
+@hypothesis.given(data=st.data(), trc=st.booleans())
+def test_many_fuzzed_marker_files_are_read_or_refused_in_one_line(tmp_path_factory, data, trc):
+    from bayesik.io import load_recording
+
+    folder = tmp_path_factory.mktemp("read-markers")
+    if trc:
+        lines = [line.replace("\t", ",") for line in WALK.read_text().splitlines()[:12]]
+        lines = [line.replace(",", "\t") for line in mutate_lines(lines, data)]
+        model, markers, units = THIGH, folder / "walk.trc", None
+    else:
+        lines = mutate_lines(MARKERS.read_text().splitlines()[:8], data)
+        model, markers, units = MODEL, folder / "markers.csv", "mm"
+    markers.write_text("\n".join(lines) + "\n", errors="surrogatepass")
+    read_or_refuse(lambda: load_recording(model, markers, units, None))
+
+
+HOSTILE_VALUES = st.one_of(
+    st.sampled_from(
+        ["", "-1", "0", "1", "2", "1e9", "nan", "inf", "-inf", "0x10", "1_000", " 3", "३"]
+    ),
+    st.integers(-(2**80), 2**80).map(str),
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+    st.text(max_size=8),
+)
+
+
+def _subcommands() -> dict:
+    import argparse
+
+    from bayesik.cli import build_parser
+
+    parser = build_parser()
+    return next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
+
+
+@pytest.mark.parametrize("name", sorted(_subcommands()))
+@hypothesis.settings(FUZZ, max_examples=25)
+@hypothesis.given(data=st.data())
+def test_fuzzed_arguments_are_one_line_exit_2_or_parse(tmp_path_factory, data, name):
+    # every option of every subcommand with hostile values; parsing ends in one
+    # line and exit 2, or parses; a parsed fit runs (LS only) to exit 0 or 2
+    from bayesik.cli import build_parser
+
+    parser = build_parser()
+    options = [
+        action
+        for action in _subcommands()[name]._actions
+        if action.option_strings and action.nargs != 0 and action.dest != "help"
+    ]
+    folder = tmp_path_factory.mktemp("fuzz-args")
+    argv = [name]
+    if name == "fit":
+        argv += ["--model", MODEL, "--markers", MARKERS.parent / "chain2_markers.csv"]
+        argv += ["--units", "mm", "--out", folder / "out", "--ls-only", "--quiet"]
+    for action in data.draw(st.lists(st.sampled_from(options), min_size=1, max_size=3)):
+        choices = list(action.choices or [])
+        value = data.draw(st.one_of(HOSTILE_VALUES, st.sampled_from(choices or ["1"])))
+        argv += [action.option_strings[-1], value]
+    argv = [str(arg) for arg in argv]
+    err = stdio.StringIO()
+    try:
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(stdio.StringIO()):
+            parsed = parser.parse_args(argv)
+    except Exception as problem:  # the CLI's one error path must take it
+        code, message = run_cli(argv)
+        assert code == 2 and one_line(message), (argv, problem, message)
+        return
+    if name == "fit" and parsed.out == str(folder / "out") and parsed.markers.endswith(".csv"):
+        code, message = run_cli(argv)
+        assert code in (0, 2) and (one_line(message) if code else message == ""), (argv, message)
+
+
+@pytest.mark.parametrize("name", sorted(_subcommands()))
+def test_every_numeric_option_states_its_limits_in_help(name):
+    parser = _subcommands()[name]
+    text = " ".join(parser.format_help().split())
+    for action in parser._actions:
+        assert action.type not in (int, float), f"{action.option_strings}: unbounded"
+        limits = getattr(action.type, "limits", None)
+        if limits:
+            assert limits in text, (action.option_strings, limits)
+
+
+@pytest.mark.parametrize(
+    "entry", ["phi1 = { normal = [2.5, 0.001] }", "phi1 = { student_t = [2.5, 1e-4, 1] }"]
+)
+def test_a_custom_prior_that_contradicts_the_data_is_flagged_not_sampled_for_minutes(
+    tmp_path, entry
+):
+    # these took 43-108 s for 3 frames (chains disagreeing at the end); flagged, ~0 s
+    import pandas as pd
+
+    markers = tmp_path / "tiny.csv"
+    markers.write_text("\n".join(MARKERS.read_text().splitlines()[:4]) + "\n")
+    model = tmp_path / "conflict.toml"
+    model.write_text(MODEL.read_text().replace("[priors]\n", f"[priors]\n{entry}\n"))
+    argv = [*fit_argv(model, markers, tmp_path / "o", "--quiet"), "--prior", "custom"]
+    code, err = run_cli(argv)
+    assert code == 0, err
+    table = pd.read_csv(tmp_path / "o" / "estimates.csv")
+    assert table["status"].str.startswith("prior-conflict(phi1 LS ").all(), table["status"]
+    assert table["phi1_mean"].isna().all() and table["phi1_ls"].notna().all()
+
+
+def test_prior_conflict_measures_the_distance_in_sd_on_the_nearest_branch():
+    from bayesik.bayes.priors import Custom, Normal, StudentT, Uniform
+
+    prior = Custom(
+        {
+            "rx": Normal(0.1, 0.003),
+            "phi1": Uniform(-0.5, 0.5),
+            "phi2": Normal(np.pi - 0.01, 0.03),
+            "phi3": StudentT(0.0, 0.004, 3.0),
+        }
+    )
+    names = ("rx", "ry", "phi1", "phi2", "phi3")
+    q = np.array([[0.1 + 0.02, 5.0, 0.6, -np.pi + 0.03, 0.0], [0.1, 0.0, 0.2, np.pi, 0.05]])
+    sd = np.full((2, 5), 0.004)
+    z = prior.conflict(names, q, sd, np.array([False, False, True, True, True]))
+    expected = [
+        [0.02 / 0.005, 0.0, 0.1 / 0.004, 0.04 / np.hypot(0.03, 0.004), 0.0],
+        [0.0, 0.0, 0.0, 0.01 / np.hypot(0.03, 0.004), 0.05 / np.hypot(0.004, 0.004)],
+    ]
+    np.testing.assert_allclose(z, expected, rtol=1e-9, atol=1e-12)

@@ -291,8 +291,16 @@ def synthetic_reproduction(out, n=60, seed=0, leak=True):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("leak", [True, False])
-def test_write_report_makes_every_file_and_reads_the_numbers(tmp_path, leak):
+def test_write_report_makes_every_file_and_reads_the_numbers(tmp_path, leak, monkeypatch):
     synthetic_reproduction(tmp_path, leak=leak)
+    if not leak:  # the figures are the same code either way: drawn once (~10 s), in the other
+        import bayesik.report.build as build
+
+        def placeholders(scored_rows, config, paths):
+            for path in paths.values():
+                path.write_bytes(b"not drawn")
+
+        monkeypatch.setattr(build, "draw_config_figures", placeholders)
     written = write_report(tmp_path)
     for name in ("fig5.png", "fig6.png", "figE1.png", "figE2.png", "coverage.png", "noise.png",
                  "table1.csv", "table1.md", "table2.csv", "table2.md", "report.md"):  # fmt: skip

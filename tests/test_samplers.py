@@ -154,3 +154,42 @@ def test_the_gamma_component_is_near_the_gamma_and_heavier_in_both_tails():
     for k in (1.0, 2.5, 8.0):
         for z in (-12.0, 12.0):  # far tails: the proposal's density is the larger
             assert ours_log(z * np.sqrt(k), k) > exact_log(z * np.sqrt(k), k)
+
+
+@pytest.mark.parametrize(
+    "draw",
+    [
+        lambda rng, n: rng.normal(size=n),  # light tails: k < 0.5
+        lambda rng, n: np.log(np.abs(rng.standard_t(2, size=n))),  # about 0.5
+        lambda rng, n: 0.9 * rng.exponential(size=n),  # a Pareto tail of shape 0.9
+        lambda rng, n: np.log(rng.uniform(size=n)),  # bounded ratios: k < 0
+    ],
+)
+def test_pareto_k_hat_is_arvizs_from_each_chains_largest_ratios(draw):
+    import arviz
+
+    rng = np.random.default_rng(4)
+    n_chains, n_steps = 4, 520
+    log_weights = draw(rng, n_chains * n_steps)
+    _, expected = arviz.psislw(log_weights.copy(), normalize=False)
+    # what the program has: each chain's largest, pooled
+    kept = imh.tail_kept(n_steps)
+    largest = jnp.stack(
+        [jax.lax.top_k(jnp.asarray(c), kept)[0] for c in log_weights.reshape(n_chains, -1)]
+    )
+    found = float(imh.pareto_k_hat(largest, n_chains * n_steps))
+    np.testing.assert_allclose(found, float(expected), rtol=1e-10)
+
+
+def test_an_imh_chain_reports_the_tails_of_its_importance_ratios():
+    # a proposal (standard normal) lighter-tailed than the target (t, 3 dof): k-hat
+    # over 0.5; a target lighter than the proposal: k-hat below 0
+    def k_hat(logdensity):
+        settings = imh.IMHSettings(n_warmup=0, n_draws=4000, wide_weight=1e-12)
+        _, stats = imh.sample_chain(jax.random.PRNGKey(1), logdensity, jnp.zeros(2), settings)
+        n = settings.n_draws
+        return float(imh.pareto_k_hat(stats[imh.TAIL_STAT], n))
+
+    heavy = k_hat(lambda z: -2.0 * jnp.log1p(jnp.sum(z**2, axis=0) / 3))
+    light = k_hat(lambda z: -jnp.sum(z**2, axis=0))
+    assert heavy > 0.5 and light < 0.0, (heavy, light)

@@ -83,12 +83,10 @@ def test_truth_blind_intervals_cover_at_the_nominal_rate(study_tables):
     assert len(cells) == 57
     outside = cells[~cells["inside"]]
     assert outside.empty, outside[["model", "param", "level", "coverage", "low", "high"]]
-    # the rotation's sigma is the residual sd sqrt(2) sigma_true, not sigma_true:
-    # against sigma_true its 95% interval must miss far more than 5% (a check
-    # that the scoring can fail)
-    unscaled = table[(table["param"] == "sigma_unscaled") & (table["level"] == 0.95)]
-    assert not unscaled["judged"].iloc[0]
-    assert unscaled["coverage"].iloc[0] < unscaled["low"].iloc[0]
+    # the rotation's sigma is the marker noise sd (its residual's over sqrt(2)), judged
+    # against sigma_true like the chains' (it covered 73.7% before, issue 20)
+    rotation = cells[(cells["model"] == "rotation") & (cells["param"] == "sigma")]
+    assert len(rotation) == 3 and (rotation["target"] == "sigma_true").all()
 
 
 # ---------------------------------------------------------------- 5. priors tell

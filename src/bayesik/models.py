@@ -142,6 +142,11 @@ class ChainModel:
         return np.array([False, False] + [True] * self.n_links)
 
     @property
+    def noise_frames(self) -> int:
+        """Noisy frames in each residual: 1 (the model is exact, the markers noisy)."""
+        return 1
+
+    @property
     def marker_segment(self) -> np.ndarray:
         """Segment index (0-based) of each marker, shape (n_markers,)."""
         return np.concatenate([np.full(len(p), i) for i, p in enumerate(self.plates_m)])
@@ -219,6 +224,16 @@ class RotationModel:
     def angle_mask(self) -> np.ndarray:
         return np.array([False, False, True])
 
+    @property
+    def noise_frames(self) -> int:
+        """Noisy frames in each residual: 2. The residual ``after - r - R (before - r)``
+        is ``e_after - R e_before``, of sd ``sqrt(2) sigma`` for marker noise sd
+        ``sigma``; integrating the true local positions out under a flat prior gives
+        exactly this likelihood with variance ``2 sigma^2`` per coordinate. So
+        sigma-hat and the posterior of the residual sd are divided by ``sqrt(2)`` to
+        report ``sigma``, the marker noise (:func:`marker_noise_scale`)."""
+        return 2
+
     def marker_groups(self) -> list[tuple[str, np.ndarray, np.ndarray | None]]:
         """The one rigid group, ``("body", marker indices, local positions (m) or None)``."""
         return [("body", np.arange(self.n_markers), self.plate_m)]
@@ -292,6 +307,13 @@ class Rigid3DModel:
         # the rotation vector's components are not angles on a circle each
         return np.zeros(self.n_params, dtype=bool)
 
+    @property
+    def noise_frames(self) -> int:
+        """Noisy frames in each residual: 1 with known local positions (``local_m``);
+        2 where each observation brings its own, from a measured frame (a reference
+        frame), whose noise the residual carries too (as :class:`RotationModel`)."""
+        return 1 if self.local_m is not None else 2
+
 
 def paper_chain(n_links: int) -> ChainModel:
     """The paper's n-link chain (n = 1, 2 or 3): lengths 0.45, 0.35, 0.25 m, 4-marker plates.
@@ -317,3 +339,10 @@ def model_by_name(name: str) -> ChainModel | RotationModel:
     if name in MODEL_NAMES:
         return paper_chain(int(name[-1]))
     raise ValueError(f"unknown model {name!r}; choose one of {', '.join(MODEL_NAMES)}")
+
+
+def marker_noise_scale(model) -> float:
+    """The factor from the residual sd to the marker noise sd ``sigma`` that bayesik
+    reports: ``1 / sqrt(model.noise_frames)`` (1 for a chain, ``1 / sqrt(2)`` for a
+    rotation, whose residuals carry the noise of both frames)."""
+    return 1.0 / np.sqrt(getattr(model, "noise_frames", 1))

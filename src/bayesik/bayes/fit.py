@@ -53,6 +53,7 @@ from bayesik.bayes.standardise import (
     to_translation_coordinates,
 )
 from bayesik.ls import LSResult
+from bayesik.models import marker_noise_scale
 from bayesik.observation import ChainObservation, RotationObservation
 
 ROTATION_PARAMETERS = ("cor", "translation")
@@ -165,6 +166,13 @@ def fit_posterior(
     if truth_uses is not None:
         truth_uses(oracle_noise, oracle_pose)  # refuses a missing or unused oracle
     prior_rows = prior.arrays(angle_mask, centre, laplace, oracle_noise, oracle_pose)
+    scale = marker_noise_scale(obs.model)
+    if scale != 1.0 and getattr(prior, "sigma_range_m", None) is not None:
+        # a custom sigma range is the marker noise's; the likelihood's sd is the residual's
+        prior_rows = prior_rows._replace(
+            log_sigma_low=prior_rows.log_sigma_low - np.log(scale),
+            log_sigma_high=prior_rows.log_sigma_high - np.log(scale),
+        )
     stats = (
         likelihood.chain_plate_stats(obs)
         if kind == "chain"
@@ -190,6 +198,9 @@ def fit_posterior(
         "kind": kind,
         "lengths_m": tuple(obs.model.lengths_m) if kind == "chain" else (),
         "cor_params": cor_params,
+        # the likelihood's sd is the residual's; a rotation's carries both frames'
+        # noise, and sigma is drawn as the marker noise sd (RotationModel.noise_frames)
+        "noise_scale": scale,
     }
     options = SamplingOptions(
         sampler, seed, pose_ids, n_chains, chunk_size, fallback, progress, use_likelihood

@@ -45,6 +45,10 @@ from bayesik.oracle import OracleNoise, OraclePose
 
 UNIFORM, NORMAL, STUDENT_T = 0, 1, 2
 
+MAX_HALF_WIDTH_M = 1000.0
+"""No vague box is wider than this (m) either way: a position that uncertain is not
+determined by the data at all (the LS fit flags it)."""
+
 
 class PriorArrays(NamedTuple):
     """Per-pose prior parameters.
@@ -180,20 +184,46 @@ NOISE_FROM_TRUTH = "the noise precision prior is uniform on [{:g}, {:g}] times t
 class Vague(_TakesFromTruth):
     """The truth-blind default.
 
-    Uses the observation's LS estimate and sigma-hat only (no truth): ``r`` uniform
-    +-``half_width_m`` (100 mm) about the LS estimate; angles uniform on the
-    circle; sigma log-uniform over ``sigma_factor`` (0.1, 10) times sigma-hat.
+    Uses the observation's LS estimate, its Laplace sd and sigma-hat only (no
+    truth): each position uniform over +-``max(half_width_m, box_sd x Laplace
+    sd)`` about the LS estimate (100 mm, or 20 sd where the data leave a
+    position that uncertain: a vague box must not cut a posterior it knows is
+    wide); angles uniform on the circle; sigma log-uniform over
+    ``sigma_factor`` (0.1, 10) times sigma-hat. The half-width is capped at
+    :data:`MAX_HALF_WIDTH_M`.
     """
 
     half_width_m: float = 0.1
+    box_sd: float = 20.0
     sigma_factor: tuple[float, float] = (0.1, 10.0)
     name: str = field(default="vague", init=False)
 
     def arrays(
         self, angle_mask, centre: LSResult, laplace: LSResult, oracle_noise=None, oracle_pose=None
     ):
-        a, b = _box_about(centre.q, angle_mask, self.half_width_m, centre.q)
-        return _arrays(UNIFORM, a, b, 0.0, _noise_from_sigma_hat(laplace, self.sigma_factor))
+        return _arrays(
+            UNIFORM,
+            *_box_about(centre.q, angle_mask, self.half_widths(laplace), centre.q),
+            0.0,
+            _noise_from_sigma_hat(laplace, self.sigma_factor),
+        )
+
+    def half_widths(self, laplace: LSResult) -> np.ndarray:
+        """Each position's half-width (n, p) (m): ``half_width_m``, or ``box_sd`` Laplace
+        sd where wider (NaN sd: ``half_width_m``), at most :data:`MAX_HALF_WIDTH_M`."""
+        sd = laplace.sd if laplace.sd is not None else np.full(laplace.q.shape, np.nan)
+        with np.errstate(invalid="ignore"):
+            wide = np.fmax(self.half_width_m, self.box_sd * sd)
+        return np.minimum(wide, MAX_HALF_WIDTH_M)
+
+    def statement(self) -> str:
+        """The prior in one line, for the README and ``config.json``."""
+        return (
+            f"positions uniform over +-max({self.half_width_m * 1e3:g} mm, {self.box_sd:g} "
+            f"Laplace sd) about LS (at most {MAX_HALF_WIDTH_M:g} m); angles uniform on the "
+            f"circle about LS; sigma log-uniform over [{self.sigma_factor[0]:g}, "
+            f"{self.sigma_factor[1]:g}] sigma-hat"
+        )
 
 
 @dataclass(frozen=True)
@@ -382,6 +412,40 @@ class Custom(_TakesFromTruth):
             low, high = np.log(self.sigma_range_m)
             noise = (np.full(len(a), low), np.full(len(a), high), np.zeros(len(a)))
         return PriorArrays(family.astype(np.int32), a, b, c, *noise, *base[7:])
+
+    def conflict(self, param_names, q: np.ndarray, sd: np.ndarray, angle_mask) -> np.ndarray:
+        """How far (in sd) each LS estimate ``q`` (n, p) with LS sd ``sd`` lies from
+        this prior: a normal's mean (a Student-t's location) in the prior's sd (scale)
+        and the LS sd in quadrature, a uniform's range in LS sd (0 inside); 0 for
+        parameters the prior leaves vague. Angles are compared on the nearest branch.
+        (A Student-t's tails do reach far data, but a spike far narrower than the
+        data's resolution, far from them, stalls every sampler all the same.)
+        """
+        q, sd = np.atleast_2d(q), np.atleast_2d(sd)
+        z = np.zeros(q.shape)
+        for j, name in enumerate(param_names):
+            spec = self.params.get(name)
+            if isinstance(spec, Normal | StudentT):
+                scale = spec.sd if isinstance(spec, Normal) else spec.scale
+                mu = nearest_branch(spec.mu, q[:, j]) if angle_mask[j] else spec.mu
+                z[:, j] = np.abs(q[:, j] - mu) / np.hypot(scale, sd[:, j])
+            elif isinstance(spec, Uniform):
+                centre = 0.5 * (spec.low + spec.high)
+                shift = nearest_branch(centre, q[:, j]) - centre if angle_mask[j] else 0.0
+                outside = np.maximum(spec.low + shift - q[:, j], q[:, j] - spec.high - shift)
+                z[:, j] = np.maximum(outside, 0.0) / sd[:, j]
+        return z
+
+    def describe(self, name: str) -> str:
+        """The prior of ``name`` in a few words, SI units (for a status message)."""
+        spec = self.params.get(name)
+        if isinstance(spec, Normal):
+            return f"normal({spec.mu:.4g}, {spec.sd:.3g})"
+        if isinstance(spec, Uniform):
+            return f"uniform({spec.low:.4g}, {spec.high:.4g})"
+        if isinstance(spec, StudentT):
+            return f"student_t({spec.mu:.4g}, {spec.scale:.3g}, {spec.dof:.3g})"
+        return "vague"
 
 
 PRIORS = {

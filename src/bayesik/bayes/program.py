@@ -27,6 +27,7 @@ from bayesik import kinematics
 from bayesik.bayes import likelihood, rigid3d
 from bayesik.bayes._broadcast import along
 from bayesik.bayes.prior_density import PRIOR_PARTS, log_prior
+from bayesik.bayes.samplers import imh
 from bayesik.bayes.samplers.base import ProposalShape
 from bayesik.bayes.settings import settings_for
 
@@ -67,7 +68,9 @@ class ProgramSpec(NamedTuple):
     pose has a prior's bound to fold the IMH proposal across
     (:meth:`~bayesik.bayes.standardise.Standardisation.fold_plane`), so the
     program takes the bounds as four more arguments (a program without them is
-    the one it always was, op for op).
+    the one it always was, op for op); ``noise_scale``: the factor from the
+    likelihood's sd to the sigma drawn (:func:`bayesik.models.marker_noise_scale`:
+    a rotation's residual carries both frames' noise).
     """
 
     kind: str
@@ -79,6 +82,7 @@ class ProgramSpec(NamedTuple):
     prior_terms: tuple = PRIOR_PARTS
     n_draws: int | None = None
     folded: bool = False
+    noise_scale: float = 1.0
 
 
 @functools.lru_cache(maxsize=32)
@@ -96,7 +100,8 @@ def build_program(spec: ProgramSpec):
     ``cor_params`` the prior is on the CoR ``r = a + (I - R)^-1 u`` and the
     target carries the Jacobian ``|dr/du| = 1 / (4 sin^2(dphi / 2))``.
     """
-    kind, _, sampler, n_chains, use_likelihood, cor_params, prior_terms, n_draws, folded = spec
+    kind, _, sampler, n_chains, use_likelihood, cor_params, prior_terms, n_draws, folded = spec[:9]
+    noise_scale = spec.noise_scale
     module, settings = settings_for(sampler, kind, n_draws)
     lengths = jnp.asarray(spec.lengths_m)
 
@@ -150,16 +155,22 @@ def build_program(spec: ProgramSpec):
                 )
                 cor = jnp.moveaxis(anchor + offset, -1, 0)
                 pose = jnp.concatenate([cor, pose[2:]])
-            return jnp.concatenate([pose, jnp.exp(theta[p:])])
+            sigma = jnp.exp(theta[p:]) if noise_scale == 1.0 else noise_scale * jnp.exp(theta[p:])
+            return jnp.concatenate([pose, sigma])
 
         keys = jax.random.split(key, n_chains)
         z0 = jnp.zeros(p + 1)
         shape = ProposalShape(coupling * chol[p, p], shift, noise_shape, fold or None)
         # (p + 1, n_chains, n_draws): the parameters of every chain's draws
-        return jax.vmap(
+        draws, stats = jax.vmap(
             lambda k: module.sample_chain(k, logdensity, z0, settings, shape, to_params),
             out_axes=(1, 0),
         )(keys)
+        if imh.TAIL_STAT in stats:  # pooled over the chains: the proposal's fit
+            stats = dict(stats)
+            n_steps = settings.n_warmup + settings.n_draws * settings.thin
+            stats["pareto_k"] = imh.pareto_k_hat(stats.pop(imh.TAIL_STAT), n_chains * n_steps)
+        return draws, stats
 
     return jax.jit(jax.vmap(one_pose))
 

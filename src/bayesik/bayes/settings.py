@@ -22,6 +22,16 @@ FALLBACK_NUTS = nuts.NUTSSettings(n_warmup=500, n_draws=imh.DEFAULT.n_draws)
 """The last resampling: NUTS, adapted in the standardised coordinates (where
 500 warm-up steps suffice) and drawing as many draws as the default sampler."""
 
+PARETO_K_MAX = 0.7
+"""The default sampler's IMH proposal fits a pose when the Pareto k-hat of its
+importance ratios (pooled over the chains: ``sample_stats["pareto_k"]``) is at
+most this (Vehtari et al. 2024: above it importance sampling is unreliable at
+any practical sample size). Above it the proposal's tails are lighter than the
+posterior's, the chain mixes badly there without R-hat seeing it, and the
+fallback gives the pose to NUTS even if R-hat and ESS passed. Under the
+paper's designs no pose of 4 x 1000 exceeds it (largest 0.56-0.70); at sigma =
+10 mm 8-56% do (``benchmarks/bench_proposal_tails.py``)."""
+
 NUTS_MIN_DOF = 2
 """The NUTS fallback resamples only poses with at least this many residual degrees
 of freedom (observed coordinates less parameters less the noise prior's slope).

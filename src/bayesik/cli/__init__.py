@@ -11,7 +11,7 @@ import: each subcommand loads what it needs when it runs, so ``bayesik
 from __future__ import annotations
 
 from bayesik.cli import batch, bench, calibrate, demo, fit, study, validate
-from bayesik.cli._common import Parser, UsageError, run
+from bayesik.cli._common import Parser, UsageError, run, state_limits
 
 __all__ = ["UsageError", "build_parser", "main"]
 
@@ -32,6 +32,7 @@ def build_parser() -> Parser:
     calibrate.add_command(sub)
     bench.add_command(sub)
     validate.add_command(sub)
+    state_limits(parser)
     return parser
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import os
 import shlex
 import signal
@@ -60,6 +61,11 @@ def seed_int(text: str) -> int:
     return _whole(text, 0, SEED_MAX)
 
 
+positive_int.limits = f"1 to {INT_MAX}"
+non_negative_int.limits = f"0 to {INT_MAX}"
+seed_int.limits = f"0 to {SEED_MAX}"
+
+
 def count_up_to(high: int):
     """An argument type for a count of 1 to ``high`` (a size that must fit in memory
     and time: ``--n``)."""
@@ -68,7 +74,37 @@ def count_up_to(high: int):
         return _whole(text, 1, high)
 
     count.__name__ = f"count_up_to_{high}"
+    count.limits = f"1 to {high}"
     return count
+
+
+def length_mm(text: str) -> float:
+    """A length in mm: more than 0, at most :data:`LENGTH_MAX_MM` (finite)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 0 < value <= LENGTH_MAX_MM:  # NaN fails too
+        raise argparse.ArgumentTypeError(f"must be more than 0, at most {LENGTH_MAX_MM:.0f}")
+    return value
+
+
+LENGTH_MAX_MM = 1e6
+"""The longest length in mm an argument takes (a kilometre)."""
+
+length_mm.limits = f"more than 0, at most {LENGTH_MAX_MM:.0f}"
+
+
+def state_limits(parser: argparse.ArgumentParser) -> None:
+    """Put each bounded argument's limits in its ``--help`` text, in every subcommand
+    (the types carry them as ``limits``), where the help does not state them yet."""
+    for action in parser._actions:
+        limits = getattr(action.type, "limits", None)
+        if limits and limits not in (action.help or ""):
+            action.help = f"{action.help}; {limits}" if action.help else limits
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                state_limits(sub)
 
 
 def out_path(text: str) -> str:
@@ -79,9 +115,7 @@ def out_path(text: str) -> str:
 
 
 def add_seed(parser, what: str = "seed") -> None:
-    parser.add_argument(
-        "--seed", type=seed_int, default=0, help=f"{what} (0 to {SEED_MAX}; default 0)"
-    )
+    parser.add_argument("--seed", type=seed_int, default=0, help=f"{what} (default 0)")
 
 
 def add_quiet(parser, what: str = "no progress bar") -> None:
@@ -162,8 +196,17 @@ def sigterm_as_interrupt():
             signal.signal(signum, handler)
 
 
-def _os_message(problem: OSError) -> str:
-    where = f" ({problem.filename})" if problem.filename else ""
+_WRITE_ERRORS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EFBIG}
+"""Errors only writing raises: without a file name, the output folder is named."""
+
+
+def _os_message(problem: OSError, out=None) -> str:
+    if problem.filename:
+        where = f" ({problem.filename})"
+    elif problem.errno in _WRITE_ERRORS and out:
+        where = f" (writing to {out})"
+    else:
+        where = ""
     reason = problem.strerror or str(problem) or type(problem).__name__
     return f"{reason}{where}"
 
@@ -204,7 +247,7 @@ def run(parser: argparse.ArgumentParser, argv: list[str] | None) -> int:
     except OSError as problem:  # the disk is full, read-only, a name too long...
         if debug:
             raise
-        print(f"{prefix()}: {_os_message(problem)}", file=sys.stderr)
+        print(f"{prefix()}: {_os_message(problem, getattr(args, 'out', None))}", file=sys.stderr)
         return 2
     except MemoryError:
         if debug:

@@ -12,6 +12,7 @@ from bayesik.cli._common import (
     add_overwrite,
     add_quiet,
     add_seed,
+    length_mm,
     non_negative_int,
     out_path,
     positive_int,
@@ -86,7 +87,7 @@ def add_command(subparsers) -> None:
     batch.add_argument(
         "--chunk-frames", type=positive_int, default=None, metavar="N", help="as for fit"
     )
-    batch.add_argument("--misfit-mm", type=float, default=2.0, metavar="MM", help="as for fit")
+    batch.add_argument("--misfit-mm", type=length_mm, default=2.0, metavar="MM", help="as for fit")
     batch.add_argument(
         "--resume", action="store_true", help="skip the trials an earlier run finished"
     )

@@ -39,15 +39,22 @@ def add_command(subparsers) -> None:
 
 
 def run(args) -> int:
-    from bayesik.bench import format_bench, run_bench
-    from bayesik.io.output import prepare_output_folder, write_text_atomic
+    from pathlib import Path
 
-    out = prepare_output_folder(args.out, overwrite=args.overwrite)
+    from bayesik.bench import format_bench, run_bench
+    from bayesik.io.output import folder_lock, staged_output
+
     say = None if args.quiet else (lambda message: print(message, file=sys.stderr, flush=True))
-    table = run_bench(
-        args.model, args.n, repeats=args.repeats, subset=args.subset, seed=args.seed, progress=say
-    )
-    write_text_atomic(out / "bench.csv", table.to_csv(index=False, float_format="%.6g"))
+    with folder_lock(args.out, "bench"), staged_output(args.out, args.overwrite) as staging:
+        table = run_bench(
+            args.model,
+            args.n,
+            repeats=args.repeats,
+            subset=args.subset,
+            seed=args.seed,
+            progress=say,
+        )
+        (staging / "bench.csv").write_text(table.to_csv(index=False, float_format="%.6g"))
     print(format_bench(table))
-    print(f"wrote {out / 'bench.csv'}")
+    print(f"wrote {Path(args.out).absolute() / 'bench.csv'}")
     return 0

@@ -11,6 +11,7 @@ from bayesik.cli._common import (
     add_overwrite,
     add_quiet,
     add_seed,
+    length_mm,
     non_negative_int,
     out_path,
     positive_int,
@@ -80,7 +81,7 @@ def add_command(subparsers) -> None:
     )
     fit.add_argument(
         "--misfit-mm",
-        type=float,
+        type=length_mm,
         default=MISFIT_SIGMA_M * 1e3,
         metavar="MM",
         help="flag frames whose residual sd exceeds this (default 2 mm)",

@@ -35,19 +35,21 @@ def add_command(subparsers) -> None:
 
 
 def run(args) -> int:
+    from bayesik.io.output import folder_lock
     from bayesik.io.tables import markdown_table, read_csv
     from bayesik.validate.report import run_validation
 
-    written = run_validation(
-        args.out,
-        n=args.n,
-        seed=args.seed,
-        quick=args.quick,
-        progress=not args.quiet,
-        command=args.command_line,
-        overwrite=args.overwrite,
-        log=lambda message: print(message, file=sys.stderr),
-    )
+    with folder_lock(args.out, "validate"):
+        written = run_validation(
+            args.out,
+            n=args.n,
+            seed=args.seed,
+            quick=args.quick,
+            progress=not args.quiet,
+            command=args.command_line,
+            overwrite=args.overwrite,
+            log=lambda message: print(message, file=sys.stderr),
+        )
     verdicts = read_csv(written["verdicts.csv"])
     print(markdown_table(verdicts[["check", "result", "passed"]]))
     print(f"wrote {written['report']} and its figures and tables")

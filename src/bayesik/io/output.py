@@ -9,8 +9,11 @@ writes a set of files the same way, all or nothing.
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import errno
 import json
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -114,14 +117,14 @@ def refuse_to_overwrite(path: Path) -> None:
         )
 
 
-def prepare_output_folder(path: Path | str, overwrite: bool = False, resume: bool = False) -> Path:
+def prepare_output_folder(path: Path | str, resume: bool = False) -> Path:
     """Make ``path`` a folder and check that files can be written in it.
 
     A folder that already holds files is refused (:func:`refuse_to_overwrite`)
     unless the run ``resume``s in it (the caller checks that it is the same
-    run) or ``overwrite`` empties it first. A probe file is created and
-    removed. On failure every folder this call created is removed again, so a
-    refused folder leaves nothing behind.
+    run); :func:`output_folder` replaces one instead. A probe file is created
+    and removed. On failure every folder this call created is removed again,
+    so a refused folder leaves nothing behind.
 
     Raises
     ------
@@ -134,14 +137,7 @@ def prepare_output_folder(path: Path | str, overwrite: bool = False, resume: boo
         if path.exists() and not path.is_dir():
             raise OutputFolderError(f"output folder {path} exists and is not a folder")
         if path.exists() and not resume:
-            if overwrite:
-                for entry in path.iterdir():
-                    if entry.is_dir() and not entry.is_symlink():
-                        shutil.rmtree(entry)
-                    else:
-                        entry.unlink()
-            else:
-                refuse_to_overwrite(path)
+            refuse_to_overwrite(path)
         missing = [folder for folder in (path, *path.parents) if not folder.exists()]
         for folder in reversed(missing):
             try:
@@ -159,9 +155,106 @@ def prepare_output_folder(path: Path | str, overwrite: bool = False, resume: boo
                 folder.rmdir()
         if isinstance(problem, OutputFolderError):
             raise
-        reason = problem.strerror or type(problem).__name__
-        raise OutputFolderError(f"cannot write to output folder {path}: {reason}") from None
+        raise _folder_error(f"cannot write to output folder {path}", problem) from None
     return path
+
+
+def _folder_error(what: str, problem: OSError) -> OutputFolderError:
+    return OutputFolderError(f"{what}: {problem.strerror or type(problem).__name__}")
+
+
+# ----------------------------------------------------------------------------- replacing a set
+
+_AT_FDCWD = -100
+_RENAME_EXCHANGE = 2
+
+
+def _exchange(first: Path, second: Path) -> bool:
+    """Swap two existing paths in one step (Linux ``renameat2(RENAME_EXCHANGE)``).
+
+    Returns False where the system or file system cannot (the caller then
+    falls back to two renames); raises OSError on any other refusal.
+    """
+    try:
+        renameat2 = ctypes.CDLL(None, use_errno=True).renameat2
+    except (OSError, AttributeError):
+        return False
+    done = renameat2(
+        _AT_FDCWD, os.fsencode(first), _AT_FDCWD, os.fsencode(second), _RENAME_EXCHANGE
+    )
+    if done == 0:
+        return True
+    code = ctypes.get_errno()
+    if code in (errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP, errno.EPERM):
+        return False
+    raise OSError(code, os.strerror(code), str(second))
+
+
+def _leftovers(out: Path) -> tuple[list[Path], list[Path]]:
+    """The staging folders a killed run left beside ``out``: new sets (never complete),
+    and old sets moved aside (``.old.``), which hold ``out``'s previous contents."""
+    pattern = re.compile(rf"{re.escape(STAGING_PREFIX + out.name)}\.(old\.)?[A-Za-z0-9_]{{8}}")
+    new, old = [], []
+    if out.parent.is_dir():
+        for entry in out.parent.iterdir():
+            match = pattern.fullmatch(entry.name)
+            if match and entry.is_dir() and not entry.is_symlink():
+                (old if match.group(1) else new).append(entry)
+    return new, old
+
+
+def recover_output_folder(out: Path | str) -> None:
+    """Undo what a killed run left beside ``out``: its incomplete new sets are removed,
+    and an old set it had moved aside goes back to ``out`` if ``out`` is missing.
+
+    Call it only while holding ``out``'s :func:`folder_lock`: without the lock
+    another run's staging would look like leftovers.
+    """
+    out = Path(out).expanduser().absolute()
+    new, old = _leftovers(out)
+    for folder in new:
+        shutil.rmtree(folder, ignore_errors=True)
+    for folder in sorted(old, key=lambda entry: entry.stat().st_mtime, reverse=True):
+        kept = folder / out.name
+        if not out.exists() and kept.is_dir():
+            os.replace(kept, out)
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def _set_aside(out: Path) -> Path:
+    """Move ``out`` into a new hidden folder beside it; return that folder."""
+    aside = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{out.name}.old.", dir=out.parent))
+    os.replace(out, aside / out.name)
+    return aside
+
+
+@contextlib.contextmanager
+def output_folder(out_dir, overwrite: bool = False, resume: bool = False):
+    """Yield ``out_dir`` made ready by :func:`prepare_output_folder`, for a run that
+    writes into it as it goes (a study, a report).
+
+    With ``overwrite``, a folder that holds files is moved aside first (beside
+    it, hidden) and the run starts in an empty one: the old contents are
+    removed when the run succeeds and put back if it fails or is interrupted,
+    so they are intact until the new run has succeeded.
+    """
+    out = Path(out_dir).expanduser().absolute()
+    aside = None
+    if overwrite and not resume and out.is_dir() and _contents(out):
+        try:
+            aside = _set_aside(out)
+        except OSError as problem:
+            raise _folder_error(f"cannot move aside output folder {out}", problem) from None
+    try:
+        yield prepare_output_folder(out, resume=resume)
+    except BaseException:
+        if aside is not None:
+            shutil.rmtree(out, ignore_errors=True)
+            os.replace(aside / out.name, out)
+            shutil.rmtree(aside, ignore_errors=True)
+        raise
+    if aside is not None:
+        shutil.rmtree(aside, ignore_errors=True)
 
 
 @contextlib.contextmanager
@@ -169,11 +262,14 @@ def staged_output(out_dir, overwrite: bool = False):
     """Yield a temporary folder beside ``out_dir``; on success it becomes ``out_dir``.
 
     The files are written into a hidden folder next to ``out_dir`` and the
-    whole set lands at once by renaming that folder, so ``out_dir`` holds the
-    old set or the new one, never a mix. An ``out_dir`` that holds files is
-    refused unless ``overwrite``: then the old folder is kept until the new
-    one is complete, and removed after the swap. On any failure the
-    temporary folder is removed and ``out_dir`` is as it was.
+    whole set lands at once: the new folder and the old are exchanged in one
+    step (where the file system cannot, the old is moved aside and the new
+    moved in, and :func:`recover_output_folder` puts the old back if a kill
+    falls between). So ``out_dir`` holds the old set or the new one, never a
+    mix. An ``out_dir`` that holds files is refused unless ``overwrite``:
+    then the old folder is kept until the new one is complete, and removed
+    after the swap. On any failure the temporary folder is removed and
+    ``out_dir`` is as it was.
 
     Raises
     ------
@@ -191,21 +287,18 @@ def staged_output(out_dir, overwrite: bool = False):
         parent.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{out.name}.", dir=parent))
     except OSError as problem:
-        raise OutputFolderError(
-            f"cannot write beside output folder {out}: {problem.strerror}"
-        ) from None
+        raise _folder_error(f"cannot write beside output folder {out}", problem) from None
     try:
         yield staging
         os.chmod(staging, 0o777 & ~_umask())
-        if out.exists():
-            old = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{out.name}.old.", dir=parent))
-            os.replace(out, old / out.name)
+        if not out.exists():
             os.replace(staging, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
+        elif not _exchange(staging, out):
+            aside = _set_aside(out)
             os.replace(staging, out)
+            shutil.rmtree(aside, ignore_errors=True)
     finally:
-        shutil.rmtree(staging, ignore_errors=True)
+        shutil.rmtree(staging, ignore_errors=True)  # after an exchange, the old set
 
 
 LOCK_SUFFIX = ".bayesik-lock"
@@ -226,7 +319,8 @@ def folder_lock(out, command: str):
     The lock file names its holder (``host:pid``) and is put in place whole
     (written beside, then hard-linked: the link fails if a lock exists). A lock
     of a process on this host that is gone is taken over; one of another host,
-    or unreadable, is not (its holder cannot be checked from here).
+    or unreadable, is not (its holder cannot be checked from here). Once held,
+    what a killed run left beside ``out`` is undone (:func:`recover_output_folder`).
 
     Raises
     ------
@@ -267,6 +361,7 @@ def folder_lock(out, command: str):
     finally:
         Path(temp).unlink(missing_ok=True)
     try:
+        recover_output_folder(out)
         yield
     finally:
         lock.unlink(missing_ok=True)

@@ -34,6 +34,7 @@ from bayesik.bayes.posterior import Posterior
 from bayesik.kinematics import so3
 from bayesik.ls import LSFit
 from bayesik.ls import rigid3d as ls_rigid3d
+from bayesik.models import marker_noise_scale
 from bayesik.recording import status
 from bayesik.recording.options import BAYES_BATCH
 from bayesik.recording.table import (
@@ -169,7 +170,8 @@ def reported_posterior(posterior, model_file) -> tuple[Posterior, np.ndarray, np
     """The posterior in the reported parameters: each draw's angles in the model
     file's sequence, taken on the branch nearest the mean rotation's, then the
     translation; with the mean rotation's angles (n, 3) and each frame's
-    smallest distance from gimbal lock over its draws (rad)."""
+    smallest distance from gimbal lock over its draws (rad). sigma is the marker
+    noise sd: relative to a reference frame, the residual sd over ``sqrt(2)``."""
     names, mask = reported_parameters(model_file)
     mean, draws, margin = posterior.euler_draws(model_file.sequence)
     engine = posterior.posterior
@@ -181,7 +183,7 @@ def reported_posterior(posterior, model_file) -> tuple[Posterior, np.ndarray, np
         param_names=names,
         angle_mask=mask,
         draws=draws,
-        sigma_draws=engine.sigma_draws,
+        sigma_draws=engine.sigma_draws * marker_noise_scale(model_file.model),
         duration_s=engine.duration_s,
         compile_s=engine.compile_s,
         sample_stats=dict(engine.sample_stats),

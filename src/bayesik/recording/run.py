@@ -122,6 +122,20 @@ def _record_bayes(table: FrameTable, frames, posterior, ls_q, prior_name: str) -
             table.flag(flag, frames, verdict)
 
 
+def _flag_prior_conflict(table: FrameTable, frames, result: LSResult, model, options) -> np.ndarray:
+    """Flag the frames whose LS estimate a custom prior contradicts (they get no B-IK:
+    :data:`status.PRIOR_CONFLICT_SD`); returns where."""
+    conflict = getattr(options.prior, "conflict", None)
+    if conflict is None:
+        return np.zeros(len(frames), dtype=bool)
+    with np.errstate(all="ignore"):
+        z = conflict(result.param_names, result.q, result.sd, model.angle_mask)
+    context = status.PriorFrames(z, result.q, result.param_names, options.prior)
+    (flag,) = status.flags_of("prior")
+    table.flag(flag, frames, context)
+    return flag.test(context)[0]
+
+
 def _sample(obs, ls_result: LSResult, index, frames, options: FitOptions):
     from bayesik.bayes import fit_posterior
 
@@ -252,6 +266,8 @@ def fit_part(
                 )
             timings["ls_s"] += time.perf_counter() - start
             eligible &= options.bayes_every > 0 and frames % max(options.bayes_every, 1) == 0
+            if not is_cluster and eligible.any():
+                eligible &= ~_flag_prior_conflict(table, frames, fit.result, model, options)
             if eligible.any():
                 index = np.flatnonzero(eligible)
                 start = time.perf_counter()

@@ -45,6 +45,13 @@ POOR_FIT_FACTOR = 3.0
 (for 12 degrees of freedom, chance gives that once in ~10^9 frames)."""
 
 
+PRIOR_CONFLICT_SD = 10.0
+"""A custom normal (Student-t) prior whose mean (location) lies this many combined sd
+(its sd or scale and the LS sd in quadrature) from the LS estimate, or a uniform
+prior whose range lies this many LS sd from it, contradicts the data: its posterior
+sits where neither explains the other (a chance of ~1e-23 under the model), and
+samplers crawl there for minutes. Such a frame keeps its LS pose and gets no B-IK."""
+
 OUT_OF_PLANE_M = 0.03
 """A marker this far (m) along the plane's normal from its median over the recording
 flags the frame ``out-of-plane``: the planar model then misreads its position."""
@@ -161,10 +168,16 @@ class LSFrames:
     residual_m: np.ndarray
     misfit_sigma_m: float = MISFIT_SIGMA_M
     out_of_plane_m: np.ndarray | None = None
+    noise_scale: float = 1.0
 
     @property
     def ok(self) -> np.ndarray:
         return ~self.singular
+
+    @property
+    def sigma_m(self) -> np.ndarray:
+        """sigma-hat as the marker noise sd (the residual's, times ``noise_scale``)."""
+        return self.fit.result.sigma_hat_m * self.noise_scale
 
 
 @dataclass(frozen=True, eq=False)
@@ -181,6 +194,10 @@ class BayesFrames:
     nuts_skipped: np.ndarray
     """Failed the longer IMH chain yet not given to NUTS: one residual degree of
     freedom (``bayesik.bayes.settings.NUTS_MIN_DOF``)."""
+    pareto_k: np.ndarray | None = None
+    """The last IMH pass's Pareto k-hat of its importance ratios (None: no IMH)."""
+    resampled: np.ndarray | None = None
+    """Drawn again by NUTS (the default sampler's fallback)."""
 
 
 def bayes_frames(posterior, ls_q: np.ndarray, prior_name: str) -> BayesFrames:
@@ -209,6 +226,8 @@ def bayes_frames(posterior, ls_q: np.ndarray, prior_name: str) -> BayesFrames:
         min_ess=np.minimum(np.nanmin(ess, axis=-1), ess_tail),
         far_sd=far,
         nuts_skipped=extended & ~resampled & ~posterior.converged(RHAT_MAX, FALLBACK_ESS),
+        pareto_k=np.asarray(stats["pareto_k"], dtype=float) if "pareto_k" in stats else None,
+        resampled=resampled,
     )
 
 
@@ -294,7 +313,7 @@ def _noise_undetermined(c: LSFrames):
     "ls",
 )
 def _noise_free(c: LSFrames):
-    sigma = c.fit.result.sigma_hat_m
+    sigma = c.sigma_m
     with np.errstate(invalid="ignore"):
         where = c.ok & (c.dof > 0) & (sigma < NOISE_FREE_M)
     return where, lambda i: f"sigma_hat {sigma[i]:.2g} m"
@@ -386,7 +405,7 @@ def _small_rotation(c: LSFrames):
     in_figure=True,
 )
 def _misfit(c: LSFrames):
-    sigma = c.fit.result.sigma_hat_m
+    sigma = c.sigma_m
     with np.errstate(invalid="ignore"):
         where = c.ok & (sigma > c.misfit_sigma_m)
     residual = np.where(np.isfinite(c.residual_m), c.residual_m, -1.0)
@@ -420,6 +439,41 @@ def _out_of_plane(c: LSFrames):
             f"{c.marker_names[worst[i]]} {distance[i, worst[i]] * 1e3:.3g} mm from its median"
         ),
     )
+
+
+@dataclass(frozen=True, eq=False)
+class PriorFrames:
+    """What the prior-conflict test needs: ``z`` (n, p), each parameter's distance from
+    its prior in sd (:meth:`bayesik.bayes.priors.Custom.conflict`), and the LS pose."""
+
+    z: np.ndarray
+    q: np.ndarray
+    param_names: tuple[str, ...]
+    prior: object
+
+
+@register(
+    "prior-conflict",
+    "prior-conflict(...)",
+    "custom prior: the LS estimate is over 10 sd from the prior (normal or Student-t: "
+    "its sd or scale and the LS sd in quadrature; uniform: outside its range by 10 LS sd): "
+    "the prior and the data disagree; "
+    "the LS pose, no B-IK",
+    "prior",
+)
+def _prior_conflict(c: PriorFrames):
+    z = np.where(np.isfinite(c.z), c.z, 0.0)
+    worst = np.argmax(z, axis=-1) if z.size else np.zeros(len(z), dtype=int)
+    where = z.max(axis=-1, initial=0.0) > PRIOR_CONFLICT_SD
+
+    def reason(i):
+        name = c.param_names[worst[i]]
+        return (
+            f"{name} LS {c.q[i, worst[i]]:.4g}, {z[i, worst[i]]:.3g} sd from its prior "
+            f"{c.prior.describe(name)}"
+        )
+
+    return where, reason
 
 
 @register(
@@ -480,6 +534,29 @@ def _bayes_low_ess(c: BayesFrames):
         kept & (c.min_ess < ESS_MIN),
         lambda i: f"{c.min_ess[i]:.0f}{_unless_nuts_skipped(c, i)}",
     )
+
+
+@register(
+    "bayes-proposal-tails",
+    "bayes-proposal-tails(...)",
+    "the IMH proposal's tails are lighter than the posterior's (Pareto k̂ of its importance "
+    "ratios over 0.7): NUTS drew the frame instead, or, where it could not, the IMH draws' "
+    "tails are suspect",
+    "bayes",
+)
+def _bayes_proposal_tails(c: BayesFrames):
+    from bayesik.bayes.settings import PARETO_K_MAX
+
+    if c.pareto_k is None:
+        return np.zeros(len(c.failed), dtype=bool), None
+    with np.errstate(invalid="ignore"):
+        where = ~(c.pareto_k <= PARETO_K_MAX)
+
+    def reason(i):
+        done = "NUTS drew the frame" if c.resampled[i] else "IMH draws kept, tails suspect"
+        return f"pareto k-hat {c.pareto_k[i]:.2f} > {PARETO_K_MAX}: {done}"
+
+    return where, reason
 
 
 @register(

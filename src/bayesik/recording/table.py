@@ -6,6 +6,7 @@ import numpy as np
 import pandas as pd
 
 from bayesik.ls import LSFit
+from bayesik.models import marker_noise_scale
 from bayesik.recording import status
 from bayesik.recording.status import SEPARATOR, Flag
 
@@ -146,7 +147,8 @@ def record_ls_common(
     result = fit.result
     dof = fit.n_coords - len(result.param_names)
     table.put("markers_present", frames, present.sum(axis=-1))
-    table.put("sigma_ls", frames, np.where(singular, np.nan, result.sigma_hat_m))
+    noise_scale = marker_noise_scale(model)  # sigma-hat of the residual to the markers'
+    table.put("sigma_ls", frames, np.where(singular, np.nan, result.sigma_hat_m * noise_scale))
     table.put("rss_ls", frames, np.where(singular, np.nan, result.rss))
     table.put("ls_converged", frames, result.converged.astype(float))
     table.put_start(frames, np.where(singular, "", fit.start))
@@ -162,11 +164,12 @@ def record_ls_common(
         residual_m=np.linalg.norm(residual, axis=-1),
         misfit_sigma_m=options.misfit_sigma_m,
         out_of_plane_m=out_of_plane,
+        noise_scale=noise_scale,
     )
     for flag in status.flags_of("ls"):
         table.flag(flag, frames, context)
     with np.errstate(invalid="ignore"):
-        noise_free = result.sigma_hat_m < status.NOISE_FREE_M
+        noise_free = context.sigma_m < status.NOISE_FREE_M
     return ~singular & (dof > 0) & ~noise_free
 
 

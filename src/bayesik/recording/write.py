@@ -102,6 +102,7 @@ def write_fit(
                 "marker_spacing_ratio": recording.spacing_ratio,
                 "n_frames": recording.n_frames,
                 "prior": options.prior_name,
+                **_prior_statement(options.prior_name),
                 "sampler": options.sampler,
                 "seed": options.seed,
                 "bayes_every": options.bayes_every,
@@ -159,3 +160,12 @@ def _markers_record(recording: Recording) -> dict:
 
 
 __all__ = ["FitResult", "status_counts", "write_fit"]
+
+
+def _prior_statement(prior_name: str) -> dict:
+    """``{"vague_prior": its statement}`` for the vague prior (its box is data-driven)."""
+    if prior_name != "vague":
+        return {}
+    from bayesik.bayes.priors import Vague
+
+    return {"vague_prior": Vague().statement()}

@@ -248,9 +248,8 @@ def _noise_reading(noise: pd.DataFrame, configs) -> list[str]:
         return []
     return [
         f"Median ratio of the estimated to the true σ in {config}: " + "; ".join(parts) + ". "
-        "The rotation's B-IK model treats the first frame as exact (as the paper did), so its "
-        "residuals carry the noise of both frames, whose combined SD per coordinate is "
-        "√2 σ ≈ 1.41 σ; read the rotation rows against that.",
+        "σ is the marker noise SD for every model: the rotation's residuals carry the noise "
+        "of both frames (SD √2 σ per coordinate), and its σ̂ and posterior are divided by √2.",
         "",
     ]
 

@@ -10,7 +10,7 @@ from concurrent import futures
 from pathlib import Path
 
 from bayesik import __version__
-from bayesik.io.output import prepare_output_folder, remove_stale_temporaries, write_json_atomic
+from bayesik.io.output import output_folder, remove_stale_temporaries, write_json_atomic
 from bayesik.io.tables import concatenate_csv
 from bayesik.models import MODEL_NAMES, model_by_name
 from bayesik.study.configs import CONFIG_NAMES, config_by_name
@@ -69,58 +69,60 @@ def run_reproduction(
         model_by_name(name)
     if n <= 0:
         raise ValueError(f"n must be positive, got {n}")
-    out = prepare_output_folder(out_dir, overwrite=overwrite, resume=resume)
-    remove_stale_temporaries(out)  # a killed run's half-written figures (.fig6.*.tmp.png)
-    studies = [(config, model) for config in configs for model in models]
-    from tqdm.auto import tqdm
+    with output_folder(out_dir, overwrite=overwrite, resume=resume) as out:
+        remove_stale_temporaries(out)  # a killed run's half-written figures (.fig6.*.tmp.png)
+        studies = [(config, model) for config in configs for model in models]
+        from tqdm.auto import tqdm
 
-    workers = min(os.cpu_count() or 1, 2) if workers is None else workers
-    if workers < 1:
-        raise ValueError(f"workers must be at least 1, got {workers}")
-    jobs = [
-        (model, config, n, seed, study_folder(out, config, model), resume, chunk_size)
-        for config, model in studies
-    ]
-    with tqdm(total=n * len(studies), unit="sim", disable=not progress) as bar:
-        if workers == 1 or len(jobs) == 1:
-            for job in jobs:
-                _run_job(job, bar)
-        else:
-            # the slowest studies (the leak's NUTS resampling) first, so the
-            # workers finish together
-            jobs.sort(key=lambda job: job[1] != "published-2019")
-            _run_in_processes(jobs, min(workers, len(jobs)), bar)
-    written = {
-        name: concatenate_csv(
-            [study_folder(out, c, m) / f"{name}.csv" for c, m in studies], out / f"{name}.csv"
-        )
-        for name in ("estimates", "poses")
-    }
-    record = {
-        "command": "reproduce",
-        "n": n,
-        "seed": seed,
-        "configs": list(configs),
-        "models": list(models),
-        "package_version": __version__,
-        "chunk_size": chunk_size,
-        "studies": {
-            f"{c}/{m}": {
-                "folder": str(study_folder(Path("."), c, m)),
-                **study_record(m, config_by_name(c), n, seed, chunk_size),
-            }
-            for c, m in studies
-        },
-    }
-    if rotation3d_configs:
-        from bayesik.study import rotation3d
+        workers = min(os.cpu_count() or 1, 2) if workers is None else workers
+        if workers < 1:
+            raise ValueError(f"workers must be at least 1, got {workers}")
+        jobs = [
+            (model, config, n, seed, study_folder(out, config, model), resume, chunk_size)
+            for config, model in studies
+        ]
+        with tqdm(total=n * len(studies), unit="sim", disable=not progress) as bar:
+            if workers == 1 or len(jobs) == 1:
+                for job in jobs:
+                    _run_job(job, bar)
+            else:
+                # the slowest studies (the leak's NUTS resampling) first, so the
+                # workers finish together
+                jobs.sort(key=lambda job: job[1] != "published-2019")
+                _run_in_processes(jobs, min(workers, len(jobs)), bar)
+        written = {
+            name: concatenate_csv(
+                [study_folder(out, c, m) / f"{name}.csv" for c, m in studies], out / f"{name}.csv"
+            )
+            for name in ("estimates", "poses")
+        }
+        record = {
+            "command": "reproduce",
+            "n": n,
+            "seed": seed,
+            "configs": list(configs),
+            "models": list(models),
+            "package_version": __version__,
+            "chunk_size": chunk_size,
+            "studies": {
+                f"{c}/{m}": {
+                    "folder": str(study_folder(Path("."), c, m)),
+                    **study_record(m, config_by_name(c), n, seed, chunk_size),
+                }
+                for c, m in studies
+            },
+        }
+        if rotation3d_configs:
+            from bayesik.study import rotation3d
 
-        written.update(
-            rotation3d.write_rotation3d_files(out, rotation3d_configs, n, seed, progress=progress)
-        )
-        record["rotation3d_configs"] = list(rotation3d_configs)
-    written["config"] = write_json_atomic(record, out / "config.json")
-    return written
+            written.update(
+                rotation3d.write_rotation3d_files(
+                    out, rotation3d_configs, n, seed, progress=progress
+                )
+            )
+            record["rotation3d_configs"] = list(rotation3d_configs)
+        written["config"] = write_json_atomic(record, out / "config.json")
+        return written
 
 
 def _run_job(job, progress) -> None:

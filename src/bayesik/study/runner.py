@@ -21,7 +21,7 @@ import numpy as np
 
 from bayesik import __version__, ls
 from bayesik.io.errors import OutputFolderError
-from bayesik.io.output import prepare_output_folder, remove_stale_temporaries, write_json_atomic
+from bayesik.io.output import output_folder, remove_stale_temporaries, write_json_atomic
 from bayesik.io.tables import concatenate_csv, read_csv, write_csv_atomic, write_table
 from bayesik.models import MODEL_NAMES, model_by_name
 from bayesik.simulate import DESIGNS, simulate
@@ -139,6 +139,8 @@ def study_record(
     model_name: str, config: StudyConfig, n: int, seed: int, chunk_size: int = CHUNK_SIZE
 ) -> dict:
     """The ``config.json`` of a study: its configuration, design and sizes."""
+    from bayesik.bayes.priors import Vague
+
     design = DESIGNS[config.design]
     model = model_by_name(model_name)
     return {
@@ -154,6 +156,7 @@ def study_record(
             "phi0_rad": design.phi0_rad,
         },
         "methods": [*ls.METHODS[model.kind], "bayes"],
+        **({"vague_prior": Vague().statement()} if config.prior == "vague" else {}),
         "bayes_centre": config.centre_method(model.kind),
         "oracles_built": [ORACLE_ROLES[keyword] for keyword in config.oracles()],
         "subset": "none: every method runs on every simulation",
@@ -252,35 +255,35 @@ def run_study(
     model_by_name(model_name)  # refuses an unknown model before anything is written
     config = config_by_name(config_name)
     ranges = chunk_ranges(n, chunk_size)
-    out = prepare_output_folder(out_dir, overwrite=overwrite, resume=resume)
-    chunk_dir = out / CHUNK_FOLDER
-    _prepare_chunks(chunk_dir, study_settings(model_name, config, seed), resume)
+    with output_folder(out_dir, overwrite=overwrite, resume=resume) as out:
+        chunk_dir = out / CHUNK_FOLDER
+        _prepare_chunks(chunk_dir, study_settings(model_name, config, seed), resume)
 
-    with _progress_bar(progress, n, f"{config.name} {model_name}") as bar:
-        for start, stop in ranges:
-            estimates_path, poses_path = _chunk_paths(chunk_dir, start, stop)
-            if not (resume and estimates_path.exists() and poses_path.exists()):
-                estimates, poses = run_chunk(model_name, config, np.arange(start, stop), seed)
-                write_csv_atomic(poses, poses_path)
-                write_csv_atomic(estimates, estimates_path)
-            bar.update(stop - start)
+        with _progress_bar(progress, n, f"{config.name} {model_name}") as bar:
+            for start, stop in ranges:
+                estimates_path, poses_path = _chunk_paths(chunk_dir, start, stop)
+                if not (resume and estimates_path.exists() and poses_path.exists()):
+                    estimates, poses = run_chunk(model_name, config, np.arange(start, stop), seed)
+                    write_csv_atomic(poses, poses_path)
+                    write_csv_atomic(estimates, estimates_path)
+                bar.update(stop - start)
 
-    written = {
-        "estimates": concatenate_csv(
-            [_chunk_paths(chunk_dir, *r)[0] for r in ranges], out / "estimates.csv"
-        ),
-        "poses": concatenate_csv(
-            [_chunk_paths(chunk_dir, *r)[1] for r in ranges], out / "poses.csv"
-        ),
-    }
-    estimates = read_csv(written["estimates"])
-    poses = read_csv(written["poses"])
-    written["table1"] = write_table(table1(estimates, poses), out / "table1.csv")
-    written["table2"] = write_table(table2(estimates, poses), out / "table2.csv")
-    written["config"] = write_json_atomic(
-        study_record(model_name, config, n, seed, chunk_size), out / "config.json"
-    )
-    return written
+        written = {
+            "estimates": concatenate_csv(
+                [_chunk_paths(chunk_dir, *r)[0] for r in ranges], out / "estimates.csv"
+            ),
+            "poses": concatenate_csv(
+                [_chunk_paths(chunk_dir, *r)[1] for r in ranges], out / "poses.csv"
+            ),
+        }
+        estimates = read_csv(written["estimates"])
+        poses = read_csv(written["poses"])
+        written["table1"] = write_table(table1(estimates, poses), out / "table1.csv")
+        written["table2"] = write_table(table2(estimates, poses), out / "table2.csv")
+        written["config"] = write_json_atomic(
+            study_record(model_name, config, n, seed, chunk_size), out / "config.json"
+        )
+        return written
 
 
 __all__ = [

@@ -14,6 +14,7 @@ import pandas as pd
 from scipy import stats
 
 from bayesik.ls import LSResult
+from bayesik.models import marker_noise_scale, model_by_name
 from bayesik.truth import Truth
 
 ESTIMATE_COLUMNS = (
@@ -59,8 +60,12 @@ CI_LEVEL = 0.95
 """Level of the intervals in ``estimates.csv`` (credible for bayes, Laplace for ls)."""
 
 
-def method_summary(result) -> dict:
+def method_summary(result, noise_scale: float = 1.0) -> dict:
     """Per-pose arrays of one method's result, LS or posterior, in one shape.
+
+    ``noise_scale`` turns an LS result's sigma-hat (the residual sd) into the
+    marker noise sd (:func:`bayesik.models.marker_noise_scale`); a posterior's
+    sigma is the marker noise sd already.
 
     Returns
     -------
@@ -70,11 +75,11 @@ def method_summary(result) -> dict:
         ``sigma_estimate, sigma_ci_low, sigma_ci_high, converged, compile_s``.
     """
     if isinstance(result, LSResult):
-        return _ls_summary(result)
+        return _ls_summary(result, noise_scale)
     return _posterior_summary(result)
 
 
-def _ls_summary(result: LSResult) -> dict:
+def _ls_summary(result: LSResult, noise_scale: float) -> dict:
     n, p = result.q.shape
     missing = np.full((n, p), np.nan)
     if result.sd is None:
@@ -89,7 +94,7 @@ def _ls_summary(result: LSResult) -> dict:
         "rhat": missing,
         "ess_bulk": missing,
         "duration_s": result.duration_per_pose_s,
-        "sigma_estimate": result.sigma_hat_m,
+        "sigma_estimate": result.sigma_hat_m * noise_scale,
         "sigma_ci_low": np.full(n, np.nan),
         "sigma_ci_high": np.full(n, np.nan),
         "converged": np.asarray(result.converged, dtype=bool),
@@ -166,13 +171,16 @@ def estimate_rows(config: str, model: str, truth: Truth, results: dict) -> pd.Da
 def pose_rows(
     config: str, model: str, truth: Truth, results: dict, wall_s: dict | None = None
 ) -> pd.DataFrame:
-    """The ``poses.csv`` rows of one batch, ordered by sim, then method.
+    """The ``poses.csv`` rows of one batch, ordered by sim, then method. ``sigma`` and
+    the ``sigma_*`` estimates are marker noise sds (a rotation's sigma-hat divided by
+    ``sqrt(2)``: :meth:`bayesik.models.RotationModel.noise_frames`).
 
     ``wall_s`` maps a method to the wall time of its call on the batch (s).
     """
     n = truth.n_poses
     methods = list(results)
-    summaries = [method_summary(results[m]) for m in methods]
+    scale = marker_noise_scale(model_by_name(model))
+    summaries = [method_summary(results[m], scale) for m in methods]
     shape = (n, len(methods))
 
     def per_method(key, dtype=float) -> np.ndarray:

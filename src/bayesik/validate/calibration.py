@@ -8,11 +8,10 @@ Binomial(n, level). :func:`judged` gives each cell its central range at a
 family-wise level over every cell judged (Bonferroni): the one rule the
 report and the tests both apply.
 
-Noise: for a chain, sigma is the marker noise sd. The rotation's likelihood
-takes the first frame as exact, so its sigma is the sd of the residual
-``after - r - R (before - r) = e_after - R e_before``, that is ``sqrt(2)``
-times the marker noise sd; its interval is scored against ``sqrt(2) sigma_true``
-(and, for the record, against ``sigma_true`` itself in ``sigma_unscaled``).
+Noise: sigma is the marker noise sd for every model, scored against
+``sigma_true``. (The rotation's residual ``after - r - R (before - r) =
+e_after - R e_before`` has sd ``sqrt(2) sigma``; B-IK reports it divided by
+``sqrt(2)``: :meth:`bayesik.models.RotationModel.noise_frames`.)
 """
 
 from __future__ import annotations
@@ -27,13 +26,8 @@ from bayesik.validate.stats import FAMILY_LEVEL, binomial_bounds, bonferroni_lev
 
 LEVELS = (0.5, 0.9, 0.95)
 
-NOT_JUDGED = ("sigma_unscaled",)
-"""Cells shown for the record only: the rotation's sigma against sigma_true itself."""
-
-
-def sigma_target(model_name: str) -> float:
-    """What B-IK's sigma estimates, in marker noise sds: 1, or sqrt(2) for the rotation."""
-    return np.sqrt(2.0) if model_by_name(model_name).kind == "rotation" else 1.0
+NOT_JUDGED = ()
+"""Cells shown for the record only, not judged (none today)."""
 
 
 def coverage_table(fitted: FittedStudy, prior: str = "vague", levels=LEVELS) -> pd.DataFrame:
@@ -56,17 +50,12 @@ def coverage_table(fitted: FittedStudy, prior: str = "vague", levels=LEVELS) -> 
     model = model_by_name(fitted.model_name)
     posterior = fitted.posteriors[prior]
     truth = fitted.truth
-    scale = sigma_target(fitted.model_name)
     rows = []
     for level in levels:
         low, high = posterior.interval(level)
         inside = covered(truth.q, low, high, posterior.mean, model.angle_mask)
         sigma_low, sigma_high = posterior.sigma_interval(level)
-        targets = {
-            "sigma": (scale * truth.sigma_m, "sqrt(2) sigma_true" if scale != 1 else "sigma_true")
-        }
-        if scale != 1:
-            targets["sigma_unscaled"] = (truth.sigma_m, "sigma_true")
+        targets = {"sigma": (truth.sigma_m, "sigma_true")}
         columns = [(name, inside[:, j], "") for j, name in enumerate(model.param_names)]
         for name, (value, label) in targets.items():
             hit = ((sigma_low <= value) & (value <= sigma_high)).astype(float)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from bayesik.io.output import prepare_output_folder, write_json_atomic, write_text_atomic
+from bayesik.io.output import staged_output, write_json_atomic, write_text_atomic
 from bayesik.io.tables import markdown_table, write_csv_atomic
 from bayesik.models import MODEL_NAMES
 from bayesik.validate import calibration, efficiency, priors_tell, reference, rotation, sbc
@@ -268,7 +268,7 @@ def draw_figures(tables: dict) -> dict:
     coverage = tables["coverage"]
     fig, axes = subplots(1, len(MODEL_NAMES), figsize=(13, 3.4), sharey=True)
     for ax, (_, rows) in zip(axes, coverage.groupby("model", sort=False), strict=True):
-        calibration.plot_coverage(rows[rows["param"] != "sigma_unscaled"], ax=ax)
+        calibration.plot_coverage(rows, ax=ax)
     axes[-1].legend(title="level", fontsize=7, title_fontsize=7)
     fig.suptitle(
         "2a. Coverage of truth-blind B-IK intervals (grey: each cell's family-wise range)",
@@ -386,9 +386,8 @@ def report_markdown(tables: dict, verdicts: pd.DataFrame, config: dict) -> str:
         "",
         f"Design code-2021, vague prior, default sampler; binomial ranges (family-wise "
         f"{FAMILY_LEVEL:.0%}, Bonferroni over the judged cells) for n = "
-        f"{cov['n'].iloc[0]}: {bounds}. Rotation σ is scored against √2·σ_true (the sd of "
-        "after − R·before, which the rotation likelihood models); `sigma_unscaled` scores "
-        "it against σ_true itself, shown for the record, not judged.",
+        f"{cov['n'].iloc[0]}: {bounds}. σ is the marker noise sd, scored against σ_true "
+        "(for the rotation, the sd of after − R·before over √2: both frames are noisy).",
         "",
         _md(wide, float_format="{:.3f}"),
         "",
@@ -573,30 +572,32 @@ def run_validation(
     progress : bool
         Progress messages and bars.
     overwrite : bool
-        Empty ``out`` first if it holds files (otherwise such a folder is refused).
+        Replace ``out`` if it holds files (otherwise such a folder is refused); the
+        new set replaces the old whole, once it is complete.
 
     Returns
     -------
     dict of str to Path
         Every file written, ``report`` being ``validate.md``.
     """
-    out = prepare_output_folder(out, overwrite=overwrite)
-    sizes = Sizes.quick(n) if quick else Sizes(n=n or 1000)
-    tables = compute(sizes, seed, progress=progress, log=log if progress else _quiet)
-    verdicts = judge(tables)
-    config = {"command": command, "seed": seed, "quick": quick, "sizes": asdict(sizes)}
-    figures = draw_figures(tables)
-    written = {}
-    from bayesik.validate.plotting import save
+    final = Path(out).expanduser().absolute()
+    with staged_output(final, overwrite=overwrite) as out:
+        sizes = Sizes.quick(n) if quick else Sizes(n=n or 1000)
+        tables = compute(sizes, seed, progress=progress, log=log if progress else _quiet)
+        verdicts = judge(tables)
+        config = {"command": command, "seed": seed, "quick": quick, "sizes": asdict(sizes)}
+        figures = draw_figures(tables)
+        written = {}
+        from bayesik.validate.plotting import save
 
-    for stem, fig in figures.items():
-        written[stem] = out / f"{stem}.png"
-        save(fig, written[stem])
-    for stem in TABLE_FILES:
-        written[f"{stem}.csv"] = write_csv_atomic(tables[stem], out / f"{stem}.csv")
-    written["verdicts.csv"] = write_csv_atomic(verdicts, out / "verdicts.csv")
-    written["config"] = write_json_atomic(config, out / "config.json")
-    written["report"] = write_text_atomic(
-        out / "validate.md", report_markdown(tables, verdicts, config)
-    )
-    return written
+        for stem, fig in figures.items():
+            written[stem] = out / f"{stem}.png"
+            save(fig, written[stem])
+        for stem in TABLE_FILES:
+            written[f"{stem}.csv"] = write_csv_atomic(tables[stem], out / f"{stem}.csv")
+        written["verdicts.csv"] = write_csv_atomic(verdicts, out / "verdicts.csv")
+        written["config"] = write_json_atomic(config, out / "config.json")
+        written["report"] = write_text_atomic(
+            out / "validate.md", report_markdown(tables, verdicts, config)
+        )
+    return {name: final / path.name for name, path in written.items()}

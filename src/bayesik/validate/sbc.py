@@ -11,8 +11,10 @@ that mixes the three families (normal, Student-t, uniform) at widths like the
 likelihood's, so the prior visibly shapes the posterior, and sigma
 log-uniform over the code-2021 range.
 
-The rotation's likelihood takes the first frame as exact (DESIGN.md); its data
-here follow it exactly: ``after = r + R(dphi) (before - r) + sigma e``.
+The rotation's likelihood takes the first frame as given (DESIGN.md), with
+residual sd ``sqrt(2) sigma`` (both frames are noisy; sigma is the marker
+noise); its data here follow it exactly: ``after = r + R(dphi) (before - r) +
+sqrt(2) sigma e``.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from scipy import stats
 
 from bayesik.bayes import Custom, Normal, StudentT, Uniform, fit_posterior
 from bayesik.kinematics import chain_markers, nearest_branch, rotate_about, rotation_matrix
-from bayesik.models import MODEL_NAMES, model_by_name
+from bayesik.models import MODEL_NAMES, marker_noise_scale, model_by_name
 from bayesik.observation import ChainObservation, RotationObservation
 from bayesik.units import DEG
 from bayesik.validate.stats import binomial_bounds, check_rng, check_seed
@@ -99,8 +101,8 @@ def simulate_from_prior(model_name: str, n: int, seed: int = 0):
     -------
     q_true : ndarray, shape (n, p)
     sigma_true : ndarray, shape (n,)
-        Marker noise sd (m); for the rotation, the sd of the second frame about
-        the rotated first frame, as its likelihood has it.
+        Marker noise sd (m); for the rotation, the second frame's sd about the
+        rotated first frame is ``sqrt(2) sigma``, as its likelihood has it.
     obs : ChainObservation or RotationObservation
     """
     model = model_by_name(model_name)
@@ -115,8 +117,10 @@ def simulate_from_prior(model_name: str, n: int, seed: int = 0):
         + plate
         + sigma[:, None, None] * rng.standard_normal((n, model.n_markers, 2))
     )
+    # the likelihood given the first frame: residual sd sqrt(2) sigma (both frames noisy)
     after = rotate_about(before, q_true[:, :2], q_true[:, 2])
-    after = after + sigma[:, None, None] * rng.standard_normal((n, model.n_markers, 2))
+    residual_sd = sigma / marker_noise_scale(model)
+    after = after + residual_sd[:, None, None] * rng.standard_normal((n, model.n_markers, 2))
     return q_true, sigma, RotationObservation(model, before, after)
 
 

@@ -48,6 +48,7 @@ the Laplace fit is poor, acceptance and ESS drop, the diagnostics say so, and
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
@@ -205,6 +206,58 @@ def _unfolded_logdensity(z, sd_s, settings: IMHSettings, shift=0.0, noise_shape=
 
 DEFAULT = IMHSettings()
 
+TAIL_STAT = "tail_log_weights"
+"""The statistic a chain returns its largest log importance ratios under (popped by
+the program, which pools them over the pose's chains into ``pareto_k``)."""
+
+TAIL_CHAINS_MAX = 16
+"""A chain keeps enough of its largest ratios for a pooled k-hat over up to this many."""
+
+
+def tail_size(n: int) -> int:
+    """The Pareto tail of ``n`` ratios, as PSIS takes it: ``ceil(min(n / 5, 3 sqrt n))``."""
+    return int(math.ceil(min(n / 5.0, 3.0 * math.sqrt(n))))
+
+
+def tail_kept(n_steps: int) -> int:
+    """How many of its largest log ratios a chain of ``n_steps`` keeps: the tail and the
+    cutoff of a pool of :data:`TAIL_CHAINS_MAX` such chains (at most ``n_steps``)."""
+    return min(n_steps, tail_size(TAIL_CHAINS_MAX * n_steps) + 1)
+
+
+def _gpd_shape(tail):
+    """The generalised Pareto shape k of ``tail`` (m,), sorted ascending, positive: the
+    empirical Bayes estimate of Zhang & Stephens (2009) with the weakly informative
+    prior of Vehtari et al. (2024), as ``arviz.psislw`` computes it."""
+    n = tail.shape[0]
+    m_est = 30 + int(n**0.5)
+    b = 1 - jnp.sqrt(m_est / (jnp.arange(1, m_est + 1, dtype=tail.dtype) - 0.5))
+    b = b / (3 * tail[int(n / 4 + 0.5) - 1]) + 1 / tail[-1]
+    k = jnp.mean(jnp.log1p(-b[:, None] * tail), axis=1)
+    length = n * (jnp.log(-(b / k)) - k - 1)
+    weights = 1 / jnp.sum(jnp.exp(length - length[:, None]), axis=1)
+    weights = jnp.where(weights >= 10 * jnp.finfo(tail.dtype).eps, weights, 0.0)
+    b_post = jnp.sum(b * weights) / jnp.sum(weights)
+    k_post = jnp.mean(jnp.log1p(-b_post * tail))
+    return (n * k_post + 10 * 0.5) / (n + 10)
+
+
+def pareto_k_hat(largest_log_weights, n_total: int):
+    """Pareto k-hat of ``n_total`` importance ratios from their largest log values
+    (any order; at least the tail and one more, -inf for a zero ratio), as
+    ``arviz.psislw`` estimates it (tested against it). Below 0.5 the ratios have a
+    variance; over 0.7 (Vehtari et al. 2024, for these sample sizes) the proposal's
+    tails are too light for the target and an independence chain mixes badly
+    there, whatever its R-hat. inf with fewer than 5 positive ratios in the tail."""
+    m = tail_size(n_total)
+    x = -jnp.sort(-largest_log_weights.ravel())[: m + 1]
+    x = x - x[0]
+    cutoff = jnp.maximum(x[m], jnp.log(jnp.finfo(x.dtype).tiny))
+    tail = jnp.exp(x[:m][::-1]) - jnp.exp(cutoff)
+    enough = jnp.sum(x[:m] > cutoff) > 4
+    safe = jnp.where(tail > 0, tail, jnp.finfo(x.dtype).tiny)
+    return jnp.where(enough & jnp.all(tail > 0), _gpd_shape(safe), jnp.inf)
+
 
 def _step_randomness(
     rng_key, dim: int, sd_s, settings: IMHSettings, shift=0.0, noise_shape=0.0, fold=None
@@ -317,7 +370,14 @@ def sample_chain(
         step, (jnp.array(-1), start_weight), (log_weight, uniforms, steps)
     )
     kept = index[settings.n_warmup :: settings.thin]
-    stats = {"acceptance_rate": jnp.mean(accepted[settings.n_warmup :])}
+    stats = {
+        "acceptance_rate": jnp.mean(accepted[settings.n_warmup :]),
+        # the largest importance ratios of the chain's proposals (i.i.d. from the
+        # proposal): pooled over the chains, their Pareto k-hat (pareto_k_hat)
+        TAIL_STAT: jax.lax.top_k(
+            jnp.where(jnp.isnan(log_weight), -jnp.inf, log_weight), tail_kept(n_steps)
+        )[0],
+    }
     # before the first acceptance the chain sits at z0
     values, start = output_fn(proposals), output_fn(z0[:, None])
     return jnp.where(kept >= 0, jnp.take(values, jnp.maximum(kept, 0), axis=1), start), stats
