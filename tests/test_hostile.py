@@ -238,6 +238,24 @@ def test_sigterm_to_fit_is_ctrl_c_and_leaves_no_staging_folder(tmp_path):
     assert not any(tmp_path.glob(".bayesik-staging-*")) and not out.exists()
 
 
+@pytest.mark.slow
+def test_ctrl_c_two_seconds_into_a_study_ends_it_and_resume_finishes_it(tmp_path):
+    # it was swallowed inside a JAX garbage-collection callback in 4 of 8 tries:
+    # a fragment printed and the run finished with exit 0
+    out = tmp_path / "study"
+    argv = [*CLI, "study", "--model", "chain1", "--n", "2000", "--out", str(out), "--quiet"]
+    process = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (out / "chunks").exists():
+        time.sleep(0.05)
+    time.sleep(2.0)
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 130, err
+    assert err.splitlines()[-1].endswith("rerun with --resume to continue where it stopped"), err
+    assert not (out / "table1.csv").exists()
+
+
 # ----------------------------------------------------------------------------- fuzz
 
 

@@ -165,19 +165,16 @@ def test_the_gamma_component_is_near_the_gamma_and_heavier_in_both_tails():
         lambda rng, n: np.log(rng.uniform(size=n)),  # bounded ratios: k < 0
     ],
 )
-def test_pareto_k_hat_is_arvizs_from_each_chains_largest_ratios(draw):
+def test_pareto_k_hat_is_arvizs(draw):
     import arviz
 
     rng = np.random.default_rng(4)
     n_chains, n_steps = 4, 520
     log_weights = draw(rng, n_chains * n_steps)
     _, expected = arviz.psislw(log_weights.copy(), normalize=False)
-    # what the program has: each chain's largest, pooled
-    kept = imh.tail_kept(n_steps)
-    largest = jnp.stack(
-        [jax.lax.top_k(jnp.asarray(c), kept)[0] for c in log_weights.reshape(n_chains, -1)]
-    )
-    found = float(imh.pareto_k_hat(largest, n_chains * n_steps))
+    # as the program has them: each chain's, pooled
+    pooled = jnp.asarray(log_weights.reshape(n_chains, n_steps))
+    found = float(imh.pareto_k_hat(pooled, n_chains * n_steps))
     np.testing.assert_allclose(found, float(expected), rtol=1e-10)
 
 

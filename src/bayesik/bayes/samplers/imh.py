@@ -206,23 +206,15 @@ def _unfolded_logdensity(z, sd_s, settings: IMHSettings, shift=0.0, noise_shape=
 
 DEFAULT = IMHSettings()
 
-TAIL_STAT = "tail_log_weights"
-"""The statistic a chain returns its largest log importance ratios under (popped by
-the program, which pools them over the pose's chains into ``pareto_k``)."""
-
-TAIL_CHAINS_MAX = 16
-"""A chain keeps enough of its largest ratios for a pooled k-hat over up to this many."""
+TAIL_STAT = "log_weights"
+"""The statistic a chain returns its log importance ratios under (every step's; -inf
+for a zero ratio). The program pools them over the pose's chains into ``pareto_k``
+and drops them."""
 
 
 def tail_size(n: int) -> int:
     """The Pareto tail of ``n`` ratios, as PSIS takes it: ``ceil(min(n / 5, 3 sqrt n))``."""
     return int(math.ceil(min(n / 5.0, 3.0 * math.sqrt(n))))
-
-
-def tail_kept(n_steps: int) -> int:
-    """How many of its largest log ratios a chain of ``n_steps`` keeps: the tail and the
-    cutoff of a pool of :data:`TAIL_CHAINS_MAX` such chains (at most ``n_steps``)."""
-    return min(n_steps, tail_size(TAIL_CHAINS_MAX * n_steps) + 1)
 
 
 def _gpd_shape(tail):
@@ -242,15 +234,15 @@ def _gpd_shape(tail):
     return (n * k_post + 10 * 0.5) / (n + 10)
 
 
-def pareto_k_hat(largest_log_weights, n_total: int):
-    """Pareto k-hat of ``n_total`` importance ratios from their largest log values
-    (any order; at least the tail and one more, -inf for a zero ratio), as
+def pareto_k_hat(log_weights, n_total: int):
+    """Pareto k-hat of ``n_total`` importance ratios from their log values (any shape
+    and order; -inf for a zero ratio), as
     ``arviz.psislw`` estimates it (tested against it). Below 0.5 the ratios have a
     variance; over 0.7 (Vehtari et al. 2024, for these sample sizes) the proposal's
     tails are too light for the target and an independence chain mixes badly
     there, whatever its R-hat. inf with fewer than 5 positive ratios in the tail."""
     m = tail_size(n_total)
-    x = -jnp.sort(-largest_log_weights.ravel())[: m + 1]
+    x = jax.lax.top_k(log_weights.ravel(), m + 1)[0]  # descending
     x = x - x[0]
     cutoff = jnp.maximum(x[m], jnp.log(jnp.finfo(x.dtype).tiny))
     tail = jnp.exp(x[:m][::-1]) - jnp.exp(cutoff)
@@ -372,11 +364,9 @@ def sample_chain(
     kept = index[settings.n_warmup :: settings.thin]
     stats = {
         "acceptance_rate": jnp.mean(accepted[settings.n_warmup :]),
-        # the largest importance ratios of the chain's proposals (i.i.d. from the
-        # proposal): pooled over the chains, their Pareto k-hat (pareto_k_hat)
-        TAIL_STAT: jax.lax.top_k(
-            jnp.where(jnp.isnan(log_weight), -jnp.inf, log_weight), tail_kept(n_steps)
-        )[0],
+        # the log importance ratios of the chain's proposals (i.i.d. from the
+        # proposal): the program pools them over the chains into a Pareto k-hat
+        TAIL_STAT: jnp.where(jnp.isnan(log_weight), -jnp.inf, log_weight),
     }
     # before the first acceptance the chain sits at z0
     values, start = output_fn(proposals), output_fn(z0[:, None])
