@@ -51,18 +51,19 @@ def test_quantile_standard_errors_are_calibrated_on_independent_draws():
 @pytest.mark.slow
 @pytest.mark.parametrize("model_name", ["chain1", "chain2", "chain3", "rotation"])
 def test_default_sampler_agrees_with_long_nuts(model_name):
-    table = reference.compare_samplers(model_name, n_poses=20, seed=0)
+    # 16 poses: one batch of 16 for both samplers (20 ran as 32, padded)
+    table = reference.compare_samplers(model_name, n_poses=16, seed=0)
     assert table.drop_duplicates("pose")["reference_converged"].all()
     judged = table[table["judged"]]
     # z = difference / combined Monte Carlo SE is ~N(0, 1) for each of the
-    # 20 poses x (p + 1) x 6 summaries; family-wise 99% (Bonferroni): |z| below
-    # ~4.3 for 480-720 comparisons. The z's tails are heavier than a normal's
+    # 16 poses x (p + 1) x 6 summaries; family-wise 99% (Bonferroni): |z| below
+    # ~4.3 for 384-576 comparisons. The z's tails are heavier than a normal's
     # (see bayesik.validate.reference), so a comparison over the bound is made
     # again with fresh seeds, and fails only if it is over again
     over, rerun = reference.confirmed_exceedances(table, seed=0)
     assert over.empty, over.to_dict("records")
     # and the standard errors are honest: the RMS of the z-scores is ~1
-    # (below 1.5: the SE of an RMS of >= 480 correlated z's is ~0.1)
+    # (below 1.5: the SE of an RMS of >= 384 correlated z's is ~0.1)
     assert np.sqrt(np.mean(judged["z"] ** 2)) < 1.5
 
 
