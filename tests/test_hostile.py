@@ -19,7 +19,8 @@ from bayesik.cli import main
 EXAMPLES = pathlib.Path(__file__).parents[1] / "examples"
 MODEL = EXAMPLES / "chain2.toml"
 MARKERS = EXAMPLES / "chain2_markers.csv"
-CLI = [sys.executable, "-c", "import sys; from bayesik.cli import main; sys.exit(main())"]
+CLI = [sys.executable, "-c", "from bayesik.cli import console_main; console_main()"]
+"""The installed command's entry point, in a child process."""
 
 
 def run_cli(argv) -> tuple[int, str]:

@@ -13,7 +13,7 @@ from __future__ import annotations
 from bayesik.cli import batch, bench, calibrate, demo, fit, study, validate
 from bayesik.cli._common import Parser, UsageError, run, state_limits
 
-__all__ = ["UsageError", "build_parser", "main"]
+__all__ = ["UsageError", "build_parser", "console_main", "main"]
 
 
 def build_parser() -> Parser:
@@ -39,3 +39,19 @@ def build_parser() -> Parser:
 def main(argv: list[str] | None = None) -> int:
     """Run ``bayesik`` with ``argv`` (default: the process's arguments); returns the exit code."""
     return run(build_parser(), argv)
+
+
+def console_main() -> None:
+    """The ``bayesik`` command: :func:`main`, then exit. After Ctrl-C or SIGTERM
+    (exit 130) the process ends at once, without the interpreter's teardown: JAX's
+    threads may still be running a computation there, and tearing them down crashed
+    the process (SIGSEGV) after the interrupted line was printed."""
+    import os
+    import sys
+
+    code = main()
+    if code == 130:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
