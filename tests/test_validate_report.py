@@ -28,6 +28,7 @@ def test_validate_bad_arguments_exit_2_with_one_line(argv, tmp_path, capsys):
 
 
 @pytest.mark.slow
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # one reached stderr: std of 1 value
 def test_validate_quick_writes_the_report(tmp_path, capsys):
     out = tmp_path / "validation"
     assert main(["validate", "--out", str(out), "--quick", "--n", "8", "--quiet"]) == 0

@@ -249,6 +249,8 @@ def cor_error_vs_dphi(
                 continue
             squared = np.sum((q_hat[:, :2] - q_true[:2]) ** 2, axis=-1)
             rms = np.sqrt(np.mean(squared))
+            # the delta method's SE of the RMS; undefined for one simulation (--quick)
+            spread = np.std(squared, ddof=1) if len(squared) > 1 else np.nan
             rows.append(
                 {
                     "method": method,
@@ -256,7 +258,7 @@ def cor_error_vs_dphi(
                     "n": len(squared),
                     "sigma_m": sigma_m,
                     "rms_cor_error_m": rms,
-                    "rms_se_m": np.std(squared, ddof=1) / np.sqrt(len(squared)) / (2 * rms),
+                    "rms_se_m": spread / np.sqrt(len(squared)) / (2 * rms),
                     "median_cor_error_m": float(np.median(np.sqrt(squared))),
                     "theory_rms_m": first_order_cor_rms(before, q_true, sigma_m),
                 }
