@@ -479,6 +479,12 @@ WALK = pathlib.Path(__file__).parent / "data" / "opensim-core" / "subject01_walk
 THIGH = EXAMPLES / "lab" / "thigh_cluster.toml"
 
 
+def mutated_walk(data) -> list[str]:
+    """The real walk's header and first frames (tab-separated), mutated."""
+    lines = [line.replace("\t", ",") for line in WALK.read_text().splitlines()[:12]]
+    return [line.replace(",", "\t") for line in mutate_lines(lines, data)]  # it splits on commas
+
+
 @pytest.mark.slow
 @pytest.mark.filterwarnings("error::RuntimeWarning")  # NumPy's would reach a user's stderr
 @FUZZ
@@ -486,9 +492,7 @@ THIGH = EXAMPLES / "lab" / "thigh_cluster.toml"
 def test_fuzzed_trc_files_are_fitted_or_refused_in_one_line(tmp_path_factory, data):
     # the real walk's header and first frames, mutated, read into the thigh cluster
     folder = tmp_path_factory.mktemp("fuzz-trc")
-    lines = WALK.read_text().splitlines()[:12]
-    lines = [line.replace("\t", ",") for line in lines]  # mutate_lines splits on commas
-    lines = [line.replace(",", "\t") for line in mutate_lines(lines, data)]
+    lines = mutated_walk(data)
     markers = folder / "walk.trc"
     markers.write_text("\n".join(lines) + "\n", errors="surrogatepass")
     check_contract(THIGH, markers, folder / "out")  # --units mm: the file's own
@@ -649,8 +653,7 @@ def test_many_fuzzed_marker_files_are_read_or_refused_in_one_line(tmp_path_facto
 
     folder = tmp_path_factory.mktemp("read-markers")
     if trc:
-        lines = [line.replace("\t", ",") for line in WALK.read_text().splitlines()[:12]]
-        lines = [line.replace(",", "\t") for line in mutate_lines(lines, data)]
+        lines = mutated_walk(data)
         model, markers, units = THIGH, folder / "walk.trc", None
     else:
         lines = mutate_lines(MARKERS.read_text().splitlines()[:8], data)

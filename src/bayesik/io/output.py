@@ -215,10 +215,7 @@ def recover_output_folder(out: Path | str) -> None:
     for folder in new:
         shutil.rmtree(folder, ignore_errors=True)
     for folder in sorted(old, key=lambda entry: entry.stat().st_mtime, reverse=True):
-        kept = folder / out.name
-        if not out.exists() and kept.is_dir():
-            os.replace(kept, out)
-        shutil.rmtree(folder, ignore_errors=True)
+        _put_back(folder, out)
 
 
 def _set_aside(out: Path) -> Path:
@@ -226,6 +223,14 @@ def _set_aside(out: Path) -> Path:
     aside = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{out.name}.old.", dir=out.parent))
     os.replace(out, aside / out.name)
     return aside
+
+
+def _put_back(aside: Path, out: Path) -> None:
+    """Undo :func:`_set_aside` where ``out`` is missing; remove ``aside`` either way."""
+    kept = aside / out.name
+    if not out.exists() and kept.is_dir():
+        os.replace(kept, out)
+    shutil.rmtree(aside, ignore_errors=True)
 
 
 @contextlib.contextmanager
@@ -250,8 +255,7 @@ def output_folder(out_dir, overwrite: bool = False, resume: bool = False):
     except BaseException:
         if aside is not None:
             shutil.rmtree(out, ignore_errors=True)
-            os.replace(aside / out.name, out)
-            shutil.rmtree(aside, ignore_errors=True)
+            _put_back(aside, out)
         raise
     if aside is not None:
         shutil.rmtree(aside, ignore_errors=True)

@@ -132,8 +132,7 @@ def _flag_prior_conflict(table: FrameTable, frames, result: LSResult, model, opt
         z = conflict(result.param_names, result.q, result.sd, model.angle_mask)
     context = status.PriorFrames(z, result.q, result.param_names, options.prior)
     (flag,) = status.flags_of("prior")
-    table.flag(flag, frames, context)
-    return flag.test(context)[0]
+    return table.flag(flag, frames, context)
 
 
 def _sample(obs, ls_result: LSResult, index, frames, options: FitOptions):

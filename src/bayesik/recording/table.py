@@ -89,13 +89,15 @@ class FrameTable:
     def put_residual(self, frames, values):
         self.residual_m[self.rows(frames)] = values
 
-    def flag(self, flag: Flag, frames, context) -> None:
+    def flag(self, flag: Flag, frames, context) -> np.ndarray:
         """Run ``flag``'s test on ``context`` and add it to the status of ``frames[i]``
-        wherever it applies."""
+        wherever it applies; returns where (a boolean per frame)."""
         where, reason = flag.test(context)
         rows = np.atleast_1d(self.rows(frames))
-        for i in np.flatnonzero(np.broadcast_to(where, rows.shape)):
+        where = np.broadcast_to(where, rows.shape)
+        for i in np.flatnonzero(where):
             self.status[rows[i]].append(flag.message(reason, i))
+        return where
 
     @classmethod
     def joined(cls, parts) -> FrameTable:
