@@ -41,4 +41,5 @@ def test_validate_quick_writes_the_report(tmp_path, capsys):
     for figure in figures:
         assert f"({figure}.png)" in text
     assert "## 1. LS is efficient" in text and "## 5. Priors tell" in text
+    assert "Not run in quick mode" in text  # checks 6a and 6b
     assert "| check |" in capsys.readouterr().out

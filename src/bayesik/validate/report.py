@@ -17,7 +17,15 @@ import pandas as pd
 from bayesik.io.output import staged_output, write_json_atomic, write_text_atomic
 from bayesik.io.tables import markdown_table, write_csv_atomic
 from bayesik.models import MODEL_NAMES
-from bayesik.validate import calibration, efficiency, priors_tell, reference, rotation, sbc
+from bayesik.validate import (
+    calibration,
+    efficiency,
+    priors_tell,
+    reference,
+    rotation,
+    sbc,
+    tails,
+)
 from bayesik.validate.fits import fit_study
 from bayesik.validate.stats import FAMILY_LEVEL, bonferroni_level, two_sided_z
 
@@ -36,6 +44,10 @@ class Sizes:
     dphi_sims: int = 2000
     dphi_bayes: int = 128
     reference_chains: int = reference.REFERENCE_CHAINS
+    tail_poses: int = 20
+    tail_seeds: int = 32
+    tail_reference_chains: int = tails.REFERENCE_CHAINS
+    stress_poses: int = 200
 
     @classmethod
     def quick(cls, n: int | None = None) -> Sizes:
@@ -43,9 +55,12 @@ class Sizes:
 
         The B-IK batches are kept at 8 poses or fewer where possible (6
         rotation angles x 1 simulation, 8 scenes, 3 reference poses, 4
-        reference chains), so they share one compiled program per model.
+        reference chains), so they share one compiled program per model. The
+        high-noise and stress checks (6a, 6b) are not run: they need their full
+        sizes to say anything and take minutes (``tests/test_validate_quadrature.py``
+        runs them small).
         """
-        return cls(n or 40, 3, 4000, 8, 400, 1, 4)
+        return cls(n or 40, 3, 4000, 8, 400, 1, 4, 0, 0, 0, 0)
 
 
 def compute(sizes: Sizes, seed: int = 0, progress: bool = False, log=print) -> dict:
@@ -115,7 +130,32 @@ def compute(sizes: Sizes, seed: int = 0, progress: bool = False, log=print) -> d
             n_sims=sizes.dphi_sims, n_bayes=sizes.dphi_bayes, seed=seed
         ),
     )
+    if sizes.tail_poses and sizes.stress_poses:
+        tables.update(_tail_checks(sizes, seed, timed))
     tables["timing"] = pd.DataFrame({"check": list(timing), "seconds": list(timing.values())})
+    return tables
+
+
+def _tail_checks(sizes: Sizes, seed: int, timed) -> dict:
+    """Checks 6a and 6b: the tails at 10 mm noise and the rotation's stress design."""
+    tables, cells = {}, []
+    for name in MODEL_NAMES:
+        rows, routing = timed(
+            f"tails at 10 mm {name}",
+            lambda m=name: tails.tail_table(
+                m,
+                sizes.tail_poses,
+                sizes.tail_seeds,
+                seed,
+                reference_chains=sizes.tail_reference_chains,
+            ),
+        )
+        cells.append(rows.assign(extended=routing["extended"], nuts=routing["nuts"]))
+    tables["tails"] = pd.concat(cells, ignore_index=True)
+    tables["tails_summary"] = tails.tail_summary(tables["tails"])
+    tables["stress"] = timed(
+        "rotation stress design", lambda: tails.stress_coverage(sizes.stress_poses, seed)
+    )
     return tables
 
 
@@ -249,7 +289,51 @@ def judge(tables: dict) -> pd.DataFrame:
             bool((oracle["pct_low"] > 50).all() and len(vague_off) == 0),
         )
     )
+    if "tails_summary" in tables:
+        rows += _judge_tails(tables)
     return pd.DataFrame(rows, columns=["check", "tolerance", "result", "passed"])
+
+
+def _judge_tails(tables: dict) -> list:
+    rows = []
+    summary = tables["tails_summary"]
+    worst_width = summary.loc[summary["width_error"].abs().idxmax()]
+    worst_bias = summary.loc[summary["bias_sd"].abs().idxmax()]
+    mcse_off = (summary["mcse_ratio"] - 1).abs()
+    worst_mcse = summary.loc[mcse_off.idxmax()]
+    rows.append(
+        (
+            "6a. tails at σ = 10 mm",
+            f"95% width error within ±{tails.WIDTH_TOLERANCE:.1%}, every quantile's mean bias "
+            f"within ±{tails.BIAS_TOLERANCE_SD:g} sd, reported MCSE within "
+            f"±{tails.MCSE_TOLERANCE:.0%} of the spread over seeds (median), every model",
+            f"width error up to {worst_width['width_error']:+.2%} ({worst_width['model']}, SE "
+            f"{worst_width['width_error_se']:.2%}); bias up to {worst_bias['bias_sd']:+.3f} sd "
+            f"({worst_bias['model']} q{worst_bias['quantile']:g}); MCSE ratio "
+            f"{worst_mcse['mcse_ratio']:.2f} ({worst_mcse['model']} q{worst_mcse['quantile']:g})",
+            bool(
+                (summary["width_error"].abs() <= tails.WIDTH_TOLERANCE).all()
+                and (summary["bias_sd"].abs() <= tails.BIAS_TOLERANCE_SD).all()
+                and (mcse_off <= tails.MCSE_TOLERANCE).all()
+            ),
+        )
+    )
+    stress = tables["stress"]
+    rows.append(
+        (
+            "6b. rotation stress design",
+            f"the sampler's 95% interval and the exact posterior's agree on whether they hold "
+            f"the truth in ≥ {tails.STRESS_AGREEMENT:.0%} of poses, every parameter",
+            "coverage sampler / exact: "
+            + ", ".join(
+                f"{r.param} {r.coverage_sampler:.1%} / {r.coverage_exact:.1%}"
+                for r in stress.itertuples()
+            )
+            + f"; agreement ≥ {stress['verdicts_agree'].min():.1%}",
+            bool((stress["verdicts_agree"] >= tails.STRESS_AGREEMENT).all()),
+        )
+    )
+    return rows
 
 
 # ---------------------------------------------------------------- drawing
@@ -522,12 +606,57 @@ def report_markdown(tables: dict, verdicts: pd.DataFrame, config: dict) -> str:
         "",
         "![priors tell](priors_tell.png)",
         "",
+    ]
+    lines += _tails_markdown(tables, config)
+    lines += [
         "## Timing",
         "",
         _md(tables["timing"], float_format="{:.1f}"),
         "",
     ]
     return "\n".join(lines)
+
+
+def _tails_markdown(tables: dict, config: dict) -> list[str]:
+    if "tails_summary" not in tables:
+        return [
+            "## 6. Tails at high noise; the rotation's stress design",
+            "",
+            "Not run in quick mode (they need their full sizes; `bayesik validate` without "
+            "`--quick` runs them).",
+            "",
+        ]
+    summary = tables["tails_summary"]
+    routing = tables["tails"].drop_duplicates("model")[["model", "extended", "nuts"]]
+    stress = tables["stress"]
+    return [
+        "## 6a. Tails at high noise",
+        "",
+        f"Design code-2021 with σ = {tails.HIGH_NOISE_M * 1e3:g} mm: "
+        f"{config['sizes']['tail_poses']} poses per model, each fitted with "
+        f"{config['sizes']['tail_seeds']} seeds by the default sampler. References: the exact "
+        "posterior by quadrature for chain1 and the rotation (`bayesik.validate.quadrature`), "
+        f"NUTS ({config['sizes']['tail_reference_chains']} chains × 1000 draws) for chain2 and "
+        "chain3. `bias_sd`: mean over poses, parameters and seeds of (sampler − reference) in "
+        "reference sd; `width_error`: the 95% interval's width over the reference's, − 1; "
+        "`mcse_ratio`: median of the reported MCSE over the spread across seeds.",
+        "",
+        _md(summary, float_format="{:.4f}"),
+        "",
+        "Fraction of the fits the fallback drew again (longer IMH, NUTS):",
+        "",
+        _md(routing, float_format="{:.3f}"),
+        "",
+        "## 6b. Rotation stress design",
+        "",
+        f"{config['sizes']['stress_poses']} rotations of 5° about a CoR at (0.3, −0.2) m, "
+        f"σ = {tails.HIGH_NOISE_M * 1e3:g} mm, vague prior: coverage of the 95% intervals of "
+        "the default sampler and of the exact posterior under the same prior, and how often "
+        "the two agree on holding the truth. Where they agree, coverage lost is the prior's.",
+        "",
+        _md(stress, float_format="{:.3f}"),
+        "",
+    ]
 
 
 def _quiet(*_) -> None:
@@ -544,6 +673,9 @@ TABLE_FILES = (
     "invariance",
     "dphi",
     "priors_tell",
+    "tails",
+    "tails_summary",
+    "stress",
 )
 
 
@@ -593,7 +725,7 @@ def run_validation(
         for stem, fig in figures.items():
             written[stem] = out / f"{stem}.png"
             save(fig, written[stem])
-        for stem in TABLE_FILES:
+        for stem in (stem for stem in TABLE_FILES if stem in tables):
             written[f"{stem}.csv"] = write_csv_atomic(tables[stem], out / f"{stem}.csv")
         written["verdicts.csv"] = write_csv_atomic(verdicts, out / "verdicts.csv")
         written["config"] = write_json_atomic(config, out / "config.json")

@@ -23,6 +23,7 @@ CHECK_STREAMS = {
     "sbc": 3,
     "reference": 4,
     "rotation": 5,
+    "tails": 7,
 }
 
 
