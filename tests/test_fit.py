@@ -246,23 +246,37 @@ def test_an_unidentifiable_pose_gets_nan_not_a_crash():
     assert np.isnan(post.mean[1]).all() and np.isfinite(post.mean[[0, 2]]).all()
 
 
-def test_fallback_resamples_exactly_the_failing_poses_and_keeps_diagnostics_right(monkeypatch):
+def test_fallback_resamples_exactly_the_poses_whose_pilot_fails(monkeypatch):
+    # the decision is the pilot's, an independent run: the first pass's own
+    # diagnostics never choose which of its draws are kept
     from bayesik.bayes import diagnostics, fallback
-    from bayesik.bayes.posterior import RHAT_MAX
+    from bayesik.bayes import fit as fit_module
 
     truth, obs = simulate(RotationModel(), "code-2021", 16, seed=13)
     first = fit_posterior(obs, seed=1, fallback=False)  # the same first pass
-    # a threshold that half the poses fail: the fallback must take exactly those
-    least_ess = np.minimum(first.ess_bulk.min(axis=1), first.ess_tail.min(axis=1))
-    threshold = float(np.median(least_ess))
-    failing = ~first.converged(RHAT_MAX, threshold)
-    assert 0 < failing.sum() < 16
-    monkeypatch.setattr(fallback, "FALLBACK_ESS", threshold)
+    seen = {}
+
+    def half_fail(pilot_draws, spec):
+        # a threshold that half the pilots fail: the fallback must take exactly those
+        _, bulk, tail = diagnostics.summary(np.asarray(pilot_draws))
+        least = np.minimum(bulk.min(axis=1), tail.min(axis=1))
+        scale = (
+            pilot_draws.shape[-1]
+            / fallback.settings_for(spec.sampler, spec.kind, spec.n_draws)[1].n_draws
+        )
+        monkeypatch.setattr(fallback, "FALLBACK_ESS", float(np.median(least)) / scale)
+        seen["mixes"] = fallback.pilot_mixes(pilot_draws, spec)
+        return seen["mixes"]
+
+    monkeypatch.setattr(fit_module, "pilot_mixes", half_fail)
     post = fit_posterior(obs, seed=1)
-    np.testing.assert_array_equal(post.sample_stats["extended"], failing)
-    assert not np.any(post.sample_stats["fallback"] & ~post.sample_stats["extended"])
-    # the poses kept are the first pass's, draws and diagnostics alike
-    kept = ~failing
+    mixes = seen["mixes"]
+    assert 0 < (~mixes).sum() < 16
+    misfit = ~(np.asarray(post.sample_stats["pareto_k"]) <= fallback.PARETO_K_MAX)
+    np.testing.assert_array_equal(post.sample_stats["fallback"], misfit)
+    np.testing.assert_array_equal(post.sample_stats["extended"], ~mixes & ~misfit)
+    # the poses kept are the first pass's, draws and diagnostics alike, passing or not
+    kept = mixes & ~misfit
     np.testing.assert_array_equal(post.draws[kept], first.draws[kept])
     for ours, theirs in zip(post.diagnostics, first.diagnostics, strict=True):
         np.testing.assert_array_equal(ours[kept], theirs[kept])
@@ -439,14 +453,18 @@ def test_the_nuts_fallback_skips_poses_it_does_not_converge(monkeypatch):
     assert (~post.converged()).any()  # some fail after the longer chain...
     assert ran and all(sampler == "imh-extended" for sampler, _ in ran)  # ...no NUTS
     assert not stats["fallback"].any()
-    np.testing.assert_array_equal(stats["extended"] | post.converged(), True)
+    # a pose failing its diagnostics was drawn by the longer chain, or its pilot passed
+    np.testing.assert_array_equal(stats["extended"] | post.converged() | stats["pilot_mixes"], True)
+    np.testing.assert_array_equal(stats["extended"], ~stats["pilot_mixes"])
     # and a recording's status says why they were left as they are
     from bayesik.bayes.posterior import RHAT_MAX
     from bayesik.bayes.settings import FALLBACK_ESS
     from bayesik.recording import status
 
     verdict = status.bayes_frames(post, ls.estimate("ls", obs).q, "vague")
-    np.testing.assert_array_equal(verdict.nuts_skipped, ~post.converged(RHAT_MAX, FALLBACK_ESS))
+    failing = ~post.converged(RHAT_MAX, FALLBACK_ESS)
+    assert stats["low_dof"].all()
+    np.testing.assert_array_equal(verdict.nuts_skipped, failing)
     flagged, reason = status._bayes_low_ess(verdict)
     assert flagged.any()
     assert all(

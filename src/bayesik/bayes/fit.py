@@ -38,13 +38,19 @@ import numpy as np
 from bayesik import ls
 from bayesik.bayes import diagnostics, likelihood
 from bayesik.bayes.bounds import relinearised
-from bayesik.bayes.fallback import fall_back
+from bayesik.bayes.fallback import fall_back, low_dof, pilot_mixes
 from bayesik.bayes.posterior import Posterior
 from bayesik.bayes.prior_density import prior_parts
 from bayesik.bayes.priors import prior_by_name
 from bayesik.bayes.program import ProgramSpec, configure_compilation_cache, pose_keys
 from bayesik.bayes.schedule import SamplerInputs, run_sampler
-from bayesik.bayes.settings import DEFAULT_SAMPLER, FLAT_PRIOR_DRAWS, SAMPLER_NAMES, settings_for
+from bayesik.bayes.settings import (
+    DEFAULT_SAMPLER,
+    FLAT_PRIOR_DRAWS,
+    PILOT_DRAWS,
+    SAMPLER_NAMES,
+    settings_for,
+)
 
 __all__ = ["ROTATION_PARAMETERS", "SAMPLER_NAMES", "fit_posterior"]
 from bayesik.bayes.standardise import (
@@ -112,11 +118,13 @@ def fit_posterior(
     chunk_size : int
         Poses per compiled call (memory is proportional to it).
     fallback : bool
-        For the default sampler: resample every pose whose R-hat exceeds 1.01
-        or whose bulk or tail ESS is below 400 with a four times longer IMH
-        chain (``sample_stats["extended"]``), and with NUTS where that fails
-        too (``sample_stats["fallback"]``), unless the pose has a single
-        residual degree of freedom; see :mod:`bayesik.bayes.fallback`.
+        For the default sampler: run a pilot beside the first pass and
+        resample every pose whose pilot mixes too slowly with a four times
+        longer IMH chain (``sample_stats["extended"]``), and every pose whose
+        IMH proposal does not fit (Pareto k-hat over 0.7) with NUTS
+        (``sample_stats["fallback"]``), unless the pose has a single residual
+        degree of freedom; the draws' own diagnostics decide nothing (see
+        :mod:`bayesik.bayes.fallback`).
     progress : bool
         Show a progress bar on stderr.
     use_likelihood : bool
@@ -255,6 +263,7 @@ def sample_posterior(
     # pose under every bayesik prior
     terms = prior_parts(prior_rows)
     flat = use_likelihood and terms == ("uniform",)
+    routed = fallback and use_likelihood and sampler == "default"
     spec = ProgramSpec(
         **spec_fields,
         sampler=name,
@@ -263,6 +272,8 @@ def sample_posterior(
         prior_terms=terms,
         n_draws=FLAT_PRIOR_DRAWS if flat else None,
         folded=standard.folded,
+        # the default sampler's routing is decided by a pilot run of its own
+        pilot=PILOT_DRAWS if routed else 0,
     )
     found = np.empty((3, n_poses, p + 1))  # R-hat, bulk ESS, tail ESS
 
@@ -279,6 +290,9 @@ def sample_posterior(
     draws, chain_stats, duration, compile_s = run_sampler(
         spec, inputs, chunk_size, progress, finish=finish
     )
+    if routed:
+        chain_stats["pilot_mixes"] = pilot_mixes(chain_stats.pop("pilot_draws"), spec)
+        chain_stats["low_dof"] = low_dof(inputs, p)
     chain_stats["extended"] = np.zeros(n_poses, dtype=bool)
     chain_stats["fallback"] = np.zeros(n_poses, dtype=bool)
     chain_stats["identifiable"] = standard.ok
@@ -294,6 +308,6 @@ def sample_posterior(
         chain_stats,
         tuple(found),  # each row's numbers do not depend on its batch (tested)
     )
-    if fallback and use_likelihood and sampler == "default":
+    if routed:
         posterior = fall_back(posterior, spec, inputs, chunk_size, progress)
     return posterior

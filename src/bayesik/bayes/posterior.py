@@ -64,9 +64,11 @@ class Posterior:
     sample_stats : dict of str to ndarray
         Per-pose sampler statistics, each of shape (n_poses,) or
         (n_poses, n_chains): e.g. ``acceptance_rate``, ``n_divergent``,
-        ``extended`` (True where the default sampler's diagnostics failed and
-        the pose was drawn again by an IMH chain four times as long) and
-        ``fallback`` (True where that failed too and NUTS drew the pose).
+        ``extended`` (True where the default sampler's pilot mixed too slowly
+        and the pose was drawn again by an IMH chain four times as long),
+        ``fallback`` (True where its proposal did not fit and NUTS drew the
+        pose), ``pilot_mixes`` (the pilot's verdict) and ``low_dof`` (one
+        residual degree of freedom: never given to NUTS).
         Held read-only.
     diagnostics : (rhat, ess_bulk, ess_tail), optional
         Each of shape (n_poses, p + 1), when already computed (as

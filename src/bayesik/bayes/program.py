@@ -55,6 +55,11 @@ def configure_compilation_cache() -> str | None:
     return folder
 
 
+PILOT_STREAM = 0x9170
+"""What a pose's key is folded with for its pilot chains (apart from the chains'
+own keys, which split it)."""
+
+
 class ProgramSpec(NamedTuple):
     """What fixes a compiled program (its cache key).
 
@@ -70,7 +75,10 @@ class ProgramSpec(NamedTuple):
     program takes the bounds as four more arguments (a program without them is
     the one it always was, op for op); ``noise_scale``: the factor from the
     likelihood's sd to the sigma drawn (:func:`bayesik.models.marker_noise_scale`:
-    a rotation's residual carries both frames' noise).
+    a rotation's residual carries both frames' noise); ``pilot``: draws per
+    chain of an independent IMH pilot run beside the chains (0: none), whose
+    draws (``stats["pilot_draws"]``) decide the default sampler's routing
+    (:mod:`bayesik.bayes.fallback`) without touching the draws kept.
     """
 
     kind: str
@@ -83,6 +91,7 @@ class ProgramSpec(NamedTuple):
     n_draws: int | None = None
     folded: bool = False
     noise_scale: float = 1.0
+    pilot: int = 0
 
 
 @functools.lru_cache(maxsize=32)
@@ -162,14 +171,35 @@ def build_program(spec: ProgramSpec):
         z0 = jnp.zeros(p + 1)
         shape = ProposalShape(coupling * chol[p, p], shift, noise_shape, fold or None)
         # (p + 1, n_chains, n_draws): the parameters of every chain's draws
-        draws, stats = jax.vmap(
-            lambda k: module.sample_chain(k, logdensity, z0, settings, shape, to_params),
-            out_axes=(1, 0),
-        )(keys)
+        if spec.pilot:
+            # the same chains, shorter, on a stream of their own, their densities
+            # computed with the chains' own: they decide where the pose is drawn,
+            # and their draws are never kept
+            pilot_keys = jax.random.split(jax.random.fold_in(key, PILOT_STREAM), n_chains)
+            draws, stats = jax.vmap(
+                lambda k, pilot_key: module.sample_chain(
+                    k,
+                    logdensity,
+                    z0,
+                    settings,
+                    shape,
+                    to_params,
+                    pilot_key=pilot_key,
+                    pilot_draws=spec.pilot,
+                ),
+                out_axes=(1, 0),
+            )(keys, pilot_keys)
+        else:
+            draws, stats = jax.vmap(
+                lambda k: module.sample_chain(k, logdensity, z0, settings, shape, to_params),
+                out_axes=(1, 0),
+            )(keys)
         if imh.TAIL_STAT in stats:  # pooled over the chains: the proposal's fit
             stats = dict(stats)
             n_steps = settings.n_warmup + settings.n_draws * settings.thin
             stats["pareto_k"] = imh.pareto_k_hat(stats.pop(imh.TAIL_STAT), n_chains * n_steps)
+        if spec.pilot:  # (n_chains, p + 1, pilot) -> (p + 1, n_chains, pilot)
+            stats["pilot_draws"] = jnp.moveaxis(stats["pilot_draws"], 0, 1)
         return draws, stats
 
     return jax.jit(jax.vmap(one_pose))

@@ -12,11 +12,12 @@ DEFAULT_SAMPLER = "imh"
 """The sampler ``default`` runs, then resamples from (see :mod:`bayesik.bayes.fallback`)."""
 
 FALLBACK_ESS = ESS_MIN
-"""The default sampler resamples a pose whose bulk or tail ESS is below this."""
+"""The default sampler resamples a pose whose pilot's bulk or tail ESS, scaled to
+the first pass's length, is below this."""
 
 EXTENDED_IMH = imh.IMHSettings(n_warmup=4 * imh.DEFAULT.n_warmup, thin=4)
-"""The first resampling of a pose that failed: the same IMH chain four times as
-long, thinned to the same number of draws (cheap: no gradient, no tree)."""
+"""The resampling of a pose whose pilot mixes too slowly: the same IMH chain four
+times as long, thinned to the same number of draws (cheap: no gradient, no tree)."""
 
 FALLBACK_NUTS = nuts.NUTSSettings(n_warmup=500, n_draws=imh.DEFAULT.n_draws)
 """The last resampling: NUTS, adapted in the standardised coordinates (where
@@ -28,9 +29,22 @@ importance ratios (pooled over the chains: ``sample_stats["pareto_k"]``) is at
 most this (Vehtari et al. 2024: above it importance sampling is unreliable at
 any practical sample size). Above it the proposal's tails are lighter than the
 posterior's, the chain mixes badly there without R-hat seeing it, and the
-fallback gives the pose to NUTS even if R-hat and ESS passed. Under the
+fallback gives the pose to NUTS. Under the
 paper's designs no pose of 4 x 1000 exceeds it (largest 0.56-0.70); at sigma =
 10 mm 8-56% do (``benchmarks/bench_proposal_tails.py``)."""
+
+PILOT_DRAWS = 128
+"""Draws per chain of the default sampler's pilot: the same IMH chains, shorter,
+on a stream of their own, run beside the first pass in the same program. Their
+diagnostics decide whether the first pass's draws are kept or the pose is drawn
+again, so that decision never looks at the draws kept (see
+:mod:`bayesik.bayes.fallback`)."""
+
+PILOT_RHAT_MAX = 1.03
+"""The pilot passes with R-hat at most this (its chains are a quarter as long
+as the first pass's, and R-hat's noise grows as they shorten), bulk and tail
+ESS at least ``FALLBACK_ESS`` scaled by its length over the first pass's, and
+a Pareto k-hat of its importance ratios at most ``PARETO_K_MAX``."""
 
 NUTS_MIN_DOF = 2
 """The NUTS fallback resamples only poses with at least this many residual degrees

@@ -192,7 +192,7 @@ class BayesFrames:
     min_ess: np.ndarray
     far_sd: np.ndarray | None
     nuts_skipped: np.ndarray
-    """Failed the longer IMH chain yet not given to NUTS: one residual degree of
+    """Failed its diagnostics, and never given to NUTS: one residual degree of
     freedom (``bayesik.bayes.settings.NUTS_MIN_DOF``)."""
     pareto_k: np.ndarray | None = None
     """The last IMH pass's Pareto k-hat of its importance ratios (None: no IMH)."""
@@ -211,7 +211,6 @@ def bayes_frames(posterior, ls_q: np.ndarray, prior_name: str) -> BayesFrames:
     max_rhat = np.max(np.where(np.isfinite(rhat), rhat, -np.inf), axis=-1)
     ess_tail = np.nanmin(posterior.ess_tail, axis=-1)
     stats = posterior.sample_stats
-    extended = np.asarray(stats.get("extended", np.zeros(len(rhat))), dtype=bool)
     resampled = np.asarray(stats.get("fallback", np.zeros(len(rhat))), dtype=bool)
     far = None
     if prior_name == "vague":
@@ -225,7 +224,9 @@ def bayes_frames(posterior, ls_q: np.ndarray, prior_name: str) -> BayesFrames:
         worst=np.argmax(np.where(np.isfinite(rhat), rhat, -np.inf), axis=-1),
         min_ess=np.minimum(np.nanmin(ess, axis=-1), ess_tail),
         far_sd=far,
-        nuts_skipped=extended & ~resampled & ~posterior.converged(RHAT_MAX, FALLBACK_ESS),
+        nuts_skipped=np.asarray(stats.get("low_dof", np.zeros(len(rhat))), dtype=bool)
+        & ~resampled
+        & ~posterior.converged(RHAT_MAX, FALLBACK_ESS),
         pareto_k=np.asarray(stats["pareto_k"], dtype=float) if "pareto_k" in stats else None,
         resampled=resampled,
     )

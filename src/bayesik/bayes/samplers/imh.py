@@ -299,6 +299,8 @@ def sample_chain(
     *,
     batched: bool = True,
     step_keys: bool = False,
+    pilot_key=None,
+    pilot_draws: int = 0,
 ):
     """One chain (the interface of :mod:`bayesik.bayes.samplers.base`).
 
@@ -324,6 +326,12 @@ def sample_chain(
     the chain is the one ``blackjax.irmh`` produces with the same keys
     (``tests/test_samplers.py``).
 
+    With ``pilot_draws`` > 0, a second chain of ``n_warmup + pilot_draws``
+    steps (unthinned) runs from the same start on the randomness of
+    ``pilot_key``, its proposals' densities computed in the same call as the
+    chain's: its draws come back as ``stats["pilot_draws"]`` (k, pilot_draws)
+    (the default sampler's pilot, :mod:`bayesik.bayes.fallback`).
+
     Returns ``output_fn`` of the chain's positions, components first (k,
     n_draws): computed once per proposal, then gathered, with no transposes.
     """
@@ -341,11 +349,45 @@ def sample_chain(
         proposals, uniforms = _chain_randomness(
             rng_key, n_steps, dim, sd_s, settings, shift, noise_shape, fold
         )
-    density = logdensity_fn(proposals) if batched else jax.vmap(logdensity_fn, 1)(proposals)
-    log_q = proposal_logdensity(proposals, sd_s, settings, shift, noise_shape, fold)
-    log_weight = density - log_q
+    every = proposals
+    if pilot_draws:
+        if step_keys:
+            raise ValueError("a pilot chain draws its randomness in bulk only")
+        pilot_steps = settings.n_warmup + pilot_draws
+        pilot_proposals, pilot_uniforms = _chain_randomness(
+            pilot_key, pilot_steps, dim, sd_s, settings, shift, noise_shape, fold
+        )
+        every = jnp.concatenate([proposals, pilot_proposals], axis=1)
+    density = logdensity_fn(every) if batched else jax.vmap(logdensity_fn, 1)(every)
+    log_q = proposal_logdensity(every, sd_s, settings, shift, noise_shape, fold)
+    every_weight = density - log_q
+    log_weight = every_weight[:n_steps]
     start_q = proposal_logdensity(z0, sd_s, settings, shift, noise_shape, fold)
     start_weight = logdensity_fn(z0) - start_q
+    index, accepted = _accept_reject(log_weight, uniforms, start_weight)
+    kept = index[settings.n_warmup :: settings.thin]
+    stats = {
+        "acceptance_rate": jnp.mean(accepted[settings.n_warmup :]),
+        # the log importance ratios of the chain's proposals (i.i.d. from the
+        # proposal): the program pools them over the chains into a Pareto k-hat
+        TAIL_STAT: jnp.where(jnp.isnan(log_weight), -jnp.inf, log_weight),
+    }
+    # before the first acceptance the chain sits at z0
+    values, start = output_fn(proposals), output_fn(z0[:, None])
+    if pilot_draws:
+        pilot_index, _ = _accept_reject(every_weight[n_steps:], pilot_uniforms, start_weight)
+        pilot_kept = pilot_index[settings.n_warmup :]
+        pilot_values = output_fn(pilot_proposals)
+        stats["pilot_draws"] = jnp.where(
+            pilot_kept >= 0, jnp.take(pilot_values, jnp.maximum(pilot_kept, 0), axis=1), start
+        )
+    return jnp.where(kept >= 0, jnp.take(values, jnp.maximum(kept, 0), axis=1), start), stats
+
+
+def _accept_reject(log_weight, uniforms, start_weight):
+    """The independence chain's accept/reject recursion over its proposals' log
+    importance ratios: each step's index of the proposal held (-1: the start) and
+    whether it accepted."""
 
     def step(carry, inputs):
         index, weight = carry
@@ -357,17 +399,8 @@ def sample_chain(
         weight = jnp.where(accept, new_weight, weight)
         return (index, weight), (index, accept)
 
-    steps = jnp.arange(n_steps)
+    steps = jnp.arange(log_weight.shape[0])
     _, (index, accepted) = jax.lax.scan(
         step, (jnp.array(-1), start_weight), (log_weight, uniforms, steps)
     )
-    kept = index[settings.n_warmup :: settings.thin]
-    stats = {
-        "acceptance_rate": jnp.mean(accepted[settings.n_warmup :]),
-        # the log importance ratios of the chain's proposals (i.i.d. from the
-        # proposal): the program pools them over the chains into a Pareto k-hat
-        TAIL_STAT: jnp.where(jnp.isnan(log_weight), -jnp.inf, log_weight),
-    }
-    # before the first acceptance the chain sits at z0
-    values, start = output_fn(proposals), output_fn(z0[:, None])
-    return jnp.where(kept >= 0, jnp.take(values, jnp.maximum(kept, 0), axis=1), start), stats
+    return index, accepted
