@@ -170,30 +170,20 @@ def build_program(spec: ProgramSpec):
         keys = jax.random.split(key, n_chains)
         z0 = jnp.zeros(p + 1)
         shape = ProposalShape(coupling * chol[p, p], shift, noise_shape, fold or None)
+        # the pilot: the same chains, shorter, on a stream of their own, their
+        # densities computed with the chains' own; they decide where the pose is
+        # drawn, and their draws are never kept
+        pilot = {"pilot_draws": spec.pilot} if spec.pilot else {}
+
+        def chain(chain_key, pilot_key):
+            more = {"pilot_key": pilot_key, **pilot} if pilot else {}
+            return module.sample_chain(
+                chain_key, logdensity, z0, settings, shape, to_params, **more
+            )
+
+        pilot_keys = jax.random.split(jax.random.fold_in(key, PILOT_STREAM), n_chains)
         # (p + 1, n_chains, n_draws): the parameters of every chain's draws
-        if spec.pilot:
-            # the same chains, shorter, on a stream of their own, their densities
-            # computed with the chains' own: they decide where the pose is drawn,
-            # and their draws are never kept
-            pilot_keys = jax.random.split(jax.random.fold_in(key, PILOT_STREAM), n_chains)
-            draws, stats = jax.vmap(
-                lambda k, pilot_key: module.sample_chain(
-                    k,
-                    logdensity,
-                    z0,
-                    settings,
-                    shape,
-                    to_params,
-                    pilot_key=pilot_key,
-                    pilot_draws=spec.pilot,
-                ),
-                out_axes=(1, 0),
-            )(keys, pilot_keys)
-        else:
-            draws, stats = jax.vmap(
-                lambda k: module.sample_chain(k, logdensity, z0, settings, shape, to_params),
-                out_axes=(1, 0),
-            )(keys)
+        draws, stats = jax.vmap(chain, out_axes=(1, 0))(keys, pilot_keys)
         if imh.TAIL_STAT in stats:  # pooled over the chains: the proposal's fit
             stats = dict(stats)
             n_steps = settings.n_warmup + settings.n_draws * settings.thin

@@ -377,11 +377,14 @@ def sample_chain(
     if pilot_draws:
         pilot_index, _ = _accept_reject(every_weight[n_steps:], pilot_uniforms, start_weight)
         pilot_kept = pilot_index[settings.n_warmup :]
-        pilot_values = output_fn(pilot_proposals)
-        stats["pilot_draws"] = jnp.where(
-            pilot_kept >= 0, jnp.take(pilot_values, jnp.maximum(pilot_kept, 0), axis=1), start
-        )
-    return jnp.where(kept >= 0, jnp.take(values, jnp.maximum(kept, 0), axis=1), start), stats
+        stats["pilot_draws"] = _held(output_fn(pilot_proposals), pilot_kept, start)
+    return _held(values, kept, start), stats
+
+
+def _held(values, kept, start):
+    """The chain's positions: ``values`` (k, n) at the proposals ``kept`` held, and
+    ``start`` (k, 1) where none was accepted yet (-1)."""
+    return jnp.where(kept >= 0, jnp.take(values, jnp.maximum(kept, 0), axis=1), start)
 
 
 def _accept_reject(log_weight, uniforms, start_weight):
