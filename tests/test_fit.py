@@ -288,10 +288,11 @@ def test_fallback_resamples_exactly_the_poses_whose_pilot_fails(monkeypatch):
 
 def _quadrature_moments(obs, laplace, half_width_sd=12.0, n_grid=121):
     """Posterior mean, sd and kurtosis of (rx, ry, dphi) of a one-pose rotation under
-    ``vague``, by quadrature on a CoR grid: the CoR over the prior's whole box about
-    the LS CoR (100 mm, or 20 Laplace sd where wider), dphi over +-``half_width_sd``
-    sd, points sinh-spaced (dense at the mode, sparse in the tails); sigma
-    (log-uniform on [0.1, 10] sigma-hat) is integrated exactly,
+    ``vague`` flat on the CoR (``rotation_measure="cor"``), by quadrature on a CoR
+    grid: the CoR over the prior's whole box about the LS CoR (100 mm, or 20
+    Laplace sd where wider), dphi over +-``half_width_sd`` sd, points
+    sinh-spaced (dense at the mode, sparse in the tails); sigma (log-uniform
+    on [0.1, 10] sigma-hat) is integrated exactly,
     ``∫ s^-n exp(-RSS / 2 s^2) ds / s ∝ RSS^(-n/2) ΔP(n/2, ·)``. No sampler and
     no change of variables: an independent check of both."""
     from scipy import special
@@ -300,7 +301,9 @@ def _quadrature_moments(obs, laplace, half_width_sd=12.0, n_grid=121):
     from bayesik.kinematics import rotate_about
 
     q0, sd = laplace.q[0], laplace.sd[0]
-    half = np.append(Vague().half_widths(laplace)[0, :2], half_width_sd * sd[2])
+    half = np.append(
+        Vague(rotation_measure="cor").half_widths(laplace)[0, :2], half_width_sd * sd[2]
+    )
     axes, volumes = [], []
     for m, h, s in zip(q0, half, sd, strict=True):
         scale = 0.25 * s
@@ -345,23 +348,53 @@ def _small_turn(seed, dphi_deg, sigma=2e-3):
     return RotationObservation(model, noisy[0][None], noisy[1][None])
 
 
+def _rotation_case(case):
+    if case.startswith("sim"):
+        _, obs = simulate(RotationModel(), "code-2021", [int(case[3:])], seed=11)
+        return obs
+    dphi = float(case[4:6])
+    return _small_turn({"turn12-a": 1, "turn12-b": 2, "turn20": 3}[case], dphi)
+
+
 @pytest.mark.parametrize("case", ["sim0", "sim1", "sim2", "turn12-a", "turn12-b", "turn20"])
 def test_rotation_posterior_matches_quadrature_in_cor_space(case):
     # the sampler moves in translation coordinates with a Jacobian; quadrature
-    # in the CoR itself must agree within Monte Carlo error: 5 se of the mean,
-    # and the sd within 5 se of an sd, sd * sqrt((kurtosis - 1) / (4 ESS)), the
-    # kurtosis the quadrature's (the small turns' CoR tails are heavy, out to
-    # the vague box). The small turns make the Jacobian matter: with it left
-    # out, all three of them fail.
-    if case.startswith("sim"):
-        _, obs = simulate(RotationModel(), "code-2021", [int(case[3:])], seed=11)
-    else:
-        dphi = float(case[4:6])
-        obs = _small_turn({"turn12-a": 1, "turn12-b": 2, "turn20": 3}[case], dphi)
+    # in the CoR itself, under a prior flat on the CoR, must agree within Monte
+    # Carlo error: 5 se of the mean, and the sd within 5 se of an sd, sd *
+    # sqrt((kurtosis - 1) / (4 ESS)), the kurtosis the quadrature's (the small
+    # turns' CoR tails are heavy, out to the vague box). The small turns make
+    # the Jacobian matter: with it left out, all three of them fail.
+    from bayesik.bayes.priors import Vague
+
+    obs = _rotation_case(case)
     laplace = ls.fit_rotation_ls(obs)
     mean, sd, kurtosis = _quadrature_moments(obs, laplace)
-    post = fit_posterior(obs, seed=5)
+    post = fit_posterior(obs, prior=Vague(rotation_measure="cor"), seed=5)
     ess = post.ess_bulk[0, :3]
+    z_mean = (post.mean[0] - mean) / (sd / np.sqrt(ess))
+    z_sd = (post.sd[0] - sd) / (sd * np.sqrt((kurtosis - 1) / (4 * ess)))
+    assert np.all(np.abs(z_mean) < 5), z_mean
+    assert np.all(np.abs(z_sd) < 5), z_sd
+
+
+@pytest.mark.parametrize("case", ["sim0", "turn12-a", "turn20"])
+def test_the_default_rotation_posterior_is_flat_on_the_translation(case):
+    # the default vague prior, flat on the translation, against the exact
+    # quadrature of bayesik.validate.quadrature under the same prior: 5 se of
+    # the mean and of the sd (the kurtosis from the draws)
+    from bayesik.bayes.priors import Vague
+    from bayesik.validate.quadrature import exact_marginals
+
+    obs = _rotation_case(case)
+    laplace = ls.estimate("ls", obs)
+    prior = Vague().arrays(obs.model.angle_mask, laplace, laplace)
+    assert prior.translation_measure.all()
+    (exact,) = exact_marginals(obs, prior)
+    post = fit_posterior(obs, seed=5)
+    draws = post.draws[0].reshape(-1, 3)
+    kurtosis = np.mean((draws - draws.mean(0)) ** 4, axis=0) / draws.var(0) ** 2
+    ess = post.ess_bulk[0, :3]
+    mean, sd = exact.mean[:3], exact.sd[:3]
     z_mean = (post.mean[0] - mean) / (sd / np.sqrt(ess))
     z_sd = (post.sd[0] - sd) / (sd * np.sqrt((kurtosis - 1) / (4 * ess)))
     assert np.all(np.abs(z_mean) < 5), z_mean
@@ -506,7 +539,8 @@ def test_the_vague_box_widens_to_20_laplace_sd_where_the_data_leave_a_position_w
     np.testing.assert_allclose(widths[0], [0.1, 0.1])
     np.testing.assert_allclose(widths[1], [0.4, 0.1])  # 20 x 20 mm
     np.testing.assert_allclose(widths[3], [MAX_HALF_WIDTH_M, 20.0])
-    rows = Vague().arrays(np.array([False, False, True]), laplace, laplace)
+    # (the turns are 0: flat on the translation the CoR's box would be the widest)
+    rows = Vague(rotation_measure="cor").arrays(np.array([False, False, True]), laplace, laplace)
     np.testing.assert_allclose(rows.b[1, 0] - rows.a[1, 0], 0.8)
     assert "20 Laplace sd" in Vague().statement()
 

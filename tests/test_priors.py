@@ -1,5 +1,7 @@
 """Priors: densities integrate to one, state what they use, and sample to their moments."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -211,3 +213,69 @@ def test_leaving_out_the_unused_prior_terms_changes_no_value(prior):
         assert np.isfinite(np.asarray(whole)).any()
     with pytest.raises(ValueError, match="family"):
         log_prior(jnp.asarray(q), jnp.asarray(log_sigma), row, ("joint",))
+
+
+def test_the_vague_prior_of_a_rotation_is_flat_on_its_translation():
+    from bayesik.bayes.priors import MAX_HALF_WIDTH_M, TURN_RESOLVED_SD, Vague, turn_resolved
+    from bayesik.models import RotationModel
+
+    model = RotationModel()
+    _, obs = simulate(model, "code-2021", 6, seed=3)
+    laplace = ls.estimate("ls", obs)
+    rows = Vague().arrays(model.angle_mask, laplace, laplace)
+    assert rows.translation_measure.shape == (6,) and rows.translation_measure.all()
+    # the paper's turns (30-60 deg at <= 2 mm) are resolved: the usual box
+    assert turn_resolved(laplace).all()
+    np.testing.assert_array_equal(
+        rows.b[:, :2] - rows.a[:, :2], 2 * Vague().half_widths(laplace)[:, :2]
+    )
+    # a turn within 6 sd of zero leaves the CoR undetermined: the widest box
+    unresolved = dataclasses.replace(laplace, q=laplace.q.copy())
+    unresolved.q[0, 2] = 0.5 * TURN_RESOLVED_SD * laplace.sd[0, 2]
+    wide = Vague().arrays(model.angle_mask, unresolved, unresolved)
+    np.testing.assert_allclose(wide.b[0, :2] - wide.a[0, :2], 2 * MAX_HALF_WIDTH_M)
+    np.testing.assert_array_equal(wide.b[1:], rows.b[1:])
+    # flat on the CoR when asked, when the user puts a prior on it, and for chains
+    assert Vague(rotation_measure="cor").arrays(model.angle_mask, laplace, laplace)[-1] is None
+    on_cor = Custom({"rx": Normal(0.0, 0.01)}).arrays(model.angle_mask, laplace, laplace)
+    assert on_cor.translation_measure is None
+    on_angle = Custom({"dphi": Normal(0.7, 0.1)}).arrays(model.angle_mask, laplace, laplace)
+    assert on_angle.translation_measure.all()
+    chain = paper_chain(1)
+    _, chain_obs = simulate(chain, "code-2021", 2, seed=3)
+    chain_fit = ls.estimate("ls", chain_obs)
+    assert Vague().arrays(chain.angle_mask, chain_fit, chain_fit).translation_measure is None
+    with pytest.raises(ValueError, match="rotation_measure"):
+        Vague(rotation_measure="haar")
+    assert "flat on its translation" in Vague().statement()
+
+
+def test_flat_on_the_translation_the_posterior_does_not_depend_on_the_box(monkeypatch):
+    # the reason for the measure: where the turn is not resolved from zero
+    # (5 deg at 10 mm), flat on the CoR, a wider box moves the turn's posterior
+    # towards zero; flat on the translation it changes nothing once the box
+    # holds the CoRs the data allow (exact quadrature, a coarse grid)
+    from bayesik.bayes.priors import Vague
+    from bayesik.models import RotationModel
+    from bayesik.validate import quadrature, tails
+
+    monkeypatch.setattr(quadrature, "ANGLE_NODES", 801)
+    monkeypatch.setattr(quadrature, "LOG_SIGMA_NODES", 121)
+    model = RotationModel()
+    _, obs = simulate(model, tails.STRESS, 1, seed=4)
+    laplace = ls.estimate("ls", obs)
+    turn = {}
+    for measure in ("translation", "cor"):
+        rows = Vague(rotation_measure=measure).arrays(model.angle_mask, laplace, laplace)
+        for box in (100.0, 1000.0):
+            a, b = rows.a.copy(), rows.b.copy()
+            a[:, :2], b[:, :2] = laplace.q[:, :2] - box, laplace.q[:, :2] + box
+            (exact,) = quadrature.exact_marginals(obs, rows._replace(a=a, b=b), (0.025, 0.5, 0.975))
+            turn[measure, box] = exact.quantiles[:, 2]
+    sd = (turn["translation", 1000.0][2] - turn["translation", 1000.0][0]) / 3.92
+    np.testing.assert_allclose(
+        turn["translation", 100.0], turn["translation", 1000.0], atol=0.05 * sd
+    )
+    # flat on the CoR, the turn sits in a spike at zero that narrows with the box
+    width = {box: turn["cor", box][2] - turn["cor", box][0] for box in (100.0, 1000.0)}
+    assert width[100.0] < 0.1 * 3.92 * sd and width[100.0] > 5 * width[1000.0]

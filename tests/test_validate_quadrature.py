@@ -9,7 +9,7 @@ from scipy import special
 
 from bayesik import ls
 from bayesik.bayes.priors import Custom, Normal, Vague
-from bayesik.kinematics import translation_from_cor
+from bayesik.kinematics import cor_from_translation, translation_from_cor
 from bayesik.models import model_by_name
 from bayesik.plates import chain_plate_stats, plate_rss, rotation_plate_stats
 from bayesik.simulate import DESIGNS, simulate
@@ -18,6 +18,53 @@ from bayesik.validate import quadrature, tails
 from bayesik.validate.quadrature import exact_marginals
 
 PROBS = (0.025, 0.25, 0.5, 0.75, 0.975)
+
+
+def sigma_integrated_log_weight(rss, n_coords, prior):
+    """log of int exp(-n_c s - RSS e^{-2s} / 2) ds over the prior's range of s =
+    log sigma, up to a constant: (RSS / 2)^(-n_c / 2) Gamma(n_c / 2) times a
+    difference of regularised incomplete gammas."""
+    a = n_coords / 2
+    low, high = prior.log_sigma_low[0], prior.log_sigma_high[0]
+    upper = special.gammainc(a, rss * np.exp(-2 * low) / 2)
+    lower = special.gammainc(a, rss * np.exp(-2 * high) / 2)
+    with np.errstate(divide="ignore"):  # far nodes: a zero weight
+        return -a * np.log(rss) + np.log(upper - lower)
+
+
+def direct_translation_grid_quantiles(obs, prior, exact, n=161):
+    """The same under the flat translation (``translation_measure``), from a 3-D grid
+    over (angle, the plate's offset u from its centre given the angle), flat in
+    both: the translation is ``c(angle) + u`` and the CoR its fixed point, kept
+    inside the prior's box; the CoR's quantiles are the weighted nodes' own."""
+    stats = rotation_plate_stats(obs)
+    plate = tuple(field[0, 0] for field in stats)
+    count, _, _, _, ybar, lbar = plate
+    spread = 12 * exact.quantiles[-1, 3] * np.sqrt(2) / np.sqrt(count)  # 12 sd at sigma's 97.5%
+    low = max(prior.a[0, 2], exact.mean[2] - 12 * exact.sd[2])
+    high = min(prior.b[0, 2], exact.mean[2] + 12 * exact.sd[2])
+    angle, ux, uy = np.meshgrid(
+        np.linspace(low, high, 4 * n), *(np.linspace(-spread, spread, n),) * 2, indexing="ij"
+    )
+    c, s = np.cos(angle), np.sin(angle)
+    centre = np.stack(
+        [ybar[0] - (c * lbar[0] - s * lbar[1]), ybar[1] - (s * lbar[0] + c * lbar[1])]
+    )
+    translation = np.moveaxis(centre + np.stack([ux, uy]), 0, -1)
+    cor = cor_from_translation(translation, angle)
+    rss = plate_rss(plate, translation[..., 0], translation[..., 1], angle)
+    log_w = sigma_integrated_log_weight(rss, 2 * float(count), prior)
+    inside = np.all((cor >= prior.a[0, :2]) & (cor <= prior.b[0, :2]), axis=-1)
+    w = np.where(inside, np.exp(log_w - log_w.max()), 0.0)
+    out = np.empty((len(PROBS), 3))
+    for j in range(2):
+        order = np.argsort(cor[..., j], axis=None)
+        cdf = np.cumsum(w.ravel()[order])
+        out[:, j] = np.interp(PROBS, cdf / cdf[-1], cor[..., j].ravel()[order])
+    marginal = w.sum(axis=(1, 2))
+    cdf = np.cumsum(marginal) - marginal / 2
+    out[:, 2] = np.interp(PROBS, cdf / marginal.sum(), angle[:, 0, 0])
+    return out
 
 
 def direct_grid_quantiles(obs, prior, exact, n=161):
@@ -40,12 +87,7 @@ def direct_grid_quantiles(obs, prior, exact, n=161):
         origin = translation_from_cor(np.stack([x, y], axis=-1), angle)
         x, y = origin[..., 0], origin[..., 1]
     rss = plate_rss(plate, x, y, angle)
-    a = n_coords / 2
-    low, high = prior.log_sigma_low[0], prior.log_sigma_high[0]
-    upper = special.gammainc(a, rss * np.exp(-2 * low) / 2)
-    lower = special.gammainc(a, rss * np.exp(-2 * high) / 2)
-    with np.errstate(divide="ignore"):  # far nodes: a zero weight
-        log_w = -a * np.log(rss) + np.log(upper - lower)
+    log_w = sigma_integrated_log_weight(rss, n_coords, prior)
     w = np.exp(log_w - log_w.max())
     out = np.empty((len(PROBS), 3))
     for j, other in enumerate([(1, 2), (0, 2), (0, 1)]):
@@ -56,20 +98,28 @@ def direct_grid_quantiles(obs, prior, exact, n=161):
 
 
 @pytest.mark.parametrize(
-    "name, design",
+    "name, design, measure",
     [
-        ("chain1", tails.HIGH_NOISE),
-        ("chain1", dataclasses.replace(DESIGNS["code-2021"], sigma_range_m=(1 * MM, 1 * MM))),
-        ("rotation", tails.HIGH_NOISE),
+        ("chain1", tails.HIGH_NOISE, "translation"),
+        ("chain1", dataclasses.replace(DESIGNS["code-2021"], sigma_range_m=(1 * MM, 1 * MM)), ""),
+        ("rotation", tails.HIGH_NOISE, "translation"),
+        ("rotation", tails.HIGH_NOISE, "cor"),
     ],
 )
-def test_exact_quantiles_match_a_direct_grid(name, design):
+def test_exact_quantiles_match_a_direct_grid(name, design, measure):
     model = model_by_name(name)
     _, obs = simulate(model, design, 1, seed=5)
     laplace = ls.estimate("ls", obs)
-    prior = Vague().arrays(model.angle_mask, laplace, laplace)
+    prior = Vague(rotation_measure=measure or "translation").arrays(
+        model.angle_mask, laplace, laplace
+    )
+    on_translation = measure == "translation" and name != "chain1"
+    assert (prior.translation_measure is not None) == on_translation
     (exact,) = exact_marginals(obs, prior, PROBS)
-    direct = direct_grid_quantiles(obs, prior, exact)
+    if prior.translation_measure is not None:
+        direct = direct_translation_grid_quantiles(obs, prior, exact)
+    else:
+        direct = direct_grid_quantiles(obs, prior, exact)
     # the direct grid's own error: a step of 24 sd / 160 moves a quantile by up
     # to ~0.01 sd (at 281 steps the two agree to 0.003-0.01 sd even for an 8 deg
     # turn, whose CoR posterior is a curved funnel)
@@ -88,10 +138,17 @@ def test_exact_marginals_are_ordered_and_sigma_is_the_marker_noise(monkeypatch):
     (exact,) = exact_marginals(obs, prior, PROBS)
     assert np.all(np.diff(exact.quantiles, axis=0) > 0)
     assert exact.quantiles[0, 3] < laplace.sigma_hat_m[0] / np.sqrt(2) < exact.quantiles[-1, 3]
-    # a wider sigma range changes nothing the data decide (its tails are far)
+    # a wider sigma range changes nothing the data decide, except a little of
+    # sigma's upper tail: flat on the translation, no box truncates the CoR's
+    # integral at large sigma, so sigma's tail is that of sigma^-(n - 3) (the
+    # 97.5% quantile moves 0.007 sd when the range's top goes from 10 to 27
+    # sigma-hat; flat on the CoR, under 0.002 sd)
     wider = prior._replace(log_sigma_high=prior.log_sigma_high + 1.0)
     (again,) = exact_marginals(obs, wider, PROBS)
-    np.testing.assert_allclose((again.quantiles - exact.quantiles) / exact.sd, 0.0, atol=2e-3)
+    moved = (again.quantiles - exact.quantiles) / exact.sd
+    np.testing.assert_allclose(moved[:-1], 0.0, atol=2e-3)
+    np.testing.assert_allclose(moved[-1], 0.0, atol=1e-2)
+    assert moved[-1, 3] > 0  # the tail grows with the range
 
 
 def test_exact_marginals_refuse_what_they_cannot_integrate():

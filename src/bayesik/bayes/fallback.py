@@ -26,6 +26,13 @@ make too noisy an estimate (1.0-1.5% of the paper's poses over 0.7 against
 (chain1 at 10 mm: 95% widths -1.68% with it, -1.75% without, SE 0.3%, both
 from the R-hat/ESS replacement).
 
+A rotation whose turn its LS fit does not resolve from zero
+(``sample_stats["unresolved_turn"]``, :func:`bayesik.bayes.priors.turn_resolved`)
+goes to NUTS too: flat on the translation its CoR's posterior is heavy-tailed
+out to the prior's 1 km box, and the IMH draws made its 95% intervals 15-20%
+too wide where NUTS was within 1% (10 mm noise, check 6a). That is decided
+from the LS fit alone, so it selects nothing.
+
 Poses with fewer than :data:`~bayesik.bayes.settings.NUTS_MIN_DOF` residual
 degrees of freedom, which NUTS does not converge either, are never given to
 NUTS (the longer IMH chain draws them if their pilot mixes slowly).
@@ -102,7 +109,8 @@ def fall_back(
     mixes = np.asarray(stats["pilot_mixes"], dtype=bool)
     with np.errstate(invalid="ignore"):  # NaN, inf: no fit to speak of
         fits = np.asarray(stats["pareto_k"], dtype=float) <= PARETO_K_MAX
-    to_nuts = ~fits & ~np.asarray(stats["low_dof"], dtype=bool) & usable
+    unresolved = np.asarray(stats.get("unresolved_turn", np.zeros(len(fits))), dtype=bool)
+    to_nuts = (~fits | unresolved) & ~np.asarray(stats["low_dof"], dtype=bool) & usable
     chosen = {"imh-extended": ~mixes & ~to_nuts & usable, "nuts-fallback": to_nuts}
     for sampler, mark, folds in STEPS:
         if not chosen[sampler].any():

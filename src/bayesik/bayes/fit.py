@@ -41,7 +41,7 @@ from bayesik.bayes.bounds import relinearised
 from bayesik.bayes.fallback import fall_back, low_dof, pilot_mixes
 from bayesik.bayes.posterior import Posterior
 from bayesik.bayes.prior_density import prior_parts
-from bayesik.bayes.priors import prior_by_name
+from bayesik.bayes.priors import prior_by_name, turn_resolved
 from bayesik.bayes.program import ProgramSpec, configure_compilation_cache, pose_keys
 from bayesik.bayes.schedule import SamplerInputs, run_sampler
 from bayesik.bayes.settings import (
@@ -206,6 +206,7 @@ def fit_posterior(
         "kind": kind,
         "lengths_m": tuple(obs.model.lengths_m) if kind == "chain" else (),
         "cor_params": cor_params,
+        "translation_measure": cor_params and _on_translation(prior_rows),
         # the likelihood's sd is the residual's; a rotation's carries both frames'
         # noise, and sigma is drawn as the marker noise sd (RotationModel.noise_frames)
         "noise_scale": scale,
@@ -213,9 +214,33 @@ def fit_posterior(
     options = SamplingOptions(
         sampler, seed, pose_ids, n_chains, chunk_size, fallback, progress, use_likelihood
     )
+    # flat on the translation, a turn not resolved from zero leaves the CoR's
+    # posterior heavy-tailed out to its box, which the IMH draws too wide: NUTS
+    # draws those poses, decided from the LS fit alone
+    unresolved = ~turn_resolved(own_laplace) if spec_fields["translation_measure"] else None
     return sample_posterior(
-        spec_fields, stats, prior_rows, standard, param_names, angle_mask, prior.name, options
+        spec_fields,
+        stats,
+        prior_rows,
+        standard,
+        param_names,
+        angle_mask,
+        prior.name,
+        options,
+        unresolved_turn=unresolved,
     )
+
+
+def _on_translation(rows) -> bool:
+    """Whether a rotation's prior rows weight the CoR's box to be flat on the
+    translation (:attr:`PriorArrays.translation_measure`), for all poses or none."""
+    measure = rows.translation_measure
+    if measure is None:
+        return False
+    measure = np.asarray(measure, dtype=bool)
+    if measure.any() and not measure.all():
+        raise ValueError("a prior's translation_measure must hold for every pose or none")
+    return bool(measure.all())
 
 
 class SamplingOptions(NamedTuple):
@@ -242,11 +267,14 @@ def sample_posterior(
     angle_mask,
     prior_name: str,
     options: SamplingOptions,
+    unresolved_turn=None,
 ) -> Posterior:
     """Steps 2 and 3 of :func:`fit_posterior` for any model: the first pass of the
     sampler on the standardised posterior, then the fallback; ``spec_fields``
     holds the model's part of the :class:`ProgramSpec` (``kind``,
-    ``lengths_m``, ``cor_params``)."""
+    ``lengths_m``, ``cor_params``). ``unresolved_turn`` (n,) bool, optional: the
+    rotations whose turn the LS fit does not resolve from zero, which the
+    default sampler gives to NUTS (``sample_stats["unresolved_turn"]``)."""
     sampler, seed, pose_ids, n_chains, chunk_size, fallback, progress, use_likelihood = options
     if n_chains < 2:
         raise ValueError("at least 2 chains are needed for R-hat")
@@ -293,6 +321,8 @@ def sample_posterior(
     if routed:
         chain_stats["pilot_mixes"] = pilot_mixes(chain_stats.pop("pilot_draws"), spec)
         chain_stats["low_dof"] = low_dof(inputs, p)
+        if unresolved_turn is not None:
+            chain_stats["unresolved_turn"] = np.asarray(unresolved_turn, dtype=bool)
     chain_stats["extended"] = np.zeros(n_poses, dtype=bool)
     chain_stats["fallback"] = np.zeros(n_poses, dtype=bool)
     chain_stats["identifiable"] = standard.ok

@@ -48,6 +48,11 @@ UNIFORM, NORMAL, STUDENT_T = 0, 1, 2
 MAX_HALF_WIDTH_M = 1000.0
 """No vague box is wider than this (m) either way: a position that uncertain is not
 determined by the data at all (the LS fit flags it)."""
+TURN_RESOLVED_SD = 6.0
+"""A rotation's turn is resolved from zero when the LS turn is at least this many
+of its Laplace sd from 0; an unresolved turn leaves the CoR undetermined (it
+diverges as the turn goes to 0), and the ``vague`` prior's CoR box is then
+:data:`MAX_HALF_WIDTH_M`."""
 
 
 class PriorArrays(NamedTuple):
@@ -58,6 +63,10 @@ class PriorArrays(NamedTuple):
     ``log_sigma_high``, ``log_sigma_slope``: shape (n,). ``joint_mean`` (n, p)
     and ``joint_precision`` (n, p, p): an optional correlated Gaussian factor
     ``exp(-(q - mean)^T P (q - mean) / 2)`` on top of the families (P = 0: none).
+    ``translation_measure`` (n,) bool or None, for a rotation's CoR: the
+    positions' box carries the weight ``|det(I - R(dphi))| = 4 sin^2(dphi / 2)``,
+    so the prior is flat on the translation ``(I - R) r`` (see :class:`Vague`);
+    None or False: flat on the CoR.
     """
 
     family: np.ndarray
@@ -69,6 +78,7 @@ class PriorArrays(NamedTuple):
     log_sigma_slope: np.ndarray
     joint_mean: np.ndarray
     joint_precision: np.ndarray
+    translation_measure: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -111,7 +121,9 @@ def _noise_from_true_precision(oracle: OracleNoise, factor: tuple[float, float])
     return low, high, np.full_like(low, -2.0)
 
 
-def _arrays(family, a, b, c, noise, joint_mean=None, joint_precision=None) -> PriorArrays:
+def _arrays(
+    family, a, b, c, noise, joint_mean=None, joint_precision=None, translation_measure=False
+) -> PriorArrays:
     n, p = a.shape
     return PriorArrays(
         np.broadcast_to(np.asarray(family, dtype=np.int32), (n, p)).copy(),
@@ -121,7 +133,13 @@ def _arrays(family, a, b, c, noise, joint_mean=None, joint_precision=None) -> Pr
         *noise,
         np.zeros((n, p)) if joint_mean is None else joint_mean,
         np.zeros((n, p, p)) if joint_precision is None else joint_precision,
+        np.ones(n, dtype=bool) if translation_measure else None,
     )
+
+
+def _on_cor(centre: LSResult) -> bool:
+    """Whether ``centre`` is a rotation's fit in CoR parameters ``(rx, ry, dphi)``."""
+    return tuple(centre.param_names) == ("rx", "ry", "dphi")
 
 
 def _box_about(centre_q, angle_mask, half_width_m, position_centre):
@@ -129,6 +147,15 @@ def _box_about(centre_q, angle_mask, half_width_m, position_centre):
     a = np.where(angle_mask, centre_q - np.pi, position_centre - half_width_m)
     b = np.where(angle_mask, centre_q + np.pi, position_centre + half_width_m)
     return a, b
+
+
+def turn_resolved(laplace: LSResult) -> np.ndarray:
+    """Per pose of a rotation's LS fit, whether its turn is at least
+    :data:`TURN_RESOLVED_SD` Laplace sd from zero (False where the sd is NaN)."""
+    turn = np.abs(np.angle(np.exp(1j * laplace.q[:, 2])))
+    sd = laplace.sd[:, 2] if laplace.sd is not None else np.full(len(turn), np.nan)
+    with np.errstate(invalid="ignore"):
+        return turn >= TURN_RESOLVED_SD * sd
 
 
 def _need(value, what: str, prior: str):
@@ -180,6 +207,11 @@ POSE_FROM_TRUTH = (
 NOISE_FROM_TRUTH = "the noise precision prior is uniform on [{:g}, {:g}] times the true precision"
 
 
+ROTATION_MEASURES = ("translation", "cor")
+"""What the ``vague`` prior is flat on for a rotation: its translation (default)
+or its CoR."""
+
+
 @dataclass(frozen=True)
 class Vague(_TakesFromTruth):
     """The truth-blind default.
@@ -191,26 +223,55 @@ class Vague(_TakesFromTruth):
     wide); angles uniform on the circle; sigma log-uniform over
     ``sigma_factor`` (0.1, 10) times sigma-hat. The half-width is capped at
     :data:`MAX_HALF_WIDTH_M`.
+
+    A rotation's CoR ``r`` (``rotation_measure="translation"``, the default):
+    flat on the planar rigid motion ``x -> R x + (I - R) r``, that is, the angle
+    uniform and the translation ``(I - R) r`` flat (the invariant measure of the
+    planar motions), restricted to the CoR box above. On the CoR itself that
+    is the weight ``|det(I - R)| = 4 sin^2(dphi / 2)`` on the box. A box flat on
+    the CoR (``rotation_measure="cor"``) is not vague about the angle:
+    integrating the CoR out over it leaves a factor ``1 / (1 - cos dphi)``
+    times its area, which favours small turns the more the wider the box (in
+    the validate stress design, a 5 deg turn at 10 mm noise, a 1 km box flat
+    on the CoR covers the turn 0.5% of the time; flat on the translation,
+    93.5%). With the translation flat the posterior does not depend on the box
+    once the box holds the CoRs the data allow; where the turn is not resolved
+    from zero (:data:`TURN_RESOLVED_SD`) those reach any distance, and the box
+    is :data:`MAX_HALF_WIDTH_M`.
     """
 
     half_width_m: float = 0.1
     box_sd: float = 20.0
     sigma_factor: tuple[float, float] = (0.1, 10.0)
+    rotation_measure: str = "translation"
     name: str = field(default="vague", init=False)
+
+    def __post_init__(self):
+        if self.rotation_measure not in ROTATION_MEASURES:
+            raise ValueError(
+                f"unknown rotation_measure {self.rotation_measure!r}; "
+                f"choose one of {', '.join(ROTATION_MEASURES)}"
+            )
 
     def arrays(
         self, angle_mask, centre: LSResult, laplace: LSResult, oracle_noise=None, oracle_pose=None
     ):
+        on_translation = self.rotation_measure == "translation" and _on_cor(centre)
+        half_widths = self.half_widths(laplace)
+        if on_translation:
+            half_widths[~turn_resolved(laplace), :2] = MAX_HALF_WIDTH_M
         return _arrays(
             UNIFORM,
-            *_box_about(centre.q, angle_mask, self.half_widths(laplace), centre.q),
+            *_box_about(centre.q, angle_mask, half_widths, centre.q),
             0.0,
             _noise_from_sigma_hat(laplace, self.sigma_factor),
+            translation_measure=on_translation,
         )
 
     def half_widths(self, laplace: LSResult) -> np.ndarray:
-        """Each position's half-width (n, p) (m): ``half_width_m``, or ``box_sd`` Laplace
-        sd where wider (NaN sd: ``half_width_m``), at most :data:`MAX_HALF_WIDTH_M`."""
+        """Each position's half-width (n, p) (m) of a box flat on the positions:
+        ``half_width_m``, or ``box_sd`` Laplace sd where wider (NaN sd:
+        ``half_width_m``), at most :data:`MAX_HALF_WIDTH_M`."""
         sd = laplace.sd if laplace.sd is not None else np.full(laplace.q.shape, np.nan)
         with np.errstate(invalid="ignore"):
             wide = np.fmax(self.half_width_m, self.box_sd * sd)
@@ -218,11 +279,18 @@ class Vague(_TakesFromTruth):
 
     def statement(self) -> str:
         """The prior in one line, for the README and ``config.json``."""
+        rotation = (
+            f"a rotation flat on its translation (I - R) r and its angle, its CoR in that "
+            f"box (+-{MAX_HALF_WIDTH_M:g} m where the turn is under {TURN_RESOLVED_SD:g} "
+            "Laplace sd from zero)"
+            if self.rotation_measure == "translation"
+            else "a rotation's CoR as the positions"
+        )
         return (
             f"positions uniform over +-max({self.half_width_m * 1e3:g} mm, {self.box_sd:g} "
             f"Laplace sd) about LS (at most {MAX_HALF_WIDTH_M:g} m); angles uniform on the "
             f"circle about LS; sigma log-uniform over [{self.sigma_factor[0]:g}, "
-            f"{self.sigma_factor[1]:g}] sigma-hat"
+            f"{self.sigma_factor[1]:g}] sigma-hat; {rotation}"
         )
 
 
@@ -353,8 +421,9 @@ class Custom(_TakesFromTruth):
     ----------
     params : dict of str to Normal, StudentT or Uniform
         Priors by parameter name (SI units: m, rad); parameters not named get
-        the ``vague`` prior. Angles are moved to the 2 pi branch nearest the
-        LS estimate.
+        the ``vague`` prior (for a rotation, its flat translation unless ``rx``
+        or ``ry`` is named: then the CoR's box is flat on the CoR). Angles are
+        moved to the 2 pi branch nearest the LS estimate.
     sigma_range_m : (float, float), optional
         sigma log-uniform over this range (m); default [0.1, 10] sigma-hat.
 
@@ -377,7 +446,12 @@ class Custom(_TakesFromTruth):
     def arrays(
         self, angle_mask, centre: LSResult, laplace: LSResult, oracle_noise=None, oracle_pose=None
     ):
-        base = Vague().arrays(angle_mask, centre, laplace)
+        # a prior the user puts on the CoR is flat on the CoR as written; one on
+        # the angle alone keeps the vague prior's flat translation
+        on_cor = {"rx", "ry"} & set(self.params)
+        base = Vague(rotation_measure="cor" if on_cor else "translation").arrays(
+            angle_mask, centre, laplace
+        )
         family, a, b, c = (np.array(x, dtype=float) for x in base[:4])
         unknown = set(self.params) - set(centre.param_names)
         if unknown:

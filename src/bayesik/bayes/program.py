@@ -78,7 +78,10 @@ class ProgramSpec(NamedTuple):
     a rotation's residual carries both frames' noise); ``pilot``: draws per
     chain of an independent IMH pilot run beside the chains (0: none), whose
     draws (``stats["pilot_draws"]``) decide the default sampler's routing
-    (:mod:`bayesik.bayes.fallback`) without touching the draws kept.
+    (:mod:`bayesik.bayes.fallback`) without touching the draws kept;
+    ``translation_measure``: with ``cor_params``, the prior's CoR box carries the
+    weight ``|det(I - R)|`` (flat on the translation), which cancels the
+    Jacobian below.
     """
 
     kind: str
@@ -92,6 +95,7 @@ class ProgramSpec(NamedTuple):
     folded: bool = False
     noise_scale: float = 1.0
     pilot: int = 0
+    translation_measure: bool = False
 
 
 @functools.lru_cache(maxsize=32)
@@ -107,7 +111,9 @@ def build_program(spec: ProgramSpec):
     where the likelihood is Gaussian in ``u`` given the angle: the image of the
     origin is ``d = u + (I - R) a`` for the pose's anchor ``a``. With
     ``cor_params`` the prior is on the CoR ``r = a + (I - R)^-1 u`` and the
-    target carries the Jacobian ``|dr/du| = 1 / (4 sin^2(dphi / 2))``.
+    target carries the Jacobian ``|dr/du| = 1 / (4 sin^2(dphi / 2))``, unless the
+    prior carries its inverse (``translation_measure``): then the prior is flat
+    in ``u`` on the image of the CoR's box.
     """
     kind, _, sampler, n_chains, use_likelihood, cor_params, prior_terms, n_draws, folded = spec[:9]
     noise_scale = spec.noise_scale
@@ -131,9 +137,9 @@ def build_program(spec: ProgramSpec):
             return log_prior(u, log_sigma, prior_row, prior_terms), rss
         offset = kinematics.cor_from_translation(jnp.moveaxis(u[:2], 0, -1), angle, xp=jnp)
         cor = jnp.moveaxis(anchor + offset, -1, 0)
-        log_jacobian = -jnp.log(4 * jnp.sin(0.5 * angle) ** 2)
         lp = log_prior(jnp.concatenate([cor, u[2:]]), log_sigma, prior_row, prior_terms)
-        lp = lp + log_jacobian
+        if not spec.translation_measure:
+            lp = lp - jnp.log(4 * jnp.sin(0.5 * angle) ** 2)  # log |dr/du|
         return lp, rss
 
     def one_pose(

@@ -27,7 +27,10 @@ it against a direct 3-D grid and against long NUTS.
 
 Only uniform position priors, the circle (or an interval) for the angle and a
 power law in sigma on a range (the families of the ``vague`` prior) are
-supported; anything else raises.
+supported; anything else raises. A rotation's box may carry the weight
+``|det(I - R)| = 2 (1 - cos dphi)`` (the ``vague`` prior's flat translation,
+:attr:`~bayesik.bayes.priors.PriorArrays.translation_measure`): a factor on
+each angle node.
 """
 
 from __future__ import annotations
@@ -163,6 +166,9 @@ def _pose_grid(stats, pose: int, prior: PriorArrays, rotation: bool) -> _Grid:
         - np.log(precision_factor)[:, None]
         + log_box
     )
+    if rotation and prior.translation_measure is not None and prior.translation_measure[pose]:
+        # flat on the translation: the CoR's box weighted by |det(I - R)| = 2 (1 - cos)
+        log_density = log_density + np.log(2 * gap)[:, None]
     log_weight = (
         log_density
         + np.log(_trapezoid_weights(angle))[:, None]

@@ -319,18 +319,25 @@ def _judge_tails(tables: dict) -> list:
         )
     )
     stress = tables["stress"]
+    len_stress = int(stress["poses"].iloc[0])
+    floor = tails.coverage_floor(len_stress)
     rows.append(
         (
             "6b. rotation stress design",
             f"the sampler's 95% interval and the exact posterior's agree on whether they hold "
-            f"the truth in ≥ {tails.STRESS_AGREEMENT:.0%} of poses, every parameter",
+            f"the truth in ≥ {tails.STRESS_AGREEMENT:.0%} of poses, every parameter; the "
+            f"exact posterior (the vague prior's) covers ≥ {floor:.1%} (95% less 3 binomial "
+            f"SE over {len_stress} poses)",
             "coverage sampler / exact: "
             + ", ".join(
                 f"{r.param} {r.coverage_sampler:.1%} / {r.coverage_exact:.1%}"
                 for r in stress.itertuples()
             )
             + f"; agreement ≥ {stress['verdicts_agree'].min():.1%}",
-            bool((stress["verdicts_agree"] >= tails.STRESS_AGREEMENT).all()),
+            bool(
+                (stress["verdicts_agree"] >= tails.STRESS_AGREEMENT).all()
+                and (stress["coverage_exact"] >= floor).all()
+            ),
         )
     )
     return rows
@@ -638,7 +645,9 @@ def _tails_markdown(tables: dict, config: dict) -> list[str]:
         "posterior by quadrature for chain1 and the rotation (`bayesik.validate.quadrature`), "
         f"NUTS ({config['sizes']['tail_reference_chains']} chains × 1000 draws) for chain2 and "
         "chain3. `bias_sd`: mean over poses, parameters and seeds of (sampler − reference) in "
-        "reference sd; `width_error`: the 95% interval's width over the reference's, − 1; "
+        "the reference's 95% width / 3.92 (its sd where normal; the rotation's CoR has tails "
+        "out to its box where the turn is not resolved from zero); "
+        "`width_error`: the 95% interval's width over the reference's, − 1; "
         "`mcse_ratio`: median of the reported MCSE over the spread across seeds.",
         "",
         _md(summary, float_format="{:.4f}"),

@@ -8,9 +8,12 @@ compared with a reference: the exact posterior by quadrature for chain1 and
 the rotation (:mod:`bayesik.validate.quadrature`), a long NUTS run for chain2
 and chain3 (:data:`REFERENCE_CHAINS` chains of 1000 draws).
 
-Per model and quantile (in posterior sd of the reference):
+Per model and quantile, in the reference's scale: its 95% width / 3.92 (its
+sd where it is normal; the rotation's CoR, flat on the translation, has tails
+out to its box that make the sd itself meaningless where the turn is not
+resolved from zero):
 
-- ``bias``: the mean over poses and seeds of (sampler - reference) / sd, with
+- ``bias``: the mean over poses and seeds of (sampler - reference) / scale, with
   its standard error over seeds (a long-NUTS reference's own error added);
 - ``width_error``: the 95% interval's width over the reference's, minus 1;
 - ``mcse_ratio``: the median over poses and parameters of the reported MCSE
@@ -105,7 +108,7 @@ def tail_table(
     model = model_by_name(model_name)
     index = MODEL_NAMES.index(model_name)
     _, obs = simulate(model, HIGH_NOISE, n_poses, seed=check_seed(seed, "tails", index))
-    ref_q, ref_sd, ref_mcse, ref_centre = _reference(
+    ref_q, _, ref_mcse, ref_centre = _reference(
         model_name, obs, check_seed(seed, "tails", index, 1), reference_chains
     )
     tiled = obs.subset(np.tile(np.arange(n_poses), n_seeds))
@@ -122,6 +125,8 @@ def tail_table(
     mcse = np.stack([stats[f"q{p}"][1] for p in QUANTILES], axis=1)
     value = value.reshape(n_seeds, n_poses, *value.shape[1:])
     mcse = mcse.reshape(n_seeds, n_poses, *mcse.shape[1:])
+    # the scale: the reference's 95% width / 3.92 (QUANTILES run from 2.5% to 97.5%)
+    ref_sd = (ref_q[:, -1] - ref_q[:, 0]) / (2 * 1.959963984540054)
     scaled = (value - ref_q) / ref_sd[:, None, :]
     bias = scaled.mean(axis=0)
     bias_var = scaled.var(axis=0, ddof=1) / n_seeds
@@ -180,9 +185,19 @@ def tail_summary(cells: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
+def coverage_floor(n_poses: int, nominal: float = 0.95) -> float:
+    """The least coverage of ``nominal`` intervals over ``n_poses`` that is within 3
+    binomial SE of ``nominal``."""
+    return nominal - 3 * np.sqrt(nominal * (1 - nominal) / n_poses)
+
+
 def stress_coverage(n_poses: int = 200, seed: int = 0) -> pd.DataFrame:
     """Coverage of the 95% intervals in :data:`STRESS`: the default sampler's and
-    the exact posterior's under the same (vague) prior, one row per parameter."""
+    the exact posterior's under the same (vague) prior, one row per parameter.
+
+    The vague prior is flat on the rotation's translation; a box flat on the CoR
+    (``Vague(rotation_measure="cor")``) covers the turn far less here (see
+    :class:`~bayesik.bayes.priors.Vague`)."""
     model = RotationModel()
     truth, obs = simulate(model, STRESS, n_poses, seed=check_seed(seed, "tails", 9))
     laplace = ls.estimate("ls", obs)
@@ -205,6 +220,7 @@ def stress_coverage(n_poses: int = 200, seed: int = 0) -> pd.DataFrame:
             "coverage_sampler": sampler_in.mean(axis=0),
             "coverage_exact": exact_in.mean(axis=0),
             "verdicts_agree": (sampler_in == exact_in).mean(axis=0),
+            "poses": n_poses,
             "converged": posterior.converged().mean(),
             "nuts": np.mean(posterior.sample_stats["fallback"]),
         }
