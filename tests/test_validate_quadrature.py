@@ -32,7 +32,7 @@ def sigma_integrated_log_weight(rss, n_coords, prior):
         return -a * np.log(rss) + np.log(upper - lower)
 
 
-def direct_translation_grid_quantiles(obs, prior, exact, n=161):
+def direct_translation_grid_quantiles(obs, prior, exact, n=121):
     """The same under the flat translation (``translation_measure``), from a 3-D grid
     over (angle, the plate's offset u from its centre given the angle), flat in
     both: the translation is ``c(angle) + u`` and the CoR its fixed point, kept
@@ -44,7 +44,7 @@ def direct_translation_grid_quantiles(obs, prior, exact, n=161):
     low = max(prior.a[0, 2], exact.mean[2] - 12 * exact.sd[2])
     high = min(prior.b[0, 2], exact.mean[2] + 12 * exact.sd[2])
     angle, ux, uy = np.meshgrid(
-        np.linspace(low, high, 4 * n), *(np.linspace(-spread, spread, n),) * 2, indexing="ij"
+        np.linspace(low, high, 2 * n), *(np.linspace(-spread, spread, n),) * 2, indexing="ij"
     )
     c, s = np.cos(angle), np.sin(angle)
     centre = np.stack(

@@ -29,9 +29,11 @@ from the R-hat/ESS replacement).
 A rotation whose turn its LS fit does not resolve from zero
 (``sample_stats["unresolved_turn"]``, :func:`bayesik.bayes.priors.turn_resolved`)
 goes to NUTS too: flat on the translation its CoR's posterior is heavy-tailed
-out to the prior's 1 km box, and the IMH draws made its 95% intervals 15-20%
-too wide where NUTS was within 1% (10 mm noise, check 6a). That is decided
-from the LS fit alone, so it selects nothing.
+out to the prior's 1 km box. On check 6a's five such poses (10 mm noise, 32
+seeds each) the extended IMH drew the CoR's 95% intervals 40-60% too wide
+and the default sampler's mix of routes 4-22%, where NUTS was within 1.4%.
+That is decided from the LS fit alone, so it selects nothing; ``sampler="imh"``
+and ``fallback=False`` do not do it.
 
 Poses with fewer than :data:`~bayesik.bayes.settings.NUTS_MIN_DOF` residual
 degrees of freedom, which NUTS does not converge either, are never given to

@@ -124,7 +124,9 @@ def fit_posterior(
         IMH proposal does not fit (Pareto k-hat over 0.7) with NUTS
         (``sample_stats["fallback"]``), unless the pose has a single residual
         degree of freedom; the draws' own diagnostics decide nothing (see
-        :mod:`bayesik.bayes.fallback`).
+        :mod:`bayesik.bayes.fallback`). Under the vague prior, a rotation whose
+        LS turn is not resolved from zero goes to NUTS too
+        (``sample_stats["unresolved_turn"]``).
     progress : bool
         Show a progress bar on stderr.
     use_likelihood : bool

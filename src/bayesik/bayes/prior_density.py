@@ -43,6 +43,11 @@ def log_prior(q, log_sigma, row: PriorArrays, parts: tuple[str, ...] = PRIOR_PAR
     Every branch is computed with parameters that are safe for it, so
     gradients stay finite (no NaN leaks through ``where``).
 
+    A rotation's :attr:`~bayesik.bayes.priors.PriorArrays.translation_measure`
+    weight is not here: the sampler's program carries it (it cancels the
+    Jacobian of its translation coordinates), and so this is the density of
+    a prior flat on the CoR.
+
     ``parts``: the terms of :data:`PRIOR_PARTS` to compute, at least those
     :func:`prior_parts` finds in the rows (a static argument under ``jit``);
     leaving out the unused ones changes no value (tested).

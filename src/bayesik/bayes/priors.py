@@ -151,7 +151,8 @@ def _box_about(centre_q, angle_mask, half_width_m, position_centre):
 
 def turn_resolved(laplace: LSResult) -> np.ndarray:
     """Per pose of a rotation's LS fit, whether its turn is at least
-    :data:`TURN_RESOLVED_SD` Laplace sd from zero (False where the sd is NaN)."""
+    :data:`TURN_RESOLVED_SD` Laplace sd from zero (False where the sd is NaN or
+    the fit has no covariance: the vague prior's CoR box is then the widest)."""
     turn = np.abs(np.angle(np.exp(1j * laplace.q[:, 2])))
     sd = laplace.sd[:, 2] if laplace.sd is not None else np.full(len(turn), np.nan)
     with np.errstate(invalid="ignore"):
@@ -226,9 +227,14 @@ class Vague(_TakesFromTruth):
 
     A rotation's CoR ``r`` (``rotation_measure="translation"``, the default):
     flat on the planar rigid motion ``x -> R x + (I - R) r``, that is, the angle
-    uniform and the translation ``(I - R) r`` flat (the invariant measure of the
-    planar motions), restricted to the CoR box above. On the CoR itself that
-    is the weight ``|det(I - R)| = 4 sin^2(dphi / 2)`` on the box. A box flat on
+    and the translation ``(I - R) r`` flat (the invariant measure of the planar
+    motions), restricted to the motions whose CoR is in the box above. On the
+    CoR itself that is the weight ``|det(I - R)| = 4 sin^2(dphi / 2)`` on the
+    box, so the turn's prior alone is not uniform but ``∝ 1 - cos dphi`` (the
+    area of the translations the box allows); the data's own factor
+    ``1 / (1 - cos dphi)``, from the CoR's spread given the turn, cancels it
+    wherever the box holds the CoRs the data allow, so the posterior is that of
+    a flat turn and translation. A box flat on
     the CoR (``rotation_measure="cor"``) is not vague about the angle:
     integrating the CoR out over it leaves a factor ``1 / (1 - cos dphi)``
     times its area, which favours small turns the more the wider the box (in
@@ -280,9 +286,10 @@ class Vague(_TakesFromTruth):
     def statement(self) -> str:
         """The prior in one line, for the README and ``config.json``."""
         rotation = (
-            f"a rotation flat on its translation (I - R) r and its angle, its CoR in that "
-            f"box (+-{MAX_HALF_WIDTH_M:g} m where the turn is under {TURN_RESOLVED_SD:g} "
-            "Laplace sd from zero)"
+            f"a rotation flat on its translation (I - R) r and its turn over the motions "
+            f"whose CoR is in that box (+-{MAX_HALF_WIDTH_M:g} m where the turn is under "
+            f"{TURN_RESOLVED_SD:g} Laplace sd from zero): the CoR's box weighted by "
+            "4 sin^2(dphi/2), the turn's own prior then ∝ 1 - cos dphi"
             if self.rotation_measure == "translation"
             else "a rotation's CoR as the positions"
         )

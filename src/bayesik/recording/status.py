@@ -384,17 +384,21 @@ def _ls_second_minimum(c: LSFrames):
 @register(
     "small-rotation",
     "small-rotation(...)",
-    "rotation: \\|Δφ\\| < 3 sd, the centre is poorly determined",
+    "rotation: \\|Δφ\\| < 6 sd, the centre is not determined: B-IK's CoR has tails out to "
+    "the vague prior's ±1 km box (use its interval, not its mean or sd)",
     "ls",
 )
 def _small_rotation(c: LSFrames):
     if c.kind != "rotation":
         return np.zeros(len(c.singular), dtype=bool), None
+    from bayesik.bayes.priors import TURN_RESOLVED_SD, turn_resolved
+
     result = c.fit.result
-    dphi, dphi_sd = np.abs(result.q[:, 2]), result.sd[:, 2]
-    return c.ok & (
-        dphi < 3 * dphi_sd
-    ), lambda i: f"|dphi| {dphi[i]:.2g} rad < 3 sd: centre poorly determined"
+    dphi = np.abs(result.q[:, 2])
+    known = np.isfinite(result.sd[:, 2]) if result.sd is not None else np.zeros(len(dphi), bool)
+    return c.ok & known & ~turn_resolved(result), (
+        lambda i: f"|dphi| {dphi[i]:.2g} rad < {TURN_RESOLVED_SD:g} sd: centre not determined"
+    )
 
 
 @register(

@@ -125,6 +125,8 @@ def run_chunk(model_name: str, config: StudyConfig, sims, seed: int):
 
 def study_settings(model_name: str, config: StudyConfig, seed: int) -> dict:
     """What fixes a study's numbers; a resumed study must match it."""
+    from bayesik.bayes.priors import Vague
+
     return {
         "model": model_name,
         "config": config.name,
@@ -132,6 +134,8 @@ def study_settings(model_name: str, config: StudyConfig, seed: int) -> dict:
         "design": config.design,
         "stream": model_stream(model_name),
         "package_version": __version__,
+        # the vague prior's definition: chunks fitted under another are not resumed
+        **({"vague_prior": Vague().statement()} if config.prior == "vague" else {}),
     }
 
 
@@ -139,8 +143,6 @@ def study_record(
     model_name: str, config: StudyConfig, n: int, seed: int, chunk_size: int = CHUNK_SIZE
 ) -> dict:
     """The ``config.json`` of a study: its configuration, design and sizes."""
-    from bayesik.bayes.priors import Vague
-
     design = DESIGNS[config.design]
     model = model_by_name(model_name)
     return {
@@ -156,7 +158,6 @@ def study_record(
             "phi0_rad": design.phi0_rad,
         },
         "methods": [*ls.METHODS[model.kind], "bayes"],
-        **({"vague_prior": Vague().statement()} if config.prior == "vague" else {}),
         "bayes_centre": config.centre_method(model.kind),
         "oracles_built": [ORACLE_ROLES[keyword] for keyword in config.oracles()],
         "subset": "none: every method runs on every simulation",

@@ -305,7 +305,8 @@ def _judge_tails(tables: dict) -> list:
         (
             "6a. tails at σ = 10 mm",
             f"95% width error within ±{tails.WIDTH_TOLERANCE:.1%}, every quantile's mean bias "
-            f"within ±{tails.BIAS_TOLERANCE_SD:g} sd, reported MCSE within "
+            f"within ±{tails.BIAS_TOLERANCE_SD:g} sd (the reference's 95% width / 3.92), "
+            "reported MCSE within "
             f"±{tails.MCSE_TOLERANCE:.0%} of the spread over seeds (median), every model",
             f"width error up to {worst_width['width_error']:+.2%} ({worst_width['model']}, SE "
             f"{worst_width['width_error_se']:.2%}); bias up to {worst_bias['bias_sd']:+.3f} sd "
@@ -326,8 +327,8 @@ def _judge_tails(tables: dict) -> list:
             "6b. rotation stress design",
             f"the sampler's 95% interval and the exact posterior's agree on whether they hold "
             f"the truth in ≥ {tails.STRESS_AGREEMENT:.0%} of poses, every parameter; the "
-            f"exact posterior (the vague prior's) covers ≥ {floor:.1%} (95% less 3 binomial "
-            f"SE over {len_stress} poses)",
+            f"exact posterior covers ≥ {floor:.1%} (95% less 3 binomial SE over "
+            f"{len_stress} poses: a test of the vague prior, not of the sampler)",
             "coverage sampler / exact: "
             + ", ".join(
                 f"{r.param} {r.coverage_sampler:.1%} / {r.coverage_exact:.1%}"

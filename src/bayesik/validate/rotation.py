@@ -212,9 +212,9 @@ def cor_error_vs_dphi(
         Simulations per angle for B-IK (the first ``n_bayes`` of the same ones).
     bayes_min_dphi_deg : float
         B-IK runs only from this angle up: below it the CoR's sd (tens of mm)
-        approaches the vague prior's +-100 mm box, the posterior is cut by it and
-        no longer comparable with first-order theory (and NUTS, hitting the box,
-        is slow).
+        grows towards the vague prior's box (+-1 km where the turn is under 6 sd
+        from zero), its posterior has tails out to it and is no longer
+        comparable with first-order theory (and NUTS, in those tails, is slow).
     sigma_m : float
     seed : int
 

@@ -51,8 +51,9 @@ BIAS_TOLERANCE_SD = 0.02
 MCSE_TOLERANCE = 0.15
 STRESS_AGREEMENT = 0.95
 """The issue's targets: the 95% width within 0.3%, every quantile's mean bias
-within 0.02 posterior sd, the reported MCSE within 15% of the measured spread;
-in the stress design, sampler and exact posterior agree on >= 95% of poses."""
+within 0.02 of the reference's scale (its 95% width / 3.92, the sd where
+normal), the reported MCSE within 15% of the measured spread; in the stress
+design, sampler and exact posterior agree on >= 95% of poses."""
 EXACT_MODELS = ("chain1", "rotation")
 HIGH_NOISE = dataclasses.replace(
     DESIGNS["code-2021"], name="high-noise", sigma_range_m=(HIGH_NOISE_M, HIGH_NOISE_M)
