@@ -124,10 +124,13 @@ def quantile_mcse(
     ``ordered`` (draws, ...) sorted along axis 0 (chains pooled), ``ess`` the
     quantile ESS of each column. ``dQ/dp`` is the secant of the sample quantile
     function over ``p +- width`` standard errors of ``p`` (clipped to the
-    sample), wide enough to be stable in the tails (see the module doc).
+    sample), wide enough to be stable in the tails (see the module doc), and
+    at most half of ``min(p, 1 - p)``: a secant reaching the sample's extremes
+    (a 2.5% quantile at a tail ESS of ~100) overstates the slope of a convex
+    tail, by 27 times for a CoR with tails out to its 1 km box.
     """
     ess = np.asarray(ess, dtype=float)
-    half = width * np.sqrt(prob * (1 - prob) / ess)
+    half = np.minimum(width * np.sqrt(prob * (1 - prob) / ess), 0.5 * min(prob, 1 - prob))
     n = len(ordered)
     low = np.maximum(prob - half, 0.5 / n)
     high = np.minimum(prob + half, 1 - 0.5 / n)
