@@ -39,7 +39,7 @@ from typing import ClassVar, NamedTuple
 
 import numpy as np
 
-from bayesik.kinematics import nearest_branch
+from bayesik.kinematics import nearest_branch, wrap_angle
 from bayesik.ls.result import LSResult
 from bayesik.oracle import OracleNoise, OraclePose
 
@@ -153,7 +153,7 @@ def turn_resolved(laplace: LSResult) -> np.ndarray:
     """Per pose of a rotation's LS fit, whether its turn is at least
     :data:`TURN_RESOLVED_SD` Laplace sd from zero (False where the sd is NaN or
     the fit has no covariance: the vague prior's CoR box is then the widest)."""
-    turn = np.abs(np.angle(np.exp(1j * laplace.q[:, 2])))
+    turn = np.abs(wrap_angle(laplace.q[:, 2]))
     sd = laplace.sd[:, 2] if laplace.sd is not None else np.full(len(turn), np.nan)
     with np.errstate(invalid="ignore"):
         return turn >= TURN_RESOLVED_SD * sd

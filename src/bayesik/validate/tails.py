@@ -31,6 +31,7 @@ import dataclasses
 
 import numpy as np
 import pandas as pd
+from scipy import special
 
 from bayesik import ls
 from bayesik.bayes import fit_posterior
@@ -66,25 +67,20 @@ STRESS = dataclasses.replace(
 far from the segment, at 10 mm noise."""
 
 
-def _with_sigma(draws, sigma_draws):
-    return np.concatenate([draws, sigma_draws[..., None]], axis=-1)
-
-
 def _reference(model_name, obs, seed, chains=REFERENCE_CHAINS):
-    """``(quantiles (n, len(QUANTILES), p + 1), sd (n, p + 1), mcse or None)``."""
+    """``(quantiles (n, len(QUANTILES), p + 1), mcse or None, centre (n, p))``."""
     model = obs.model
     if model_name in EXACT_MODELS:
         laplace = ls.estimate("ls", obs)
         prior = Vague().arrays(model.angle_mask, laplace, laplace)
         exact = exact_marginals(obs, prior, QUANTILES)
         quantiles = np.stack([e.quantiles for e in exact])
-        return quantiles, np.stack([e.sd for e in exact]), None, laplace.q
+        return quantiles, None, laplace.q
     nuts = fit_posterior(obs, sampler="nuts", n_chains=chains, seed=seed)
     stats = summaries(nuts.draws, nuts.sigma_draws)
     quantiles = np.stack([stats[f"q{p}"][0] for p in QUANTILES], axis=1)
     mcse = np.stack([stats[f"q{p}"][1] for p in QUANTILES], axis=1)
-    sd = _with_sigma(nuts.draws, nuts.sigma_draws).reshape(obs.n_poses, -1, model.n_params + 1)
-    return quantiles, sd.std(axis=1, ddof=1), mcse, nuts.mean
+    return quantiles, mcse, nuts.mean
 
 
 def tail_table(
@@ -109,7 +105,7 @@ def tail_table(
     model = model_by_name(model_name)
     index = MODEL_NAMES.index(model_name)
     _, obs = simulate(model, HIGH_NOISE, n_poses, seed=check_seed(seed, "tails", index))
-    ref_q, _, ref_mcse, ref_centre = _reference(
+    ref_q, ref_mcse, ref_centre = _reference(
         model_name, obs, check_seed(seed, "tails", index, 1), reference_chains
     )
     tiled = obs.subset(np.tile(np.arange(n_poses), n_seeds))
@@ -127,7 +123,7 @@ def tail_table(
     value = value.reshape(n_seeds, n_poses, *value.shape[1:])
     mcse = mcse.reshape(n_seeds, n_poses, *mcse.shape[1:])
     # the scale: the reference's 95% width / 3.92 (QUANTILES run from 2.5% to 97.5%)
-    ref_sd = (ref_q[:, -1] - ref_q[:, 0]) / (2 * 1.959963984540054)
+    ref_sd = (ref_q[:, -1] - ref_q[:, 0]) / (2 * special.ndtri(0.975))
     scaled = (value - ref_q) / ref_sd[:, None, :]
     bias = scaled.mean(axis=0)
     bias_var = scaled.var(axis=0, ddof=1) / n_seeds
