@@ -78,7 +78,7 @@ def package_modules(package: str) -> list[str]:
     return names
 
 
-@pytest.mark.parametrize("package", ["ls", "bayes"])
+@pytest.mark.parametrize("package", ["ls", "bayes", "trajectory"])
 def test_estimators_never_import_truth_simulation_or_study_even_indirectly(package):
     modules = package_modules(package)
     assert len(modules) > 5
@@ -138,6 +138,7 @@ LEVELS = {
     "demo": 3,
     "calibration": 3,
     "bayes": 2,
+    "trajectory": 2,
     "ls": 1,
     "io": 1,
 }

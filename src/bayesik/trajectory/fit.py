@@ -1,0 +1,207 @@
+"""Fitting a chain's whole trajectory at once: :func:`fit_trajectory`.
+
+The per-frame LS (``ls``, from the plate fit) only sets where Gauss–Newton
+first linearises and where the hyperparameters start; the mode, the
+smoothness and the noise sd are then the trajectory model's own
+(:mod:`.laplace`). Frames whose markers cannot fix a pose are bridged by the
+prior, and their intervals widen accordingly: nothing is interpolated into
+the data.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from bayesik.kinematics import chain_markers, wrap_angles
+from bayesik.ls import fit_chain_ls
+from bayesik.models import ChainModel
+from bayesik.observation import ChainObservation
+from bayesik.trajectory.laplace import Problem, Spec, TrajectoryLaplace, fit_laplace
+from bayesik.trajectory.prior import ORDERS, SmoothnessPrior
+
+MIN_MARKERS_PER_SEGMENT = 2
+"""A frame's per-frame LS starts the trajectory where every segment shows at
+least this many markers (a segment's angle is then fixed by its own markers)."""
+
+
+class ChainObserve:
+    """A chain's forward kinematics in JAX, equal (and hashed) by its geometry."""
+
+    def __init__(self, model: ChainModel):
+        self.model = model
+        self._key = (
+            np.asarray(model.lengths_m).tobytes(),
+            np.asarray(model.markers_local_m).tobytes(),
+            np.asarray(model.marker_segment).tobytes(),
+        )
+
+    def __call__(self, q):
+        return chain_markers(q, self.model, xp=jnp)
+
+    def __eq__(self, other):
+        return isinstance(other, ChainObserve) and self._key == other._key
+
+    def __hash__(self):
+        return hash(self._key)
+
+
+@dataclass(frozen=True, eq=False)
+class TrajectoryFit:
+    """A chain's trajectory posterior in its Laplace approximation.
+
+    Attributes
+    ----------
+    laplace : TrajectoryLaplace
+        The chosen order's fit (mode, factor, marginal covariances, evidence).
+    param_names : tuple of str
+    rate_hz : float
+    evidence_by_order : dict
+        Conditional log evidence of every order fitted.
+    duration_s : float
+    """
+
+    laplace: TrajectoryLaplace
+    param_names: tuple[str, ...]
+    rate_hz: float
+    evidence_by_order: dict
+    duration_s: float
+
+    @property
+    def order(self) -> int:
+        return self.laplace.spec.order
+
+    @property
+    def q(self) -> np.ndarray:
+        """The posterior mode (T, d): m and rad, angles unwrapped (continuous)."""
+        return self.laplace.derivative(0)
+
+    @property
+    def q_sd(self) -> np.ndarray:
+        return self.laplace.derivative_sd(0)
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """The mode's time derivative (T, d): m/s and rad/s."""
+        return self.laplace.derivative(1)
+
+    @property
+    def velocity_sd(self) -> np.ndarray:
+        return self.laplace.derivative_sd(1)
+
+    @property
+    def sigma_m(self) -> float:
+        return self.laplace.sigma_m
+
+    @property
+    def density(self) -> np.ndarray:
+        """Each coordinate's spectral density (units^2 / s^(2 order + 1))."""
+        return self.laplace.density
+
+
+@functools.lru_cache(maxsize=32)
+def _observe(model: ChainModel) -> ChainObserve:
+    return ChainObserve(model)
+
+
+def usable_frames(obs: ChainObservation) -> np.ndarray:
+    """Frames where every segment shows :data:`MIN_MARKERS_PER_SEGMENT` markers, (T,) bool."""
+    present = np.all(np.isfinite(obs.markers_m), axis=-1)
+    segment = np.asarray(obs.model.marker_segment)
+    counts = np.stack([present[:, segment == s].sum(axis=1) for s in range(obs.model.n_links)])
+    return np.all(counts >= MIN_MARKERS_PER_SEGMENT, axis=0)
+
+
+def start_from_ls(obs: ChainObservation, dt_s: float, order: int):
+    """Per-frame LS, angles unwrapped and bridged across unusable frames.
+
+    Returns the start ``state`` (T, D) of the scaled state and the start
+    ``hyper``: the median LS sigma-hat, and densities from the variance of
+    the LS trajectory's ``(order + 1)``-th differences.
+    """
+    usable = usable_frames(obs)
+    if usable.sum() < order + 2:
+        raise ValueError(
+            f"a trajectory needs at least {order + 2} frames in which every segment shows "
+            f"{MIN_MARKERS_PER_SEGMENT} markers; this one has {int(usable.sum())}"
+        )
+    ls = fit_chain_ls(obs.subset(np.flatnonzero(usable)))
+    q_ls = ls.q.copy()
+    angles = obs.model.angle_mask
+    q_ls[:, angles] = np.unwrap(q_ls[:, angles], axis=0)
+    frames = np.arange(obs.n_poses)
+    kept = np.flatnonzero(usable)
+    q = np.stack([np.interp(frames, kept, q_ls[:, j]) for j in range(q_ls.shape[1])], axis=1)
+    derivatives = [q]
+    for _ in range(order):
+        derivatives.append(np.gradient(derivatives[-1], axis=0))  # per frame: dt^k q^(k)
+    state = np.concatenate(derivatives, axis=1)
+    sigma = np.nanmedian(ls.sigma_hat_m)
+    if not np.isfinite(sigma) or sigma <= 0:
+        sigma = 1e-3
+    spread = np.var(np.diff(q_ls, n=order + 1, axis=0), axis=0)
+    density = np.maximum(spread, 1e-12) / dt_s ** (2 * order + 1)
+    return state, np.append(np.log(density), np.log(sigma))
+
+
+def fit_trajectory(
+    obs: ChainObservation, rate_hz: float, prior: SmoothnessPrior | None = None
+) -> TrajectoryFit:
+    """The posterior of a chain's whole trajectory, in its Laplace approximation.
+
+    Parameters
+    ----------
+    obs : ChainObservation
+        One row per frame, in time order; NaN marks a missing marker.
+    rate_hz : float
+        Frame rate (frames are equally spaced).
+    prior : SmoothnessPrior, optional
+        The prior linking frames (default: Wiener velocity).
+
+    Returns
+    -------
+    TrajectoryFit
+
+    Examples
+    --------
+    >>> from bayesik.models import paper_chain
+    >>> model = paper_chain(1)
+    >>> t = np.arange(30) / 100.0
+    >>> q = np.stack([0 * t, 0 * t, 0.5 + np.sin(2 * np.pi * t)], axis=1)
+    >>> noise = 1e-3 * np.random.default_rng(0).normal(size=(30, model.n_markers, 2))
+    >>> markers = chain_markers(q, model) + noise
+    >>> fit = fit_trajectory(ChainObservation(model, markers), rate_hz=100.0)
+    >>> bool(np.all(np.abs(fit.q - q)[:, 2] < 4 * fit.q_sd[:, 2]))
+    True
+    """
+    start_time = time.perf_counter()
+    prior = SmoothnessPrior() if prior is None else prior
+    if not rate_hz > 0:
+        raise ValueError(f"rate_hz must be positive, got {rate_hz}")
+    dt_s = 1.0 / rate_hz
+    orders = ORDERS if prior.order == "evidence" else (prior.order,)
+    fits = {}
+    with jax.enable_x64(True):
+        for order in orders:
+            spec = Spec(_observe(obs.model), dt_s, order, obs.model.n_params)
+            state, hyper = start_from_ls(obs, dt_s, order)
+            fits[order] = fit_laplace(Problem(spec, obs.markers_m), state, hyper)
+    evidence = {order: fit.conditional_log_evidence for order, fit in fits.items()}
+    best = max(fits, key=lambda order: np.nan_to_num(evidence[order], nan=-np.inf))
+    return TrajectoryFit(
+        laplace=fits[best],
+        param_names=obs.model.param_names,
+        rate_hz=float(rate_hz),
+        evidence_by_order=evidence,
+        duration_s=time.perf_counter() - start_time,
+    )
+
+
+def wrapped(q: np.ndarray, model: ChainModel) -> np.ndarray:
+    """A trajectory's angles wrapped to [-pi, pi), as per-frame LS reports them."""
+    return wrap_angles(q, model.angle_mask)

@@ -1,0 +1,390 @@
+"""A whole trajectory's posterior mode, its Laplace approximation and its evidence.
+
+The model (:mod:`.prior`): every coordinate an integrated Wiener process of
+density ``s[j]`` across frames; every observed marker coordinate
+``y = f(q_t) + N(0, sigma^2)``, missing markers dropping out. For given
+``(s, sigma)`` the mode is found by Gauss–Newton over the whole trajectory
+(an iterated extended Kalman/RTS smoother in information form,
+:mod:`.banded`), from a start that only sets where it linearises first.
+``(s, sigma)`` are set by type-II maximum likelihood: the Laplace evidence of
+the model linearised at the mode, maximised by L-BFGS on its exact gradient,
+then the mode again, until neither moves.
+
+Everything here sees only the markers (and the model): no truth.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from scipy import optimize
+
+from bayesik.trajectory import banded
+from bayesik.trajectory.prior import (
+    EVIDENCE_SKIP_FRAMES,
+    initial_sd,
+    scaled_density,
+    transition,
+)
+
+MAX_NEWTON = 60
+MAX_OUTER = 8
+DECREMENT_TOLERANCE = 1e-9
+"""Gauss–Newton stops once the objective's predicted decrease is below half this."""
+HYPER_TOLERANCE = 1e-4
+"""The outer loop stops once no log hyperparameter moves by more than this."""
+
+
+@dataclass(frozen=True)
+class Spec:
+    """The model's fixed part, hashable (the compiled functions are keyed by it).
+
+    Parameters
+    ----------
+    observe : callable
+        JAX function of one pose ``q`` (d,) giving the predicted markers (m, k);
+        equal models must give equal (and equally hashed) callables, or every
+        fit compiles anew.
+    dt_s : float
+        Frame interval (s).
+    order : int
+        The integrated Wiener process's order (1 or 2).
+    n_coords : int
+        ``d``, the pose's length.
+    """
+
+    observe: Callable
+    dt_s: float
+    order: int
+    n_coords: int
+
+    @property
+    def state_size(self) -> int:
+        return self.n_coords * (self.order + 1)
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """A spec and the markers it is fitted to.
+
+    Parameters
+    ----------
+    spec : Spec
+    markers : ndarray, shape (T, m, k)
+        Observed markers (m); NaN where missing.
+    """
+
+    spec: Spec
+    markers: np.ndarray
+
+    @property
+    def mask(self) -> np.ndarray:
+        return np.all(np.isfinite(self.markers), axis=-1)
+
+    @property
+    def n_frames(self) -> int:
+        return self.markers.shape[0]
+
+    def arrays(self):
+        """Markers with zeros where missing, and the mask, as JAX arrays."""
+        filled = np.where(np.isfinite(self.markers), self.markers, 0.0)
+        return jnp.asarray(filled), jnp.asarray(self.mask)
+
+
+@dataclass(frozen=True, eq=False)
+class TrajectoryLaplace:
+    """The Laplace approximation of a trajectory's posterior at type-II ML hyperparameters.
+
+    Attributes
+    ----------
+    state : ndarray, shape (T, D)
+        The mode, scaled state ``(q, dt q', ...)`` per frame (derivative-major).
+    factors, unders : ndarray, shape (T, D, D)
+        Block Cholesky factor of the Gauss–Newton posterior precision at the mode.
+    covariance : ndarray, shape (T, D, D)
+        Every frame's marginal covariance of the scaled state.
+    density : ndarray, shape (d,)
+        Spectral density of each coordinate (units^2 / s^(2 order + 1)).
+    sigma_m : float
+        Marker noise sd (m).
+    log_evidence : float
+        Laplace log evidence of all frames.
+    conditional_log_evidence : float
+        That of the frames after the first :data:`EVIDENCE_SKIP_FRAMES` given
+        those (comparable between orders), NaN for shorter recordings.
+    n_newton, n_outer : int
+        Gauss–Newton steps (all told) and hyperparameter rounds taken.
+    converged : bool
+    """
+
+    problem: Problem
+    state: np.ndarray
+    factors: np.ndarray
+    unders: np.ndarray
+    covariance: np.ndarray
+    density: np.ndarray
+    sigma_m: float
+    log_evidence: float
+    conditional_log_evidence: float
+    n_newton: int
+    n_outer: int
+    converged: bool
+
+    @property
+    def spec(self) -> Spec:
+        return self.problem.spec
+
+    def derivative(self, k: int) -> np.ndarray:
+        """The mode's ``k``-th derivative (units / s^k), (T, d)."""
+        d = self.spec.n_coords
+        return self.state[:, k * d : (k + 1) * d] / self.spec.dt_s**k
+
+    def derivative_sd(self, k: int) -> np.ndarray:
+        """Marginal posterior sd of the ``k``-th derivative, (T, d)."""
+        d = self.spec.n_coords
+        block = np.diagonal(self.covariance, axis1=-2, axis2=-1)[:, k * d : (k + 1) * d]
+        return np.sqrt(block) / self.spec.dt_s**k
+
+    @property
+    def hyper(self) -> np.ndarray:
+        """``(log s_1, ..., log s_d, log sigma)``."""
+        return np.append(np.log(self.density), np.log(self.sigma_m))
+
+
+# ---------------------------------------------------------------------------
+# The model's terms (JAX); ``spec`` is static, the rest traced
+
+LOG_2PI = math.log(2 * math.pi)
+
+
+def _process(spec: Spec, log_density):
+    """Transition ``A`` (D, D), process precision ``Q^-1`` and ``log det Q``."""
+    a1, q1 = transition(spec.order)
+    d = spec.n_coords
+    scaled = scaled_density(jnp.exp(log_density), spec.order, spec.dt_s)
+    a = jnp.asarray(np.kron(a1, np.eye(d)))
+    q_inv = jnp.kron(jnp.asarray(np.linalg.inv(q1)), jnp.diag(1.0 / scaled))
+    log_det_q = d * math.log(np.linalg.det(q1)) + (spec.order + 1) * jnp.sum(jnp.log(scaled))
+    return a, q_inv, log_det_q
+
+
+def _initial_sd(spec: Spec):
+    return jnp.asarray(initial_sd(spec.order, spec.dt_s, spec.n_coords))
+
+
+def neg_log_prior(spec: Spec, state, log_density):
+    """``-log p(state)`` of whole trajectories ``state`` (..., T, D), normalised."""
+    a, q_inv, log_det_q = _process(spec, log_density)
+    sd0 = _initial_sd(spec)
+    size, n_frames = spec.state_size, state.shape[-2]
+    first = 0.5 * jnp.sum((state[..., 0, :] / sd0) ** 2, axis=-1)
+    first = first + jnp.sum(jnp.log(sd0)) + 0.5 * size * LOG_2PI
+    innovation = state[..., 1:, :] - state[..., :-1, :] @ a.T
+    rest = 0.5 * jnp.einsum("...ti,ij,...tj->...", innovation, q_inv, innovation)
+    return first + rest + 0.5 * (n_frames - 1) * (size * LOG_2PI + log_det_q)
+
+
+def residuals(spec: Spec, q, markers, mask):
+    """Observed minus predicted markers (..., T, m, k), zero where missing."""
+    predicted = jnp.vectorize(spec.observe, signature="(d)->(m,k)")(q)
+    return jnp.where(mask[..., None], markers - predicted, 0.0)
+
+
+def neg_log_likelihood(spec: Spec, q, markers, mask, log_sigma):
+    """``-log p(markers | q, sigma)`` for trajectories ``q`` (..., T, d), normalised."""
+    residual = residuals(spec, q, markers, mask)
+    n_observed = jnp.sum(mask) * markers.shape[-1]
+    rss = jnp.sum(residual**2, axis=(-3, -2, -1))
+    return 0.5 * rss * jnp.exp(-2 * log_sigma) + 0.5 * n_observed * (LOG_2PI + 2 * log_sigma)
+
+
+def neg_log_posterior(spec: Spec, state, hyper, markers, mask):
+    """``-log p(markers, state | hyper)`` (the unnormalised posterior of the state)."""
+    d = spec.n_coords
+    return neg_log_likelihood(spec, state[..., :d], markers, mask, hyper[-1]) + neg_log_prior(
+        spec, state, hyper[:-1]
+    )
+
+
+def _prior_blocks(spec: Spec, log_density, n_frames: int):
+    """Prior precision: diagonal blocks (T, D, D) and the blocks below them."""
+    a, q_inv, _ = _process(spec, log_density)
+    sd0 = _initial_sd(spec)
+    forward = a.T @ q_inv @ a
+    index = jnp.arange(n_frames)[:, None, None]
+    diagonal = (
+        jnp.where(index == 0, jnp.diag(1.0 / sd0**2), 0.0)
+        + jnp.where(index >= 1, q_inv, 0.0)
+        + jnp.where(index <= n_frames - 2, forward, 0.0)
+    )
+    below = jnp.broadcast_to(-q_inv @ a, (n_frames,) + a.shape)
+    return diagonal, below
+
+
+def _jacobian(spec: Spec, q):
+    return jax.vmap(jax.jacfwd(spec.observe))(q)  # (T, m, k, d)
+
+
+def precision(spec: Spec, state, hyper, mask):
+    """Gauss–Newton posterior precision at ``state``: its diagonal and lower blocks."""
+    d, size = spec.n_coords, spec.state_size
+    diagonal, below = _prior_blocks(spec, hyper[:-1], state.shape[0])
+    jacobian = jnp.where(mask[..., None, None], _jacobian(spec, state[:, :d]), 0.0)
+    flat = jacobian.reshape(state.shape[0], -1, d)
+    information = jnp.einsum("toi,toj->tij", flat, flat) * jnp.exp(-2 * hyper[-1])
+    return diagonal + jnp.pad(information, ((0, 0), (0, size - d), (0, size - d))), below
+
+
+def _gauss_newton(spec, state, hyper, markers, mask):
+    value, gradient = jax.value_and_grad(neg_log_posterior, argnums=1)(
+        spec, state, hyper, markers, mask
+    )
+    factors, unders = banded.cholesky(*precision(spec, state, hyper, mask))
+    step = -banded.solve(factors, unders, gradient)
+    return value, step, factors, gradient
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _newton_step(spec, state, hyper, markers, mask):
+    value, step, _, gradient = _gauss_newton(spec, state, hyper, markers, mask)
+    return value, step, -jnp.sum(step * gradient)
+
+
+_objective = jax.jit(neg_log_posterior, static_argnums=0)
+
+
+def _linearised_evidence(spec, hyper, state, markers, mask):
+    """Exact log evidence of the model linearised at ``state``.
+
+    Its mode is one Gauss–Newton step away; at the nonlinear model's mode this
+    is the Laplace approximation of that model's evidence (Gauss–Newton
+    curvature).
+    """
+    d = spec.n_coords
+    _, step, factors, _ = _gauss_newton(spec, state, hyper, markers, mask)
+    q = state[:, :d]
+    linear_residual = residuals(spec, q, markers, mask) - jnp.einsum(
+        "tmkd,td->tmk", _jacobian(spec, q), step[:, :d]
+    )
+    linear_residual = jnp.where(mask[..., None], linear_residual, 0.0)
+    n_observed = jnp.sum(mask) * markers.shape[-1]
+    log_sigma = hyper[-1]
+    neg_log_lik = 0.5 * jnp.sum(linear_residual**2) * jnp.exp(-2 * log_sigma)
+    neg_log_lik = neg_log_lik + 0.5 * n_observed * (LOG_2PI + 2 * log_sigma)
+    neg_log_joint = neg_log_lik + neg_log_prior(spec, state + step, hyper[:-1])
+    size = spec.state_size * state.shape[0]
+    return -neg_log_joint + 0.5 * size * LOG_2PI - 0.5 * banded.log_det(factors)
+
+
+_evidence = jax.jit(_linearised_evidence, static_argnums=0)
+_evidence_and_grad = jax.jit(jax.value_and_grad(_linearised_evidence, argnums=1), static_argnums=0)
+
+
+def posterior_mode(problem: Problem, state, hyper) -> tuple[np.ndarray, int, bool]:
+    """Gauss–Newton with a backtracking line search: the mode for ``hyper``.
+
+    Returns the mode (T, D), the steps taken and whether it converged: the
+    Newton decrement ``g^T Lambda^-1 g`` (twice the objective's predicted
+    decrease) below :data:`DECREMENT_TOLERANCE`.
+    """
+    spec = problem.spec
+    markers, mask = problem.arrays()
+    state, hyper = jnp.asarray(state), jnp.asarray(hyper)
+    for n in range(1, MAX_NEWTON + 1):
+        value, step, decrement = _newton_step(spec, state, hyper, markers, mask)
+        decrement = float(decrement)
+        if not np.isfinite(decrement):
+            raise FloatingPointError(
+                "the trajectory's posterior precision is not positive definite"
+            )
+        if decrement < DECREMENT_TOLERANCE:
+            return np.asarray(state + step), n, True
+        scale = 1.0
+        while scale > 1e-6:
+            trial = state + scale * step
+            if float(_objective(spec, trial, hyper, markers, mask)) <= float(value):
+                break
+            scale /= 2
+        else:  # no step lowers the objective: lost in rounding
+            return np.asarray(state), n, decrement < 1e3 * DECREMENT_TOLERANCE
+        state = trial
+    return np.asarray(state), MAX_NEWTON, False
+
+
+def _fit_hyper(problem: Problem, state, hyper):
+    """``hyper`` maximising the evidence of the model linearised at ``state``."""
+    spec = problem.spec
+    markers, mask = problem.arrays()
+    state = jnp.asarray(state)
+
+    def negative(h):
+        value, gradient = _evidence_and_grad(spec, jnp.asarray(h), state, markers, mask)
+        value, gradient = -float(value), -np.asarray(gradient, dtype=float)
+        if not (np.isfinite(value) and np.all(np.isfinite(gradient))):
+            # far outside the evidence's support (the precision not positive
+            # definite): a value the line search backs away from
+            return 1e300, np.zeros_like(gradient)
+        return value, gradient
+
+    return optimize.minimize(negative, np.asarray(hyper), jac=True, method="L-BFGS-B").x
+
+
+def fit_laplace(problem: Problem, state, hyper) -> TrajectoryLaplace:
+    """Mode and hyperparameters by turns until neither moves; the Laplace approximation there.
+
+    Parameters
+    ----------
+    problem : Problem
+    state : ndarray, shape (T, D)
+        Where Gauss–Newton starts (where it first linearises, nothing more).
+    hyper : ndarray, shape (d + 1,)
+        Starting ``(log s_1, ..., log s_d, log sigma)``.
+    """
+    hyper = np.asarray(hyper, dtype=float)
+    state, total_newton, newton_ok = posterior_mode(problem, state, hyper)
+    converged, n_outer = False, 0
+    for n_outer in range(1, MAX_OUTER + 1):  # noqa: B007 (reported after the loop)
+        new_hyper = _fit_hyper(problem, state, hyper)
+        moved = float(np.max(np.abs(new_hyper - hyper)))
+        hyper = new_hyper
+        state, n, newton_ok = posterior_mode(problem, state, hyper)
+        total_newton += n
+        if moved < HYPER_TOLERANCE:
+            converged = newton_ok
+            break
+    return laplace_at(problem, state, hyper, total_newton, n_outer, converged)
+
+
+def laplace_at(problem: Problem, state, hyper, n_newton=0, n_outer=0, converged=True):
+    """The Laplace approximation at ``state`` (a mode) for fixed ``hyper``."""
+    spec = problem.spec
+    markers, mask = problem.arrays()
+    state_j, hyper_j = jnp.asarray(state), jnp.asarray(hyper)
+    factors, unders = banded.cholesky(*precision(spec, state_j, hyper_j, mask))
+    covariance = banded.marginal_covariances(factors, unders)
+    evidence = float(_evidence(spec, hyper_j, state_j, markers, mask))
+    conditional = float("nan")
+    if problem.n_frames > EVIDENCE_SKIP_FRAMES:
+        first = mask & (jnp.arange(problem.n_frames) < EVIDENCE_SKIP_FRAMES)[:, None]
+        conditional = evidence - float(_evidence(spec, hyper_j, state_j, markers, first))
+    hyper = np.asarray(hyper, dtype=float)
+    return TrajectoryLaplace(
+        problem=problem,
+        state=np.asarray(state),
+        factors=np.asarray(factors),
+        unders=np.asarray(unders),
+        covariance=np.asarray(covariance),
+        density=np.exp(hyper[:-1]),
+        sigma_m=float(np.exp(hyper[-1])),
+        log_evidence=evidence,
+        conditional_log_evidence=conditional,
+        n_newton=int(n_newton),
+        n_outer=int(n_outer),
+        converged=bool(converged),
+    )
