@@ -99,7 +99,7 @@ def test_study_shows_a_progress_bar_unless_quiet(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_reproduce_end_to_end_writes_every_file(tmp_path, capsys):
+def test_reproduce_end_to_end_writes_every_file(tmp_path, capsys, monkeypatch):
     out = tmp_path / "results"
     code, stdout, err = run(["reproduce", "--out", str(out), "--n", str(N_SIMS), "--quiet"], capsys)
     assert code == 0, err
@@ -125,6 +125,16 @@ def test_reproduce_end_to_end_writes_every_file(tmp_path, capsys):
     for image in re.findall(r"!\[[^]]*\]\(([^)]+)\)", report):
         assert (out / image).exists(), image
     assert "%|" not in err
+
+    # the two runs below are checked on their tables alone: their figures (the
+    # same drawing code as above, ~4 s a configuration) are not drawn again
+    import bayesik.report.build as build
+
+    def placeholders(scored_rows, config, paths):
+        for path in paths.values():
+            path.write_bytes(b"not drawn")
+
+    monkeypatch.setattr(build, "draw_config_figures", placeholders)
 
     # resuming a finished reproduction recomputes nothing and rewrites the same estimates
     before = (out / "table1.csv").read_bytes()

@@ -165,9 +165,14 @@ def test_exact_marginals_refuse_what_they_cannot_integrate():
         exact_marginals(obs, normal)
 
 
-def test_the_high_noise_checks_are_judged_and_reported():
+def test_the_high_noise_checks_are_judged_and_reported(monkeypatch):
     from bayesik.validate import report
 
+    # a coarser exact grid (about 3x faster): on these poses (chain1's reference
+    # and the stress design's) it moves no quantile by more than 0.0013 of the
+    # reference's sd (95% width / 3.92), far inside the 10% width tolerance below
+    monkeypatch.setattr(quadrature, "ANGLE_NODES", 801)
+    monkeypatch.setattr(quadrature, "LOG_SIGMA_NODES", 201)
     cells, routing = tails.tail_table("chain1", n_poses=2, n_seeds=4, seed=3)
     assert len(cells) == 2 * len(PROBS) * 4
     assert set(cells["param"]) == {"rx", "ry", "phi1", "sigma"}
