@@ -65,7 +65,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=1000)
     parser.add_argument("--rate", type=float, default=200.0)
     parser.add_argument("--sigma-mm", type=float, default=2.0)
-    parser.add_argument("--draws", type=int, default=500, help="per chain, 4 chains")
+    parser.add_argument("--draws", type=int, default=1000, help="per chain, 4 chains")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()

@@ -453,3 +453,30 @@ def test_the_default_sampler_draws_by_nuts_where_the_independence_chain_does_not
     assert np.isnan(posterior.pareto_k)
     with pytest.raises(ValueError, match="sampler must be"):
         sample_trajectory(fit, sampler="metropolis")
+
+
+# ---------------------------------------------------------------------------
+# Held-out markers (bayesik.recording.heldout)
+
+
+def test_a_held_out_marker_is_predicted_at_about_its_rate_and_a_drift_is_caught():
+    from bayesik.recording.heldout import heldout_marker_coverage
+
+    model, _, markers = walking_like()  # the chain_fit shapes: its programs are reused
+    obs = ChainObservation(model, markers)
+    table = heldout_marker_coverage(
+        obs, 100.0, methods=("trajectory",), markers=[1, 6], n_draws=250
+    )
+    assert list(table["cells"]) == [120, 120]
+    # 60 frames x 2 coordinates, correlated over frames: a loose band about 95%
+    assert np.all((table["coverage"] > 0.85) & (table["coverage"] <= 1.0)), table
+    # a slow 10 mm drift of marker 6 (5 sigma), as soft tissue moves a skin
+    # marker: the model cannot see it, and the prediction misses it
+    drifted = np.array(markers)
+    drifted[:, 6, 0] += 10e-3 * np.sin(np.linspace(0, np.pi, len(drifted)))
+    missed = heldout_marker_coverage(
+        ChainObservation(model, drifted), 100.0, methods=("trajectory",), markers=[6], n_draws=250
+    )
+    assert missed["coverage"].iloc[0] < 0.75, missed
+    with pytest.raises(ValueError, match="methods must be"):
+        heldout_marker_coverage(obs, 100.0, methods=("kalman",))

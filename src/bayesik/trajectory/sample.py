@@ -247,7 +247,7 @@ def sample_trajectory(
     fit: TrajectoryFit,
     seed: int = 0,
     n_chains: int = 4,
-    n_draws: int = 500,
+    n_draws: int = 1000,
     sampler: str = "default",
 ) -> TrajectoryPosterior:
     """Draws of the exact trajectory posterior at ``fit``'s hyperparameters.
@@ -259,7 +259,11 @@ def sample_trajectory(
     n_chains, n_draws : int
         Chains and draws kept per chain. The independence chains need no
         warm-up (each starts at a proposal); NUTS adapts over
-        :data:`NUTS_WARMUP` steps first.
+        :data:`NUTS_WARMUP` steps first. :attr:`TrajectoryPosterior.ok` takes
+        the largest R-hat over every coordinate and velocity at every frame:
+        over thousands of them, 4 x 500 independent draws already reach
+        R-hat 1.01 by chance (measured on a 151-frame walk: 1.011), 4 x 1000
+        do not.
     sampler : ``"default"``, ``"imh"`` or ``"nuts"``
         ``"default"``: IMH, then NUTS where IMH's draws are not
         :attr:`~TrajectoryPosterior.ok` (on a stream of its own).
