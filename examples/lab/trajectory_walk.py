@@ -20,22 +20,17 @@ Run: ``python examples/lab/trajectory_walk.py [--out DIR]`` (default
 
 from __future__ import annotations
 
-import argparse
-import pathlib
 import shutil
 
 import numpy as np
 from matplotlib.figure import Figure
+from walk import HERE, load_walk
 
-from bayesik.calibration import write_calibrated_model
-from bayesik.io.recording import load_recording
 from bayesik.ls import fit_chain_ls
 from bayesik.observation import ChainObservation
 from bayesik.trajectory import fit_trajectory
 from bayesik.trajectory.sample import sample_trajectory
 
-HERE = pathlib.Path(__file__).parent
-DATA = HERE.parents[1] / "tests" / "data" / "opensim-core"
 GAP = slice(70, 100)
 """Frames whose shank markers are blanked (0.5 s at 60 Hz)."""
 
@@ -51,19 +46,9 @@ def knee(q: np.ndarray) -> np.ndarray:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default=str(HERE / "out"))
-    args = parser.parse_args()
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    model_path = out / "leg.toml"
-    write_calibrated_model(
-        HERE / "leg_template.toml", DATA / "subject01_static.trc", model_path, overwrite=True
-    )
-    recording = load_recording(model_path, DATA / "subject01_walk1.trc")
+    out, recording, full = load_walk(__doc__.splitlines()[0])
     rate = recording.data.rate_hz
     time = np.arange(recording.n_frames) / rate
-    full = recording.observation(np.arange(recording.n_frames))
     model = full.model
     shank = np.asarray(model.marker_segment) == 1
     hidden = np.array(full.markers_m)

@@ -15,6 +15,8 @@ module                     what it holds
 :mod:`.figure`             ``estimates.png``
 :mod:`.write`              :func:`write_fit`: all of it into a folder, all or
                            nothing
+:mod:`.heldout`            held-out-marker calibration, per frame and as a
+                           trajectory (no truth needed)
 =========================  ====================================================
 
 The names below are loaded on first use (the command line reads the options
