@@ -2,6 +2,7 @@
 against a Kalman/RTS smoother and a dense Gaussian, the sampler against NUTS."""
 
 import math
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -19,6 +20,7 @@ from bayesik.trajectory.fit import fit_trajectory, start_from_ls, usable_frames
 from bayesik.trajectory.laplace import (
     Problem,
     Spec,
+    _evidence,
     laplace_at,
     neg_log_posterior,
     posterior_mode,
@@ -184,7 +186,8 @@ def test_a_linear_model_s_laplace_fit_is_the_kalman_rts_smoother(order, x64):
         100.0,
         np.exp(hyper[:-1]),
         float(np.exp(hyper[-1])),
-        order,
+        first_q=np.zeros(2),  # the Laplace fit's first-state prior mean
+        order=order,
     )
     np.testing.assert_allclose(fit.state, kalman.state, rtol=1e-7, atol=1e-10)
     np.testing.assert_allclose(fit.covariance, kalman.covariance, rtol=1e-6, atol=1e-12)
@@ -291,6 +294,49 @@ def test_the_trajectory_beats_per_frame_ls_where_the_movement_is_smooth():
     assert np.all(rmse_trajectory < 0.6 * rmse_ls)
 
 
+def test_high_noise_does_not_hold_the_fit_in_the_per_frame_noise():
+    from bayesik.ls import fit_chain_ls
+
+    # 50 mm: started from per-frame LS alone, the distal angle followed the
+    # LS noise (0.83 rad RMS, 44 sd off); the smoother start finds the optimum
+    model, q, markers = walking_like(sigma_m=0.05, seed=2)
+    obs = ChainObservation(model, markers)
+    fit = fit_trajectory(obs, 100.0)
+    q_ls = fit_chain_ls(obs).q
+    q_ls[:, 2:] = np.unwrap(q_ls[:, 2:], axis=0)
+    rmse = np.sqrt(np.mean((fit.q - q) ** 2, axis=0))
+    assert np.all(rmse < 0.5 * np.sqrt(np.mean((q_ls - q) ** 2, axis=0)))
+    assert np.max(np.abs(fit.q - q) / fit.q_sd) < 5
+
+
+def test_orders_are_compared_on_the_frames_after_the_first_observed_ones():
+    model, _, markers = walking_like(seed=5)
+    markers[:15] = np.nan  # nothing seen for the first 15 frames
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # neither order's evidence may be lost
+        fit = fit_trajectory(ChainObservation(model, markers), 100.0, SmoothnessPrior("evidence"))
+    assert fit.evidence_by_order.keys() == {1, 2}
+    assert all(np.isfinite(v) for v in fit.evidence_by_order.values())
+    laplace = fit_trajectory(ChainObservation(model, markers), 100.0).laplace  # order 1
+    # the frames from 25 on given 15-24 (the first ten seen): the same number
+    # whether the head is cut out or masked in the whole recording (order 1:
+    # order 2's masked tail loses precision, which is why the head is cut)
+    with jax.enable_x64(True):
+        markers_j, mask = laplace.problem.arrays()
+        hyper, state = jnp.asarray(laplace.hyper), jnp.asarray(laplace.state)
+        head = mask & (jnp.arange(len(mask)) < 25)[:, None]
+        masked = laplace.log_evidence - float(
+            _evidence(laplace.spec, hyper, state, markers_j, head)
+        )
+    assert laplace.conditional_log_evidence == pytest.approx(masked, abs=1e-3)
+
+
+def test_a_fit_without_noise_warns_that_its_intervals_mean_nothing():
+    model, _, markers = walking_like(sigma_m=0.0)
+    with pytest.warns(RuntimeWarning, match="noise sd came out"):
+        fit_trajectory(ChainObservation(model, markers), 100.0)
+
+
 def test_the_start_only_sets_where_gauss_newton_begins(chain_fit, x64):
     obs, _, fit = chain_fit
     problem = fit.laplace.problem
@@ -343,8 +389,11 @@ def test_the_sampler_agrees_with_long_nuts_on_a_short_nonlinear_trajectory(x64):
     # one link, 10 mm noise, few frames: the likelihood is far from linear
     model, _, markers = walking_like(n_frames=8, sigma_m=10e-3, seed=7, n_links=1)
     obs = ChainObservation(model, markers)
-    fit = fit_trajectory(obs, 100.0)
-    posterior = sample_trajectory(fit, seed=1, n_chains=4, n_draws=2000)
+    with pytest.warns(RuntimeWarning, match="only 8 frames"):
+        fit = fit_trajectory(obs, 100.0)
+    # the independence chain itself (its k-hat here, ~0.49, sits at the
+    # default sampler's cut, which would otherwise decide what is tested)
+    posterior = sample_trajectory(fit, seed=1, n_chains=4, n_draws=2000, sampler="imh")
     laplace = fit.laplace
     spec, hyper = laplace.spec, jnp.asarray(laplace.hyper)
     arrays = laplace.problem.arrays()
@@ -388,7 +437,7 @@ def test_the_sampler_agrees_with_long_nuts_on_a_short_nonlinear_trajectory(x64):
         laplace_gaps.append(np.max(np.abs(laplace_gap)))
     # the check has power here: the Laplace approximation itself is off by more
     assert max(laplace_gaps) > 0.2, laplace_gaps
-    assert posterior.sampler == "imh" and posterior.ok, posterior.imh_diagnostics
+    assert posterior.rhat_max <= 1.01 and posterior.ess_tail_min >= 400
 
 
 # ---------------------------------------------------------------------------
@@ -444,7 +493,8 @@ def test_the_kalman_baseline_runs_on_a_chain_and_is_near_the_trajectory_mode(cha
 def test_the_default_sampler_draws_by_nuts_where_the_independence_chain_does_not_mix():
     # 30 mm noise on 8 frames: the Laplace proposal's ratios have k-hat > 0.5
     model, _, markers = walking_like(n_frames=8, sigma_m=30e-3, seed=7, n_links=1)
-    fit = fit_trajectory(ChainObservation(model, markers), 100.0)
+    with pytest.warns(RuntimeWarning, match="only 8 frames"):
+        fit = fit_trajectory(ChainObservation(model, markers), 100.0)
     posterior = sample_trajectory(fit, seed=1, n_chains=4, n_draws=300)
     assert posterior.sampler == "nuts"
     why = posterior.imh_diagnostics

@@ -107,8 +107,8 @@ def kalman_smoother(
     rate_hz: float,
     density: np.ndarray,
     sigma_m: float,
+    first_q: np.ndarray,
     order: int = 1,
-    first_q=None,
 ) -> KalmanResult:
     """Extended Kalman filter and RTS smoother (covariance form).
 
@@ -122,10 +122,12 @@ def kalman_smoother(
     density : ndarray, shape (d,)
         Spectral density of each coordinate (as :class:`~.fit.TrajectoryFit`'s).
     sigma_m : float
+    first_q : ndarray, shape (d,)
+        Prior mean of the first frame's pose (the first frame's LS pose, as
+        users start it), with the vague sd of :data:`~.prior.INITIAL_SD`; the
+        filter linearises the first frame there (at zero it can settle on
+        another branch).
     order : int
-    first_q : ndarray, shape (d,), optional
-        Prior mean of the first frame's pose (zeros by default), with the
-        vague sd of :data:`~.prior.INITIAL_SD`.
     """
     dt_s = 1.0 / rate_hz
     markers = np.asarray(markers, dtype=float)
@@ -136,8 +138,7 @@ def kalman_smoother(
     process = np.kron(q1, np.diag(scaled_density(np.asarray(density), order, dt_s)))
     size = a.shape[0]
     mean = np.zeros(size)
-    if first_q is not None:
-        mean[:d] = first_q
+    mean[:d] = first_q
     cov = np.diag(initial_sd(order, dt_s, d) ** 2)
     filtered_mean = np.empty((n_frames, size))
     filtered_cov = np.empty((n_frames, size, size))

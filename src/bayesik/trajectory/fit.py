@@ -11,7 +11,9 @@ the data.
 from __future__ import annotations
 
 import functools
+import math
 import time
+import warnings
 from dataclasses import dataclass
 
 import jax
@@ -24,6 +26,18 @@ from bayesik.models import ChainModel
 from bayesik.observation import ChainObservation
 from bayesik.trajectory.laplace import Problem, Spec, TrajectoryLaplace, fit_laplace
 from bayesik.trajectory.prior import ORDERS, SmoothnessPrior
+
+DENSITY_STARTS = (0.0, math.log(1e-4))
+"""Shifts of the log densities the hyperparameters start from, beside the LS
+start: each order is fitted from each, the higher Laplace evidence kept. At
+high noise the LS start is as rough as the noise, and held a 2-link chain
+(60 frames at 50 mm) in an optimum 113 nats lower, its distal angle 0.83 rad
+RMS off (worse than per-frame LS); started 1e-4 lower it found 0.07 rad. Over
+five designs and the real walk, both orders, the lower start was never the
+worse; 1e-8 lower sometimes was (the chain stuck straight)."""
+
+MIN_FRAMES = 10
+"""Fewer usable frames than this leave the smoothness barely identified: a warning."""
 
 MIN_MARKERS_PER_SEGMENT = 2
 """A frame's per-frame LS starts the trajectory where every segment shows at
@@ -109,6 +123,10 @@ def _observe(model: ChainModel) -> ChainObserve:
     return ChainObserve(model)
 
 
+def _evidence_key(fit: TrajectoryLaplace) -> float:
+    return fit.log_evidence if np.isfinite(fit.log_evidence) else -np.inf
+
+
 def usable_frames(obs: ChainObservation) -> np.ndarray:
     """Frames where every segment shows :data:`MIN_MARKERS_PER_SEGMENT` markers, (T,) bool."""
     present = np.all(np.isfinite(obs.markers_m), axis=-1)
@@ -122,7 +140,12 @@ def start_from_ls(obs: ChainObservation, dt_s: float, order: int):
 
     Returns the start ``state`` (T, D) of the scaled state and the start
     ``hyper``: the median LS sigma-hat, and densities from the variance of
-    the LS trajectory's ``(order + 1)``-th differences.
+    the LS trajectory's ``(order + 1)``-th differences less what the LS
+    noise alone gives them (``binom(2 order + 2, order + 1)`` times each
+    coordinate's median Laplace variance). Where noise is all there is, the
+    start is a thousandth of the raw variance: a start at the noise's own
+    roughness can hold the hyperparameters in a poorer optimum (a 2-link
+    chain at 50 mm did, 113 nats below the better one).
     """
     usable = usable_frames(obs)
     if usable.sum() < order + 2:
@@ -145,7 +168,11 @@ def start_from_ls(obs: ChainObservation, dt_s: float, order: int):
     if not np.isfinite(sigma) or sigma <= 0:
         sigma = 1e-3
     spread = np.var(np.diff(q_ls, n=order + 1, axis=0), axis=0)
-    density = np.maximum(spread, 1e-12) / dt_s ** (2 * order + 1)
+    noise = math.comb(2 * order + 2, order + 1) * np.nanmedian(
+        np.diagonal(ls.cov, axis1=-2, axis2=-1), axis=0
+    )
+    signal = np.where(spread - noise > 1e-3 * spread, spread - noise, 1e-3 * spread)
+    density = np.maximum(np.nan_to_num(signal, nan=1e-12), 1e-12) / dt_s ** (2 * order + 1)
     return state, np.append(np.log(density), np.log(sigma))
 
 
@@ -190,9 +217,25 @@ def fit_trajectory(
         for order in orders:
             spec = Spec(_observe(obs.model), dt_s, order, obs.model.n_params)
             state, hyper = start_from_ls(obs, dt_s, order)
-            fits[order] = fit_laplace(Problem(spec, obs.markers_m), state, hyper)
+            problem = Problem(spec, obs.markers_m)
+            candidates = []
+            for shift in DENSITY_STARTS:
+                start = np.append(hyper[:-1] + shift, hyper[-1])
+                candidates.append(fit_laplace(problem, state, start))
+            fits[order] = max(candidates, key=_evidence_key)
     evidence = {order: fit.conditional_log_evidence for order, fit in fits.items()}
-    best = max(fits, key=lambda order: np.nan_to_num(evidence[order], nan=-np.inf))
+    best = orders[0]
+    if len(orders) > 1:
+        if not all(np.isfinite(value) for value in evidence.values()):
+            warnings.warn(
+                f"the orders' evidence could not be compared ({evidence}): order "
+                f"{orders[0]} is kept",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+        else:
+            best = max(evidence, key=evidence.get)
+    _warn_if_doubtful(fits[best], usable_frames(obs))
     return TrajectoryFit(
         laplace=fits[best],
         param_names=obs.model.param_names,
@@ -200,6 +243,25 @@ def fit_trajectory(
         evidence_by_order=evidence,
         duration_s=time.perf_counter() - start_time,
     )
+
+
+def _warn_if_doubtful(laplace: TrajectoryLaplace, usable: np.ndarray) -> None:
+    """A warning where the fit did not converge or its hyperparameters are not identified."""
+    problems = []
+    if not laplace.converged:
+        problems.append(f"the fit did not converge: {laplace.reason}")
+    if laplace.sigma_m < 1e-9:
+        problems.append(
+            f"the noise sd came out {laplace.sigma_m:.1e} m: the markers fit exactly "
+            "(simulated without noise?), and the intervals mean nothing"
+        )
+    if usable.sum() < MIN_FRAMES:
+        problems.append(
+            f"only {int(usable.sum())} frames show every segment: the smoothness is "
+            "barely identified, and the intervals depend on where it started"
+        )
+    for problem in problems:
+        warnings.warn(problem, RuntimeWarning, stacklevel=3)
 
 
 def wrapped(q: np.ndarray, model: ChainModel) -> np.ndarray:

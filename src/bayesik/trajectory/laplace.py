@@ -6,9 +6,11 @@ density ``s[j]`` across frames; every observed marker coordinate
 ``(s, sigma)`` the mode is found by Gauss–Newton over the whole trajectory
 (an iterated extended Kalman/RTS smoother in information form,
 :mod:`.banded`), from a start that only sets where it linearises first.
-``(s, sigma)`` are set by type-II maximum likelihood: the Laplace evidence of
-the model linearised at the mode, maximised by L-BFGS on its exact gradient,
-then the mode again, until neither moves.
+``(s, sigma)`` are set by type-II maximum likelihood: the evidence of the
+model linearised at the mode (exact for that linear model, its gradient by
+JAX with the linearisation point held), maximised by L-BFGS, then the mode
+again, until neither moves; at the end the point is the mode and the value
+the Laplace evidence.
 
 Everything here sees only the markers (and the model): no truth.
 """
@@ -37,6 +39,10 @@ MAX_NEWTON = 60
 MAX_OUTER = 8
 DECREMENT_TOLERANCE = 1e-9
 """Gauss–Newton stops once the objective's predicted decrease is below half this."""
+GRADIENT_TOLERANCE = 0.1
+"""A hyperparameter optimum: no log hyperparameter moves the evidence by more
+than this many nats per unit (a 10% change in any of them by 0.01 nats);
+L-BFGS's own successful stops were seen up to 0.06."""
 HYPER_TOLERANCE = 1e-4
 """The outer loop stops once no log hyperparameter moves by more than this."""
 
@@ -116,11 +122,14 @@ class TrajectoryLaplace:
     log_evidence : float
         Laplace log evidence of all frames.
     conditional_log_evidence : float
-        That of the frames after the first :data:`EVIDENCE_SKIP_FRAMES` given
-        those (comparable between orders), NaN for shorter recordings.
+        That of the frames after the first :data:`EVIDENCE_SKIP_FRAMES`
+        observed ones given those (comparable between orders,
+        :func:`conditional_evidence`), NaN for shorter recordings.
     n_newton, n_outer : int
         Gauss–Newton steps (all told) and hyperparameter rounds taken.
     converged : bool
+    reason : str
+        Why not, where it did not converge (empty otherwise).
     """
 
     problem: Problem
@@ -135,6 +144,7 @@ class TrajectoryLaplace:
     n_newton: int
     n_outer: int
     converged: bool
+    reason: str = ""
 
     @property
     def spec(self) -> Spec:
@@ -318,7 +328,11 @@ def posterior_mode(problem: Problem, state, hyper) -> tuple[np.ndarray, int, boo
 
 
 def _fit_hyper(problem: Problem, state, hyper):
-    """``hyper`` maximising the evidence of the model linearised at ``state``."""
+    """``hyper`` maximising the evidence of the model linearised at ``state``.
+
+    Returns ``(hyper, problem_text)``: ``problem_text`` is empty where L-BFGS
+    converged and says why otherwise.
+    """
     spec = problem.spec
     markers, mask = problem.arrays()
     state = jnp.asarray(state)
@@ -332,7 +346,19 @@ def _fit_hyper(problem: Problem, state, hyper):
             return 1e300, np.zeros_like(gradient)
         return value, gradient
 
-    return optimize.minimize(negative, np.asarray(hyper), jac=True, method="L-BFGS-B").x
+    start = np.asarray(hyper, dtype=float)
+    if negative(start)[0] >= 1e300:
+        return start, "the evidence is not finite at the hyperparameters' start"
+    result = optimize.minimize(negative, start, jac=True, method="L-BFGS-B")
+    gradient = np.max(np.abs(result.jac))
+    # L-BFGS-B also stops "ABNORMAL" where its line search is lost in rounding
+    # at the optimum: judged by the gradient it stopped at
+    if not result.success and not gradient < GRADIENT_TOLERANCE:
+        return result.x, (
+            f"L-BFGS stopped on the hyperparameters ({result.message}) with a gradient "
+            f"of {gradient:.2g} nats per unit of log hyperparameter"
+        )
+    return result.x, ""
 
 
 def fit_laplace(problem: Problem, state, hyper) -> TrajectoryLaplace:
@@ -348,31 +374,52 @@ def fit_laplace(problem: Problem, state, hyper) -> TrajectoryLaplace:
     """
     hyper = np.asarray(hyper, dtype=float)
     state, total_newton, newton_ok = posterior_mode(problem, state, hyper)
-    converged, n_outer = False, 0
+    reason = f"the hyperparameters still moved after {MAX_OUTER} rounds"
+    n_outer = 0
     for n_outer in range(1, MAX_OUTER + 1):  # noqa: B007 (reported after the loop)
-        new_hyper = _fit_hyper(problem, state, hyper)
+        new_hyper, trouble = _fit_hyper(problem, state, hyper)
         moved = float(np.max(np.abs(new_hyper - hyper)))
         hyper = new_hyper
         state, n, newton_ok = posterior_mode(problem, state, hyper)
         total_newton += n
-        if moved < HYPER_TOLERANCE:
-            converged = newton_ok
+        if trouble:
+            reason = trouble
             break
-    return laplace_at(problem, state, hyper, total_newton, n_outer, converged)
+        if moved < HYPER_TOLERANCE:
+            reason = "" if newton_ok else "Gauss-Newton did not converge on the mode"
+            break
+    return laplace_at(problem, state, hyper, total_newton, n_outer, reason)
 
 
-def laplace_at(problem: Problem, state, hyper, n_newton=0, n_outer=0, converged=True):
-    """The Laplace approximation at ``state`` (a mode) for fixed ``hyper``."""
+def conditional_evidence(spec: Spec, hyper, state, markers, mask, evidence: float) -> float:
+    """Evidence of the frames after the first :data:`EVIDENCE_SKIP_FRAMES` observed, given those.
+
+    ``evidence`` (all frames) less that of the frames up to there, computed on
+    those frames alone (frames after them integrate out exactly, and a long
+    masked tail would only cost precision). NaN where the recording is too
+    short or either is not finite.
+    """
+    observed = np.flatnonzero(np.asarray(mask).any(axis=1))
+    if len(observed) == 0:
+        return float("nan")
+    first = observed[min(EVIDENCE_SKIP_FRAMES, len(observed)) - 1] + 1
+    if first >= state.shape[0]:
+        return float("nan")
+    head = float(_evidence(spec, hyper, state[:first], markers[:first], mask[:first]))
+    value = evidence - head
+    return value if np.isfinite(value) else float("nan")
+
+
+def laplace_at(problem: Problem, state, hyper, n_newton=0, n_outer=0, reason=""):
+    """The Laplace approximation at ``state`` (a mode) for fixed ``hyper``; ``reason``
+    says why the fit did not converge (empty where it did)."""
     spec = problem.spec
     markers, mask = problem.arrays()
     state_j, hyper_j = jnp.asarray(state), jnp.asarray(hyper)
     factors, unders = banded.cholesky(*precision(spec, state_j, hyper_j, mask))
     covariance = banded.marginal_covariances(factors, unders)
     evidence = float(_evidence(spec, hyper_j, state_j, markers, mask))
-    conditional = float("nan")
-    if problem.n_frames > EVIDENCE_SKIP_FRAMES:
-        first = mask & (jnp.arange(problem.n_frames) < EVIDENCE_SKIP_FRAMES)[:, None]
-        conditional = evidence - float(_evidence(spec, hyper_j, state_j, markers, first))
+    conditional = conditional_evidence(spec, hyper_j, state_j, markers, mask, evidence)
     hyper = np.asarray(hyper, dtype=float)
     return TrajectoryLaplace(
         problem=problem,
@@ -386,5 +433,6 @@ def laplace_at(problem: Problem, state, hyper, n_newton=0, n_outer=0, converged=
         conditional_log_evidence=conditional,
         n_newton=int(n_newton),
         n_outer=int(n_outer),
-        converged=bool(converged),
+        converged=not reason,
+        reason=reason,
     )

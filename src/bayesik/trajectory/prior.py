@@ -6,7 +6,8 @@ ch. 6 and 12):
 
 - ``order = 1``, *Wiener velocity*: the velocity is a random walk, and the
   posterior mean of a linear-Gaussian model is a cubic smoothing spline;
-- ``order = 2``, *Wiener acceleration*: the acceleration is, a quintic spline.
+- ``order = 2``, *Wiener acceleration*: the acceleration is a random walk, and
+  the posterior mean a quintic spline.
 
 Both are Markov in the state ``(q, q', ..., q^(order))`` of every coordinate,
 so a Kalman/RTS smoother is exact for them where the observations are linear.
@@ -34,8 +35,9 @@ second derivatives (per s, per s^2): vague next to any human movement."""
 
 EVIDENCE_SKIP_FRAMES = 10
 """Models of different order are compared by the evidence of the frames after
-the first ``EVIDENCE_SKIP_FRAMES`` given those, so that the vague first state
-(whose size differs between orders) drops out."""
+the first ``EVIDENCE_SKIP_FRAMES`` observed ones given those, so that the
+vague first state (whose size differs between orders) drops out once those
+frames have fixed it."""
 
 
 @dataclass(frozen=True)

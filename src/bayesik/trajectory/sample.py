@@ -10,7 +10,9 @@ the trajectory given the hyperparameters, which stay at their type-II ML
 values. The proposal's fit is judged by the Pareto k-hat of the importance
 ratios and by the acceptance rate; R-hat and ESS of every coordinate at every
 frame by :func:`bayesik.bayes.diagnostics.summary`. Where they fail
-(:attr:`TrajectoryPosterior.ok`), the default sampler draws again by NUTS
+(:attr:`TrajectoryPosterior.ok`) but the proposal fits, the default sampler
+runs the chains :data:`EXTENDED_THIN` times as long, thinned; where that fails
+too, or the proposal does not fit, it draws again by NUTS
 (BlackJAX, step size and a diagonal mass matrix adapted over
 :data:`NUTS_WARMUP` steps) in the coordinates the Laplace factor whitens:
 ``state = mode + L^-T u``, a constant Jacobian, so ``u`` is near standard
@@ -55,6 +57,11 @@ quantiles sat up to 0.54 posterior sd from importance sampling's (NUTS's:
 0.17); at 10 mm (k-hat 0.39) it agreed with long NUTS within 0.10 sd."""
 
 SAMPLERS = ("default", "imh", "nuts")
+
+EXTENDED_THIN = 4
+"""Where the first independence chains fit (k-hat within :data:`PARETO_K_MAX`)
+but fall short of R-hat or ESS, the default sampler runs them this many times
+as long, keeping every this-many-th state, before it turns to NUTS."""
 NUTS_WARMUP = 500
 
 
@@ -69,7 +76,8 @@ class TrajectoryPosterior:
     velocity : ndarray, shape (n_chains, n_draws, T, d)
         Their time derivatives (m/s, rad/s).
     sampler : str
-        ``"imh"`` or ``"nuts"``: which drew them.
+        ``"imh"``, ``"imh-extended"`` (:data:`EXTENDED_THIN` times as long,
+        thinned) or ``"nuts"``: which drew them.
     acceptance : ndarray, shape (n_chains,)
         The independence chains' acceptance rate, or NUTS's mean acceptance.
     pareto_k : float
@@ -79,8 +87,9 @@ class TrajectoryPosterior:
     rhat_max, ess_bulk_min, ess_tail_min : float
         Over every coordinate and velocity at every frame.
     imh_diagnostics : dict or None
-        Where NUTS drew again: the IMH pass's ``pareto_k``, ``rhat_max``,
-        ``ess_bulk_min``, ``ess_tail_min`` (why it was not kept).
+        Where the default sampler drew again: the last IMH pass's
+        ``pareto_k``, ``rhat_max``, ``ess_bulk_min``, ``ess_tail_min`` (why it
+        was not kept).
     fit : TrajectoryFit
     duration_s : float
     """
@@ -98,11 +107,20 @@ class TrajectoryPosterior:
     fit: TrajectoryFit
     duration_s: float
 
+    def diagnostics(self) -> dict:
+        """``pareto_k``, ``rhat_max``, ``ess_bulk_min`` and ``ess_tail_min``."""
+        return {
+            "pareto_k": self.pareto_k,
+            "rhat_max": self.rhat_max,
+            "ess_bulk_min": self.ess_bulk_min,
+            "ess_tail_min": self.ess_tail_min,
+        }
+
     @property
     def proposal_fits(self) -> bool:
         """The Pareto k-hat is at most :data:`PARETO_K_MAX` (always True for NUTS,
         which has no proposal to fit)."""
-        return self.sampler == "nuts" or self.pareto_k <= PARETO_K_MAX
+        return self.sampler == "nuts" or bool(self.pareto_k <= PARETO_K_MAX)
 
     @property
     def ok(self) -> bool:
@@ -164,36 +182,39 @@ def _laplace_arrays(laplace):
     )
 
 
-def _imh(laplace, key, n_chains: int, n_draws: int):
+def _imh(laplace, key, n_chains: int, n_draws: int, thin: int = 1):
+    """Independence chains of ``n_draws * thin`` steps, every ``thin``-th state kept."""
     spec = laplace.spec
     d = spec.n_coords
     dt = spec.dt_s
     n_frames = laplace.state.shape[0]
+    n_steps = n_draws * thin
     q = np.empty((n_chains, n_draws, n_frames, d))
     velocity = np.empty_like(q)
     accepted = np.zeros(n_chains)
-    all_log_ratios = np.empty((n_chains, n_draws))
+    all_log_ratios = np.empty((n_chains, n_steps))
     mean, factors, unders, *data = _laplace_arrays(laplace)
     operators = banded.draw_operators(factors, unders)
     arrays = (mean, operators, banded.log_det(factors), *data)
     for chain in range(n_chains):
         current, current_ratio = None, -np.inf
-        for first in range(0, n_draws, BLOCK_DRAWS):
-            count = min(BLOCK_DRAWS, n_draws - first)
+        for first in range(0, n_steps, BLOCK_DRAWS):
+            count = min(BLOCK_DRAWS, n_steps - first)
             keys = _draw_keys(key, chain, first, BLOCK_DRAWS)
             states, ratios, uniforms = (
                 np.asarray(a)[:count] for a in _propose(spec, keys, *arrays)
             )
             all_log_ratios[chain, first : first + count] = ratios
             for i in range(count):
-                draw = first + i
+                step = first + i
                 if current is None or np.log(uniforms[i]) < ratios[i] - current_ratio:
                     accepted[chain] += current is not None
                     current, current_ratio = states[i], ratios[i]
-                q[chain, draw] = current[:, :d]
-                velocity[chain, draw] = current[:, d : 2 * d] / dt
+                if (step + 1) % thin == 0:
+                    q[chain, step // thin] = current[:, :d]
+                    velocity[chain, step // thin] = current[:, d : 2 * d] / dt
     k_hat = float(pareto_k_hat(jnp.asarray(all_log_ratios), all_log_ratios.size))
-    return q, velocity, accepted / max(n_draws - 1, 1), k_hat
+    return q, velocity, accepted / max(n_steps - 1, 1), k_hat
 
 
 @functools.partial(jax.jit, static_argnums=(0, 2, 3))
@@ -265,8 +286,9 @@ def sample_trajectory(
         R-hat 1.01 by chance (measured on a 151-frame walk: 1.011), 4 x 1000
         do not.
     sampler : ``"default"``, ``"imh"`` or ``"nuts"``
-        ``"default"``: IMH, then NUTS where IMH's draws are not
-        :attr:`~TrajectoryPosterior.ok` (on a stream of its own).
+        ``"default"``: IMH; where its draws are not
+        :attr:`~TrajectoryPosterior.ok`, IMH :data:`EXTENDED_THIN` times as
+        long if its proposal fits, then NUTS (each on a stream of its own).
 
     Returns
     -------
@@ -282,21 +304,19 @@ def sample_trajectory(
     with jax.enable_x64(True):
         key = jax.random.key(seed)
         if sampler in ("default", "imh"):
-            q, velocity, acceptance, k_hat = _imh(
-                laplace, jax.random.fold_in(key, 0), n_chains, n_draws
-            )
-            rhat, ess_bulk, ess_tail = _diagnostics(q, velocity)
-            posterior = TrajectoryPosterior(
-                q, velocity, "imh", acceptance, k_hat, 0, rhat, ess_bulk, ess_tail, None, fit, 0.0
-            )
-            if sampler == "imh" or posterior.ok:
-                return _timed(posterior, start_time)
-            imh_diagnostics = {
-                "pareto_k": k_hat,
-                "rhat_max": rhat,
-                "ess_bulk_min": ess_bulk,
-                "ess_tail_min": ess_tail,
-            }
+            first = _imh_posterior(fit, jax.random.fold_in(key, 0), n_chains, n_draws, 1)
+            if sampler == "imh" or first.ok:
+                return _timed(first, start_time)
+            imh_diagnostics = first.diagnostics()
+            if first.pareto_k <= PARETO_K_MAX:
+                # the proposal fits, the chains are short: four times as long, thinned
+                longer = _imh_posterior(
+                    fit, jax.random.fold_in(key, 2), n_chains, n_draws, EXTENDED_THIN
+                )
+                if longer.ok:
+                    longer = dataclasses.replace(longer, imh_diagnostics=imh_diagnostics)
+                    return _timed(longer, start_time)
+                imh_diagnostics = longer.diagnostics()
         q, velocity, acceptance, divergences = _nuts(
             laplace, jax.random.fold_in(key, 1), n_chains, n_draws
         )
@@ -316,6 +336,15 @@ def sample_trajectory(
         0.0,
     )
     return _timed(posterior, start_time)
+
+
+def _imh_posterior(fit, key, n_chains, n_draws, thin) -> TrajectoryPosterior:
+    q, velocity, acceptance, k_hat = _imh(fit.laplace, key, n_chains, n_draws, thin)
+    rhat, ess_bulk, ess_tail = _diagnostics(q, velocity)
+    name = "imh" if thin == 1 else "imh-extended"
+    return TrajectoryPosterior(
+        q, velocity, name, acceptance, k_hat, 0, rhat, ess_bulk, ess_tail, None, fit, 0.0
+    )
 
 
 def _timed(posterior: TrajectoryPosterior, start_time: float) -> TrajectoryPosterior:
