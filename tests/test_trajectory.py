@@ -75,13 +75,6 @@ def test_the_block_cholesky_solves_inverts_and_draws_as_dense_algebra_does(x64):
     np.testing.assert_allclose(
         np.asarray(banded.marginal_covariances(factors, unders)), blocks, rtol=1e-10, atol=1e-14
     )
-    np.testing.assert_allclose(
-        np.asarray(
-            banded.matvec(jnp.asarray(diagonal), jnp.asarray(below), jnp.asarray(rhs))
-        ).ravel(),
-        dense @ rhs.ravel(),
-        rtol=1e-12,
-    )
     # draws: mean + L^-T z has covariance dense^-1 exactly (as a linear map of z)
     z = np.eye(n_frames * size).reshape(n_frames * size, n_frames, size).transpose(1, 2, 0)
     columns = np.asarray(banded.draw(factors, unders, jnp.zeros((n_frames, size)), jnp.asarray(z)))

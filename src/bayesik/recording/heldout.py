@@ -120,9 +120,7 @@ def heldout_marker_coverage(
             rows.append(
                 {
                     "method": method,
-                    "marker": obs.model.marker_names[marker]
-                    if hasattr(obs.model, "marker_names")
-                    else str(marker),
+                    "marker": obs.model.marker_names[marker],
                     "cells": int(usable.sum()),
                     "coverage": float(inside[usable].mean()) if usable.any() else np.nan,
                     "width_mm": float(1e3 * np.median((high - low)[usable]))

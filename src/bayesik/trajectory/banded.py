@@ -132,12 +132,3 @@ def marginal_covariances(factors, unders):
 
     _, rest = jax.lax.scan(step, last, (factors[:-1], unders[1:]), reverse=True)
     return jnp.concatenate([rest, last[None]])
-
-
-def matvec(diagonal, below, x):
-    """``Lambda x`` for ``x`` (T, D)."""
-    own = jnp.einsum("tij,tj->ti", diagonal, x)
-    from_previous = jnp.einsum("tij,tj->ti", below[1:], x[:-1])
-    from_next = jnp.einsum("tji,tj->ti", below[1:], x[1:])
-    zero = jnp.zeros_like(x[:1])
-    return own + jnp.concatenate([zero, from_previous]) + jnp.concatenate([from_next, zero])

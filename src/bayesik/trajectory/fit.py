@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bayesik.kinematics import chain_markers, wrap_angles
+from bayesik.kinematics import chain_markers
 from bayesik.ls import fit_chain_ls
 from bayesik.models import ChainModel
 from bayesik.observation import ChainObservation
@@ -262,8 +262,3 @@ def _warn_if_doubtful(laplace: TrajectoryLaplace, usable: np.ndarray) -> None:
         )
     for problem in problems:
         warnings.warn(problem, RuntimeWarning, stacklevel=3)
-
-
-def wrapped(q: np.ndarray, model: ChainModel) -> np.ndarray:
-    """A trajectory's angles wrapped to [-pi, pi), as per-frame LS reports them."""
-    return wrap_angles(q, model.angle_mask)
