@@ -80,3 +80,28 @@ def test_bench_refuses_bad_arguments(tmp_path, capsys):
     assert len(capsys.readouterr().err.strip().splitlines()) == 2
     with pytest.raises(ValueError):
         run_bench("chain1", 5, repeats=0)
+
+
+@pytest.mark.slow
+def test_the_trajectory_bench_times_every_method_on_one_run(tmp_path, capsys):
+    argv = ["bench", "--model", "trajectory", "--n", "20", "--repeats", "1", "--quiet"]
+    assert main(argv + ["--out", str(tmp_path)]) == 0
+    table = pd.read_csv(tmp_path / "bench.csv")
+    assert table.method.tolist() == [
+        "per-frame LS",
+        "LS + Butterworth 6 Hz",
+        "Kalman/RTS smoother",
+        "trajectory Laplace fit",
+        "trajectory draws",
+        "trajectory posterior (fit + draws)",
+    ]
+    assert (table.total_s > 0).all() and (table.n == 20).all()
+    kalman = table.set_index("method").loc["Kalman/RTS smoother"]
+    assert kalman.ratio_to_kalman == pytest.approx(1.0)
+    posterior = table.set_index("method").loc["trajectory posterior (fit + draws)"]
+    parts = table.set_index("method").loc[["trajectory Laplace fit", "trajectory draws"]]
+    assert posterior.total_s == pytest.approx(parts.total_s.sum(), rel=1e-5)
+    assert np.isfinite(posterior.rhat_max) and posterior.sampler in ("imh", "imh-extended", "nuts")
+    assert "trajectory posterior" in capsys.readouterr().out
+    assert main(argv[:3] + ["--n", "5", "--out", str(tmp_path / "b")]) == 2
+    assert "at least 20 frames" in capsys.readouterr().err

@@ -214,3 +214,194 @@ def format_bench(table: pd.DataFrame) -> str:
             f"{row.compile_s:>8.1f}s{diagnostics}{row.n:>6}"
         )
     return "\n".join(lines)
+
+
+TRAJECTORY = "trajectory"
+TRAJECTORY_RATE_HZ = 200.0
+TRAJECTORY_SIGMA_M = 0.002
+TRAJECTORY_COLUMNS = [
+    "model",
+    "method",
+    "total_s",
+    "per_frame_s",
+    "first_run_s",
+    "ratio_to_kalman",
+    "rmse_mean_mrad_mm",
+    "rhat_max",
+    "ess_bulk_min",
+    "ess_tail_min",
+    "pareto_k",
+    "sampler",
+    "n",
+    "repeats",
+]
+
+
+def simulate_gait_trajectory(n_frames: int, rate_hz: float, sigma_m: float, seed: int):
+    """The paper's 3-link chain moving like a leg in gait (a 1 Hz stride with a 2 Hz
+    harmonic) for ``n_frames`` at ``rate_hz``, its markers with noise ``sigma_m``.
+
+    Returns ``(q_true, obs)``: the truth (T, 5) for scoring only, and the
+    :class:`~bayesik.observation.ChainObservation` the estimators see.
+    """
+    from bayesik.kinematics import chain_markers
+    from bayesik.models import paper_chain
+    from bayesik.observation import ChainObservation
+
+    t = np.arange(n_frames) / rate_hz
+    stride = 2 * np.pi * t
+    q = np.stack(
+        [
+            0.05 * np.sin(stride),
+            0.02 * np.cos(2 * stride),
+            -1.4 + 0.35 * np.sin(stride),
+            -0.6 + 0.5 * np.sin(stride + 1.0) + 0.1 * np.sin(2 * stride),
+            0.3 + 0.25 * np.cos(stride + 0.5),
+        ],
+        axis=1,
+    )
+    model = paper_chain(3)
+    rng = np.random.default_rng(seed)
+    markers = chain_markers(q, model) + sigma_m * rng.normal(size=(n_frames, model.n_markers, 2))
+    return q, ChainObservation(model, markers)
+
+
+def _timed(function, repeats: int):
+    """``function()``'s result, its first (compiling) wall time, and the median of
+    ``repeats`` more."""
+    start = time.perf_counter()
+    result = function()
+    first = time.perf_counter() - start
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = function()
+        times.append(time.perf_counter() - start)
+    return result, first, statistics.median(times)
+
+
+def run_bench_trajectory(
+    n_frames: int = 1000,
+    repeats: int = 3,
+    seed: int = 0,
+    n_draws: int = 1000,
+    progress=None,
+    rate_hz: float = TRAJECTORY_RATE_HZ,
+    sigma_m: float = TRAJECTORY_SIGMA_M,
+) -> pd.DataFrame:
+    """A whole trajectory (:func:`simulate_gait_trajectory`) by every method, one row each.
+
+    Methods: per-frame LS; LS + a 4th-order zero-lag Butterworth at 6 Hz; the
+    extended Kalman/RTS smoother (at the trajectory fit's hyperparameters,
+    the ones it would need to be told); the trajectory's Laplace fit
+    (type-II ML); its exact draws (4 chains of ``n_draws``); and the full
+    posterior, fit and draws together, the figure issue 18 sets at 10 s for
+    1000 frames. Times are the median of ``repeats`` runs after a first,
+    compiling one (``first_run_s``); ``ratio_to_kalman`` divides by the
+    smoother's; ``rmse_mean_mrad_mm`` is the RMSE against the simulated truth
+    averaged over the coordinates (mm and mrad alike).
+    """
+    from bayesik.kinematics import chain_jacobian
+    from bayesik.ls import fit_chain_ls
+    from bayesik.trajectory import fit_trajectory
+    from bayesik.trajectory.baselines import kalman_smoother, lowpass_ls
+    from bayesik.trajectory.sample import sample_trajectory
+
+    if repeats < 1 or n_frames < 20 or n_draws < 8:
+        raise ValueError("repeats must be positive, n_frames at least 20, n_draws at least 8")
+    say = progress or (lambda message: None)
+    q_true, obs = simulate_gait_trajectory(n_frames, rate_hz, sigma_m, seed)
+    model = obs.model
+
+    def rmse(q):
+        return float(1e3 * np.mean(np.sqrt(np.nanmean((q - q_true) ** 2, axis=0))))
+
+    def per_frame_ls():
+        q = fit_chain_ls(obs).q.copy()
+        q[:, model.angle_mask] = np.unwrap(q[:, model.angle_mask], axis=0)
+        return q
+
+    say(f"{TRAJECTORY}: per-frame LS on {n_frames} frames")
+    q_ls, ls_first, ls_s = _timed(per_frame_ls, repeats)
+    low, _, low_s = _timed(lambda: lowpass_ls(q_ls, rate_hz, angle_mask=model.angle_mask), repeats)
+    say(f"{TRAJECTORY}: the trajectory's Laplace fit")
+    fit, fit_first, fit_s = _timed(lambda: fit_trajectory(obs, rate_hz), repeats)
+    say(f"{TRAJECTORY}: the Kalman/RTS smoother")
+    kalman, kalman_first, kalman_s = _timed(
+        lambda: kalman_smoother(
+            lambda q: chain_jacobian(q, model),
+            obs.markers_m,
+            rate_hz,
+            fit.density,
+            fit.sigma_m,
+            first_q=q_ls[0],
+        ),
+        repeats,
+    )
+    say(f"{TRAJECTORY}: 4 x {n_draws} draws")
+    posterior, draws_first, draws_s = _timed(
+        lambda: sample_trajectory(fit, seed=seed, n_chains=4, n_draws=n_draws), repeats
+    )
+    mean = posterior.q.mean(axis=(0, 1))
+    diagnostics = {
+        "rhat_max": posterior.rhat_max,
+        "ess_bulk_min": posterior.ess_bulk_min,
+        "ess_tail_min": posterior.ess_tail_min,
+        "pareto_k": posterior.pareto_k,
+        "sampler": posterior.sampler,
+    }
+    rows = [
+        ("per-frame LS", ls_s, ls_first, rmse(q_ls), {}),
+        ("LS + Butterworth 6 Hz", ls_s + low_s, ls_first, rmse(low), {}),
+        ("Kalman/RTS smoother", kalman_s, kalman_first, rmse(kalman.q), {}),
+        ("trajectory Laplace fit", fit_s, fit_first, rmse(fit.q), {}),
+        ("trajectory draws", draws_s, draws_first, rmse(mean), diagnostics),
+        ("trajectory posterior (fit + draws)", fit_s + draws_s, fit_first + draws_first,
+         rmse(mean), diagnostics),
+    ]  # fmt: skip
+    table = pd.DataFrame(
+        [
+            {
+                "model": "chain3",
+                "method": name,
+                "total_s": seconds,
+                "per_frame_s": seconds / n_frames,
+                "first_run_s": first,
+                "rmse_mean_mrad_mm": error,
+                **extra,
+                "n": n_frames,
+                "repeats": repeats,
+            }
+            for name, seconds, first, error, extra in rows
+        ]
+    )
+    table["ratio_to_kalman"] = table.total_s / kalman_s
+    return table.reindex(columns=TRAJECTORY_COLUMNS)
+
+
+def format_bench_trajectory(
+    table: pd.DataFrame, rate_hz: float = TRAJECTORY_RATE_HZ, sigma_m: float = TRAJECTORY_SIGMA_M
+) -> str:
+    """The trajectory bench as text (``rate_hz``, ``sigma_m``: as it was run)."""
+    lines = [
+        f"{'method':<36}{'total':>10}{'per frame':>12}{'/ Kalman':>10}{'first run':>11}"
+        f"{'RMSE':>8}{'R-hat max':>11}{'ESS bulk':>10}{'ESS tail':>10}{'k-hat':>7}  sampler"
+    ]
+    for row in table.itertuples():
+        diagnostics = (
+            f"{'':11}{'':10}{'':10}{'':7}"
+            if pd.isna(row.rhat_max)
+            else f"{row.rhat_max:11.4f}{row.ess_bulk_min:10.0f}{row.ess_tail_min:10.0f}"
+            f"{row.pareto_k:7.3f}  {row.sampler}"
+        )
+        lines.append(
+            f"{row.method:<36}{row.total_s:9.3f}s{row.per_frame_s * 1e3:9.3f} ms"
+            f"{row.ratio_to_kalman:10.2f}{row.first_run_s:10.2f}s{row.rmse_mean_mrad_mm:8.2f}"
+            f"{diagnostics}"
+        )
+    n = int(table.n.iloc[0])
+    lines.append(
+        f"chain3, {n} frames at {rate_hz:g} Hz, sigma {sigma_m * 1e3:g} mm; "
+        "RMSE: mean over coordinates (mm, mrad) against the simulated truth"
+    )
+    return "\n".join(lines)

@@ -17,10 +17,19 @@ from bayesik.models import MODEL_NAMES
 
 def add_command(subparsers) -> None:
     bench = subparsers.add_parser(
-        "bench", help="time every LS method and B-IK sampler on the same simulated poses"
+        "bench",
+        help="time every LS method and B-IK sampler on the same simulated poses",
+        description="Time every method on the same simulated data. --model trajectory: "
+        "one 3-link trajectory of --n frames (200 Hz, sigma 2 mm) by per-frame LS, LS + "
+        "Butterworth, the Kalman/RTS smoother and the trajectory posterior.",
     )
-    bench.add_argument("--model", choices=MODEL_NAMES + ("rotation3d",), required=True)
-    bench.add_argument("--n", type=count_up_to(1_000_000), default=1000, help="poses, 1 to 1000000")
+    bench.add_argument("--model", choices=MODEL_NAMES + ("rotation3d", "trajectory"), required=True)
+    bench.add_argument(
+        "--n",
+        type=count_up_to(1_000_000),
+        default=1000,
+        help="poses, 1 to 1000000 (trajectory: frames, at least 20)",
+    )
     bench.add_argument("--out", required=True, type=out_path, help="output folder (gets bench.csv)")
     bench.add_argument("--repeats", type=positive_int, default=3, help="timed repeats (median)")
     bench.add_argument(
@@ -45,6 +54,8 @@ def run(args) -> int:
     from bayesik.io.output import folder_lock, staged_output
 
     say = None if args.quiet else (lambda message: print(message, file=sys.stderr, flush=True))
+    if args.model == "trajectory":
+        return _run_trajectory(args, say)
     with folder_lock(args.out, "bench"), staged_output(args.out, args.overwrite) as staging:
         table = run_bench(
             args.model,
@@ -56,5 +67,22 @@ def run(args) -> int:
         )
         (staging / "bench.csv").write_text(table.to_csv(index=False, float_format="%.6g"))
     print(format_bench(table))
+    print(f"wrote {Path(args.out).absolute() / 'bench.csv'}")
+    return 0
+
+
+def _run_trajectory(args, say) -> int:
+    from pathlib import Path
+
+    from bayesik.bench import format_bench_trajectory, run_bench_trajectory
+    from bayesik.io import BadInput
+    from bayesik.io.output import folder_lock, staged_output
+
+    if args.n < 20:
+        raise BadInput(f"a trajectory bench needs at least 20 frames, got {args.n}", argument="n")
+    with folder_lock(args.out, "bench"), staged_output(args.out, args.overwrite) as staging:
+        table = run_bench_trajectory(args.n, repeats=args.repeats, seed=args.seed, progress=say)
+        (staging / "bench.csv").write_text(table.to_csv(index=False, float_format="%.6g"))
+    print(format_bench_trajectory(table))
     print(f"wrote {Path(args.out).absolute() / 'bench.csv'}")
     return 0

@@ -79,6 +79,36 @@ def add_command(subparsers) -> None:
         metavar="N",
         help="frames per chunk (default 2000): bounds memory",
     )
+    trajectory = fit.add_argument_group(
+        "trajectory", "a chain's whole recording as one trajectory (README: 'Whole trajectories')"
+    )
+    trajectory.add_argument(
+        "--trajectory",
+        action="store_true",
+        help="fit every frame at once under a smoothness prior: gaps bridged with widening "
+        "intervals, and velocities with intervals (a planar chain's recording)",
+    )
+    trajectory.add_argument(
+        "--smoothness",
+        choices=("evidence", "1", "2"),
+        default="evidence",
+        help="the trajectory's prior: white-noise acceleration (1), jerk (2), or the one of "
+        "higher evidence (default)",
+    )
+    trajectory.add_argument(
+        "--draws",
+        type=positive_int,
+        default=1000,
+        metavar="N",
+        help="the trajectory's draws per chain, 4 chains (default 1000)",
+    )
+    trajectory.add_argument(
+        "--rate-hz",
+        type=float,
+        default=None,
+        metavar="HZ",
+        help="frame rate, where the file states none (a .csv without a time column)",
+    )
     fit.add_argument(
         "--misfit-mm",
         type=length_mm,
@@ -114,7 +144,15 @@ def run(args) -> int:
         chunk_frames=args.chunk_frames or CHUNK_FRAMES,
         progress=not args.quiet,
         misfit_sigma_m=args.misfit_mm * 1e-3,
+        trajectory=args.trajectory,
+        smoothness=args.smoothness if args.smoothness == "evidence" else int(args.smoothness),
+        n_draws=args.draws,
     )
+    if args.trajectory:
+        from bayesik.recording.trajectory import check_trajectory_options, frame_rate
+
+        check_trajectory_options(recording, options)
+        frame_rate(recording, args.rate_hz)
     config = {
         "command": "bayesik fit",
         "model": str(args.model),
@@ -122,15 +160,20 @@ def run(args) -> int:
         "units": args.units,
         "prior_spec": recording.model_file.priors if args.prior == "custom" else None,
     }
+    if args.trajectory:
+        config["rate_hz_given"] = args.rate_hz
     from bayesik.io.output import folder_lock
 
     with folder_lock(args.out, "fit"):
-        result = write_fit(recording, args.out, options, config, overwrite=args.overwrite)
+        result = write_fit(
+            recording, args.out, options, config, overwrite=args.overwrite, rate_hz=args.rate_hz
+        )
     if not args.quiet:
         counts = result.table["status"].eq("ok").sum()
         print(
             f"{len(result.table)} frames ({counts} ok); wrote estimates.csv, estimates.png, "
-            f"config.json{', posterior.nc' if result.posterior_path else ''}, the OpenSim "
+            f"config.json{', posterior.nc' if result.posterior_path else ''}"
+            f"{', velocities.png' if args.trajectory else ''}, the OpenSim "
             f"files (ik*.mot, *.sto) to {args.out}"
         )
         if bayes and result.posterior_path is None:

@@ -1,4 +1,5 @@
-"""The figure of a fitted recording, ``estimates.png``: parameters against frame or time."""
+"""The figures of a fitted recording: ``estimates.png``, parameters against frame or
+time, and for a trajectory fit ``velocities.png``."""
 
 from __future__ import annotations
 
@@ -100,4 +101,40 @@ def plot_estimates(table: pd.DataFrame, param_names, angle_mask, axes=None):
     ax.set_ylabel("sigma (mm)")
     ax.set_xlabel("time" if "time" in table else "frame")
     axes[0].legend(loc="upper right", fontsize=7, ncol=4)
+    return list(axes)
+
+
+def plot_velocities(table: pd.DataFrame, param_names, angle_mask, axes=None):
+    """Velocities vs frame: posterior mean and 95% credible band (deg/s, mm/s), the
+    frames the prior bridged marked (a trajectory fit's ``<param>_vel_*`` columns).
+
+    Returns
+    -------
+    list of matplotlib Axes
+    """
+    if axes is None:
+        figure = Figure(figsize=(9, 1.9 * len(param_names) + 0.6))
+        axes = np.atleast_1d(figure.subplots(len(param_names), 1, sharex=True))
+    x = table["time"].to_numpy() if "time" in table else table["frame"].to_numpy()
+    bridged = table["status"].str.contains("bridged").to_numpy()
+    for ax, name, is_angle in zip(axes, param_names, angle_mask, strict=False):
+        centre, low, high = (
+            _display(table[f"{name}_vel_{s}"].to_numpy(), is_angle)
+            for s in ("mean", "ci_low", "ci_high")
+        )
+        ax.fill_between(x, low, high, color="tab:purple", alpha=0.3, lw=0, label="95% credible")
+        ax.plot(x, centre, color="tab:purple", lw=1.0, label="posterior mean")
+        if bridged.any():
+            ax.plot(
+                x[bridged],
+                np.zeros(bridged.sum()),
+                "|",
+                color="tab:red",
+                ms=8,
+                transform=ax.get_xaxis_transform(),
+                label="bridged by the prior",
+            )
+        ax.set_ylabel(f"d{name}/dt ({'deg/s' if is_angle else 'mm/s'})")
+    axes[-1].set_xlabel("time" if "time" in table else "frame")
+    axes[0].legend(loc="upper right", fontsize=7, ncol=3)
     return list(axes)

@@ -16,7 +16,8 @@ Written beside ``estimates.csv`` by :func:`~bayesik.recording.write_fit`:
   gives every marker's error (m) and the worst one's name.
 
 An LS-only fit writes ``ik_ls.mot``, ``ik_marker_errors.sto`` and
-``marker_residuals.csv``.
+``marker_residuals.csv``. A trajectory fit adds ``ik_velocity.sto``: each
+coordinate's posterior mean velocity (deg/s, m/s), its sd and 95% bounds.
 """
 
 from __future__ import annotations
@@ -64,7 +65,14 @@ def _values(coordinate: NamedCoordinate, table: pd.DataFrame, suffix: str) -> np
     return coordinate.of(table[f"{coordinate.parameter}_{suffix}"].to_numpy(dtype=float))
 
 
-def write_lab_outputs(folder, recording: Recording, table: pd.DataFrame, residual_m, bayes: bool):
+def write_lab_outputs(
+    folder,
+    recording: Recording,
+    table: pd.DataFrame,
+    residual_m,
+    bayes: bool,
+    velocities: bool = False,
+):
     """Write the OpenSim files and ``marker_residuals.csv`` of a fit into ``folder``.
 
     Parameters
@@ -77,6 +85,8 @@ def write_lab_outputs(folder, recording: Recording, table: pd.DataFrame, residua
         LS residuals (m), NaN where missing or not fitted.
     bayes : bool
         Whether the fit ran B-IK (``ik.mot`` and ``ik_sd.sto`` too).
+    velocities : bool
+        Whether the table holds velocities (a trajectory fit: ``ik_velocity.sto``).
 
     Returns
     -------
@@ -106,6 +116,23 @@ def write_lab_outputs(folder, recording: Recording, table: pd.DataFrame, residua
             columns[f"{c.name}_ci_low"], columns[f"{c.name}_ci_high"] = c.interval(*raw)
         write_storage(folder / "ik_sd.sto", columns, name="ik_sd", in_degrees=True)
         written.append("ik_sd.sto")
+    if velocities:
+        columns = {"time": time}
+        for c in coordinates:
+            scale = c.sign * (np.degrees(1.0) if c.is_angle else 1.0)
+            raw = {
+                end: table[f"{c.parameter}_vel_{end}"].to_numpy(dtype=float)
+                for end in ("mean", "sd", "ci_low", "ci_high")
+            }
+            low, high = scale * raw["ci_low"], scale * raw["ci_high"]
+            columns[c.name] = scale * raw["mean"]
+            columns[f"{c.name}_sd"] = abs(scale) * raw["sd"]
+            columns[f"{c.name}_ci_low"], columns[f"{c.name}_ci_high"] = (
+                np.fmin(low, high),
+                np.fmax(low, high),
+            )
+        write_storage(folder / "ik_velocity.sto", columns, name="ik_velocity", in_degrees=True)
+        written.append("ik_velocity.sto")
 
     markers = recording.model.marker_names
     error = np.linalg.norm(residual_m, axis=-1)  # (n_frames, n_markers), NaN where missing

@@ -21,6 +21,9 @@ residual sd of several means the model does not describe the markers (soft
 tissue moving them, a wrong segment length, a mislabelled marker), whatever
 the rest of the recording does."""
 
+SMOOTHNESS_CHOICES = ("evidence", 1, 2)
+"""A trajectory's smoothness prior: by evidence, or the order of the Wiener process."""
+
 PRIOR_CHOICES = ("vague", "ls-normal", "custom")
 """Priors usable on real data (the others need the truth)."""
 
@@ -50,6 +53,15 @@ class FitOptions:
     misfit_sigma_m : float
         sigma_hat above this flags a frame ``misfit`` (m; see
         :data:`~bayesik.recording.status.MISFIT_SIGMA_M`).
+    trajectory : bool
+        Fit a chain's recording as one trajectory
+        (:func:`~bayesik.recording.trajectory.fit_recording_trajectory`)
+        instead of frame by frame.
+    smoothness : ``"evidence"``, 1 or 2
+        The trajectory's prior: white-noise acceleration (1) or jerk (2), or
+        the one of higher evidence.
+    n_draws : int
+        The trajectory's draws per chain (per-frame B-IK keeps its sampler's).
     """
 
     prior: object = "vague"
@@ -60,6 +72,9 @@ class FitOptions:
     n_chains: int = 4
     progress: bool = False
     misfit_sigma_m: float = MISFIT_SIGMA_M
+    trajectory: bool = False
+    smoothness: object = "evidence"
+    n_draws: int = 1000
 
     def __post_init__(self):
         if self.bayes_every < 0:
@@ -68,6 +83,13 @@ class FitOptions:
             raise BadInput(f"chunk_frames must be positive, got {self.chunk_frames}")
         if not self.misfit_sigma_m > 0:
             raise BadInput(f"misfit_sigma_m must be positive, got {self.misfit_sigma_m}")
+        if self.smoothness not in SMOOTHNESS_CHOICES:
+            raise BadInput(
+                f"smoothness must be one of {SMOOTHNESS_CHOICES}, got {self.smoothness!r}",
+                argument="smoothness",
+            )
+        if self.n_draws < 8:
+            raise BadInput(f"n_draws must be at least 8, got {self.n_draws}", argument="draws")
 
     @property
     def prior_name(self) -> str:

@@ -2,8 +2,9 @@
 
 Every flag is registered once here with its name, the meaning the README's
 table gives it (a test keeps the two equal), the stage of the fit it judges
-(``recording``, ``ls``, ``bayes``, ``cluster``: a 3D cluster's angles, or
-``after``: the whole recording, once fitted), and a test. A test takes the
+(``recording``, ``ls``, ``bayes``, ``cluster``: a 3D cluster's angles,
+``trajectory``: a recording fitted as one trajectory, or ``after``: the whole
+recording, once fitted), and a test. A test takes the
 stage's :class:`LSFrames`, :class:`BayesFrames` or other context and returns
 where the flag applies and its reason per frame (or None: a flag without a
 reason). A frame's status is
@@ -74,7 +75,7 @@ class Flag:
         How the README's table shows it (e.g. ``missing(names)``).
     meaning : str
         The README's explanation of it.
-    stage : {"recording", "ls", "bayes", "after"}
+    stage : {"recording", "ls", "bayes", "cluster", "trajectory", "after"}
     test : callable
         ``test(context) -> (where, reason)``: a boolean per frame of the
         context, and ``reason(i)`` for frame ``i`` (None: no reason).
@@ -590,6 +591,59 @@ def _gimbal_lock(c: GimbalFrames):
     with np.errstate(invalid="ignore"):
         where = c.margin < so3.GIMBAL_MARGIN_RAD
     return where, lambda i: f"{np.degrees(c.margin[i]):.3g} deg from the lock of {c.sequence}"
+
+
+@dataclass(frozen=True, eq=False)
+class TrajectoryFrames:
+    """A recording fitted as one trajectory (``fit --trajectory``): which frames the
+    markers fix (``usable``), and the whole fit's verdicts: ``converged`` and why
+    not (``reason``), the sampler that drew, its Pareto k-hat and its bound."""
+
+    usable: np.ndarray
+    converged: bool
+    reason: str
+    sampler: str
+    pareto_k: float
+    pareto_k_max: float
+
+
+@register(
+    "bridged",
+    "bridged",
+    "trajectory only: a segment shows fewer than 2 markers, so the frame's pose comes from "
+    "the smoothness prior across the frames around it (its interval widens), not from its "
+    "own markers",
+    "trajectory",
+    in_figure=True,
+)
+def _bridged(c: TrajectoryFrames):
+    return ~c.usable, None
+
+
+@register(
+    "trajectory-not-converged",
+    "trajectory-not-converged(...)",
+    "trajectory only: the fit of the smoothness and noise sd, or of the mode, did not converge "
+    "(every frame flagged): read the intervals with care",
+    "trajectory",
+    in_figure=True,
+)
+def _trajectory_not_converged(c: TrajectoryFrames):
+    return np.full(len(c.usable), not c.converged), lambda i: c.reason
+
+
+@register(
+    "trajectory-proposal-tails",
+    "trajectory-proposal-tails(...)",
+    "trajectory only, `--sampler imh`: the Laplace proposal's tails are lighter than the "
+    "posterior's (Pareto k̂ over 0.5; the default sampler would have drawn again), every "
+    "frame flagged",
+    "trajectory",
+)
+def _trajectory_proposal_tails(c: TrajectoryFrames):
+    suspect = c.sampler.startswith("imh") and not c.pareto_k <= c.pareto_k_max
+    reason = f"pareto k-hat {c.pareto_k:.2f} > {c.pareto_k_max}: IMH draws kept, tails suspect"
+    return np.full(len(c.usable), suspect), lambda i: reason
 
 
 @register(

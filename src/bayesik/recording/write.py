@@ -11,7 +11,7 @@ import pandas as pd
 
 from bayesik.io import OutputFolderError, Recording
 from bayesik.io.output import save_figure, staged_output, write_json_atomic
-from bayesik.recording.figure import plot_estimates
+from bayesik.recording.figure import plot_estimates, plot_velocities
 from bayesik.recording.lab_outputs import coordinates_of, write_lab_outputs
 from bayesik.recording.options import DEFAULT_OPTIONS, FitOptions
 from bayesik.recording.run import FitResult, fit_recording, join_parts
@@ -46,11 +46,16 @@ def write_fit(
     config=None,
     overwrite: bool = False,
     parts=None,
+    rate_hz: float | None = None,
 ):
     """Fit ``recording`` and write its outputs into ``out_dir``, all or nothing.
 
     ``parts``: the recording already fitted in parts (:func:`~bayesik.recording.fit_part`,
     in order, covering it, with ``options``), joined here instead of fitted.
+    ``options.trajectory``: the recording is fitted as one trajectory
+    (:mod:`bayesik.recording.trajectory`; ``rate_hz`` where the file states no
+    frame rate), which adds velocity columns, ``ik_velocity.sto`` and
+    ``velocities.png``, and the trajectory's fit to ``config.json``.
 
     Writes ``estimates.csv``, ``posterior.nc`` (unless LS only),
     ``estimates.png``, the OpenSim files of :mod:`bayesik.recording.lab_outputs`
@@ -66,29 +71,46 @@ def write_fit(
     _refuse_inputs_inside(recording, out_dir)
     with staged_output(out_dir, overwrite=overwrite) as staging:
         posterior_path = staging / "posterior.nc" if options.bayes_every else None
-        if parts is None:
+        trajectory = None
+        if options.trajectory:
+            from bayesik.recording.trajectory import fit_recording_trajectory
+
+            trajectory = fit_recording_trajectory(recording, options, rate_hz, posterior_path)
+            result = trajectory.result
+        elif parts is None:
             result = fit_recording(recording, options, posterior_path)
         else:
             result = join_parts(recording, parts, posterior_path)
         result.table.to_csv(staging / "estimates.csv", index=False, float_format="%.10g")
         files = write_lab_outputs(
-            staging, recording, result.table, result.residual_m, bool(options.bayes_every)
+            staging,
+            recording,
+            result.table,
+            result.residual_m,
+            bool(options.bayes_every),
+            velocities=trajectory is not None,
         )
         model = recording.model
         names, mask = reported_parameters(recording.model_file)
+        source = pathlib.Path(recording.data.source).name
+        if trajectory is None:
+            how = f"prior {options.prior_name}, sampler {options.sampler}"
+            how = how if options.bayes_every else "LS only"
+        else:
+            fit = trajectory.fit
+            how = f"trajectory, order {fit.order}, sampler {trajectory.posterior.sampler}"
         axes = plot_estimates(result.table, names, mask)
         figure = axes[0].figure
-        figure.suptitle(
-            f"{pathlib.Path(recording.data.source).name}: {len(result.table)} frames, "
-            + (
-                f"prior {options.prior_name}, sampler {options.sampler}"
-                if options.bayes_every
-                else "LS only"
-            ),
-            fontsize=9,
-        )
+        figure.suptitle(f"{source}: {len(result.table)} frames, {how}", fontsize=9)
         figure.tight_layout()
         save_figure(figure, staging / "estimates.png", dpi=120)
+        if trajectory is not None:
+            axes = plot_velocities(result.table, names, mask)
+            figure = axes[0].figure
+            figure.suptitle(f"{source}: velocities, {how}", fontsize=9)
+            figure.tight_layout()
+            save_figure(figure, staging / "velocities.png", dpi=120)
+            files.append("velocities.png")
         result.timings_s["total_s"] = time.perf_counter() - start
         document = dict(config or {})
         document.update(
@@ -101,8 +123,8 @@ def write_fit(
                 "reference_frame": recording.reference_frame,
                 "marker_spacing_ratio": recording.spacing_ratio,
                 "n_frames": recording.n_frames,
-                "prior": options.prior_name,
-                **_prior_statement(options.prior_name),
+                "prior": "trajectory smoothness" if trajectory else options.prior_name,
+                **({} if trajectory else _prior_statement(options.prior_name)),
                 "sampler": options.sampler,
                 "seed": options.seed,
                 "bayes_every": options.bayes_every,
@@ -129,6 +151,8 @@ def write_fit(
                 "timings_s": result.timings_s,
             }
         )
+        if trajectory is not None:
+            document["trajectory"] = _trajectory_record(trajectory)
         write_json_atomic(document, staging / "config.json")
     if result.posterior_path is not None:
         out = pathlib.Path(out_dir).expanduser().absolute()
@@ -169,3 +193,30 @@ def _prior_statement(prior_name: str) -> dict:
     from bayesik.bayes.priors import Vague
 
     return {"vague_prior": Vague().statement()}
+
+
+def _trajectory_record(trajectory) -> dict:
+    """What ``config.json`` says of a trajectory fit: its prior, hyperparameters
+    (type-II ML point estimates), evidence, convergence and draws."""
+    fit, posterior = trajectory.fit, trajectory.posterior
+    laplace = fit.laplace
+    return {
+        "rate_hz": fit.rate_hz,
+        "smoothness_order": fit.order,
+        "smoothness_density": dict(zip(fit.param_names, map(float, fit.density), strict=True)),
+        "density_units": f"units^2 / s^{2 * fit.order + 1} (rad or m)",
+        "sigma_m": fit.sigma_m,
+        "log_evidence_by_order": {str(k): float(v) for k, v in fit.evidence_by_order.items()},
+        "converged": bool(laplace.converged),
+        "reason": laplace.reason,
+        "sampler": posterior.sampler,
+        "n_chains": int(posterior.q.shape[0]),
+        "n_draws": int(posterior.q.shape[1]),
+        "ok": bool(posterior.ok),
+        **{k: float(v) for k, v in posterior.diagnostics().items()},
+        "imh_diagnostics": posterior.imh_diagnostics,
+        "acceptance": [float(a) for a in posterior.acceptance],
+        "divergences": int(posterior.divergences),
+        "hyperparameters": "type-II maximum likelihood (point estimates; their uncertainty "
+        "is not propagated)",
+    }

@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from bayesik.bayes.program import configure_compilation_cache
 from bayesik.kinematics import chain_markers
 from bayesik.ls import fit_chain_ls
 from bayesik.models import ChainModel
@@ -207,6 +208,7 @@ def fit_trajectory(
     True
     """
     start_time = time.perf_counter()
+    configure_compilation_cache()  # a later process reuses this one's compiled programs
     prior = SmoothnessPrior() if prior is None else prior
     if not rate_hz > 0:
         raise ValueError(f"rate_hz must be positive, got {rate_hz}")

@@ -92,6 +92,9 @@ class TrajectoryPosterior:
         was not kept).
     fit : TrajectoryFit
     duration_s : float
+    per_frame : dict
+        ``rhat``, ``ess_bulk`` and ``ess_tail``, each (T, 2 d): every
+        coordinate, then every velocity, at every frame.
     """
 
     q: np.ndarray
@@ -106,6 +109,7 @@ class TrajectoryPosterior:
     imh_diagnostics: dict | None
     fit: TrajectoryFit
     duration_s: float
+    per_frame: dict = dataclasses.field(default_factory=dict)
 
     def diagnostics(self) -> dict:
         """``pareto_k``, ``rhat_max``, ``ess_bulk_min`` and ``ess_tail_min``."""
@@ -163,11 +167,18 @@ def _draw_keys(key, chain: int, first: int, count: int):
     return jax.vmap(lambda i: jax.random.fold_in(chain_key, i))(jnp.arange(first, first + count))
 
 
-def _diagnostics(q, velocity) -> tuple[float, float, float]:
-    n_chains, n_draws = q.shape[:2]
+def _diagnostics(q, velocity) -> tuple[float, float, float, dict]:
+    """The worst R-hat, bulk and tail ESS over every coordinate and velocity at every
+    frame, and each of them per frame, (T, 2 d)."""
+    n_chains, n_draws, n_frames = q.shape[:3]
     rows = np.concatenate([q, velocity], axis=-1).transpose(2, 3, 0, 1)  # (T, 2d, C, N)
     rhat, ess_bulk, ess_tail = summary(rows.reshape(-1, n_chains, n_draws))
-    return float(np.nanmax(rhat)), float(np.nanmin(ess_bulk)), float(np.nanmin(ess_tail))
+    per_frame = {
+        name: np.asarray(value).reshape(n_frames, -1)
+        for name, value in (("rhat", rhat), ("ess_bulk", ess_bulk), ("ess_tail", ess_tail))
+    }
+    worst = float(np.nanmax(rhat)), float(np.nanmin(ess_bulk)), float(np.nanmin(ess_tail))
+    return (*worst, per_frame)
 
 
 def _laplace_arrays(laplace):
@@ -320,7 +331,7 @@ def sample_trajectory(
         q, velocity, acceptance, divergences = _nuts(
             laplace, jax.random.fold_in(key, 1), n_chains, n_draws
         )
-    rhat, ess_bulk, ess_tail = _diagnostics(q, velocity)
+    rhat, ess_bulk, ess_tail, per_frame = _diagnostics(q, velocity)
     posterior = TrajectoryPosterior(
         q,
         velocity,
@@ -334,16 +345,17 @@ def sample_trajectory(
         imh_diagnostics,
         fit,
         0.0,
+        per_frame,
     )
     return _timed(posterior, start_time)
 
 
 def _imh_posterior(fit, key, n_chains, n_draws, thin) -> TrajectoryPosterior:
     q, velocity, acceptance, k_hat = _imh(fit.laplace, key, n_chains, n_draws, thin)
-    rhat, ess_bulk, ess_tail = _diagnostics(q, velocity)
+    rhat, ess_bulk, ess_tail, per_frame = _diagnostics(q, velocity)
     name = "imh" if thin == 1 else "imh-extended"
     return TrajectoryPosterior(
-        q, velocity, name, acceptance, k_hat, 0, rhat, ess_bulk, ess_tail, None, fit, 0.0
+        q, velocity, name, acceptance, k_hat, 0, rhat, ess_bulk, ess_tail, None, fit, 0.0, per_frame
     )
 
 

@@ -1,0 +1,374 @@
+"""Fit a chain's recording as one trajectory: ``bayesik fit --trajectory``.
+
+:func:`fit_recording_trajectory` gives the table per-frame ``fit`` gives, with
+its posterior columns from the whole recording's posterior instead of each
+frame's:
+
+1. **LS per frame**, its columns and flags, as per-frame ``fit`` writes them
+   (:func:`~bayesik.recording.fit_part`, LS only).
+2. **The trajectory posterior** (:func:`bayesik.trajectory.fit_trajectory`):
+   a smoothness prior linking frames (order chosen by evidence unless
+   stated), the noise sd and smoothness fitted by type-II maximum likelihood,
+   and exact draws of every frame's pose and velocity
+   (:func:`~bayesik.trajectory.sample.sample_trajectory`).
+3. **Per frame**, the draws' mean, sd, 95% interval, R-hat and ESS in the
+   columns of per-frame B-IK, each angle on the branch of its LS estimate;
+   the velocities in ``<param>_vel_mean``, ``_vel_sd``, ``_vel_ci_low``,
+   ``_vel_ci_high`` (rad/s, m/s). ``sigma_mean`` is the fitted noise sd (a
+   point estimate: its interval columns are empty). Frames whose markers do
+   not fix the pose are flagged ``bridged``: the prior carries them.
+
+The draws and their posterior predictive go to the posterior file frame block
+by frame block (:func:`write_trajectory_posterior`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import warnings
+
+import numpy as np
+
+from bayesik.io import BadInput, Recording
+from bayesik.kinematics import branch_shift, chain_markers, wrap_angles
+from bayesik.recording import status
+from bayesik.recording.options import FitOptions
+from bayesik.recording.posterior_file import PosteriorWriter
+from bayesik.recording.run import FitResult, fit_part, join_parts
+from bayesik.recording.table import FrameTable
+
+_SUMMARIES = ("mean", "sd", "ci_low", "ci_high")
+VELOCITY_SUFFIXES = tuple(f"vel_{s}" for s in _SUMMARIES)
+"""The velocity columns of every parameter, ``<param>_<suffix>`` (rad/s, m/s)."""
+
+RATE_TOLERANCE = 1e-6
+"""A ``time`` column gives the frame rate where its steps agree to this fraction."""
+
+WRITE_BLOCK_FRAMES = 64
+"""Frames per block of the posterior file: its predictive markers are made and
+written a block at a time, so memory holds one block of them."""
+
+
+def frame_rate(recording: Recording, rate_hz: float | None = None) -> float:
+    """The recording's frame rate (Hz): ``rate_hz`` if given, else the file's (TRC,
+    C3D), else a ``time`` column's, whose steps must be equal.
+
+    Raises
+    ------
+    BadInput
+        No rate given or stated, unequal time steps, or a rate that is not positive.
+    """
+    data = recording.data
+    if rate_hz is not None:
+        if not (np.isfinite(rate_hz) and rate_hz > 0):
+            raise BadInput(f"the frame rate must be positive, got {rate_hz}", argument="rate-hz")
+        return float(rate_hz)
+    if data.rate_hz:
+        return float(data.rate_hz)
+    if data.time is not None and len(data.time) > 1:
+        steps = np.diff(np.asarray(data.time, dtype=float))
+        step = float(np.median(steps))
+        if step > 0 and np.all(np.abs(steps - step) <= RATE_TOLERANCE * step):
+            return 1.0 / step
+        raise BadInput(
+            f"{data.source}: the time column's steps are unequal ({steps.min():.6g} to "
+            f"{steps.max():.6g}); a trajectory needs equally spaced frames: resample, or "
+            "give --rate-hz if the time column is wrong",
+            argument="rate-hz",
+        )
+    raise BadInput(
+        f"{data.source} states no frame rate and has no time column: give --rate-hz",
+        argument="rate-hz",
+    )
+
+
+def velocity_columns(param_names) -> list[str]:
+    return [f"{name}_{suffix}" for name in param_names for suffix in VELOCITY_SUFFIXES]
+
+
+def check_trajectory_options(recording: Recording, options: FitOptions) -> None:
+    """Refuse what a trajectory fit cannot do (a rotation or a 3D cluster, a per-frame
+    prior, B-IK on every k-th frame only, an unknown sampler)."""
+    from bayesik.trajectory.sample import SAMPLERS
+
+    if recording.model.kind != "chain":
+        raise BadInput(
+            f"--trajectory fits planar chains; {recording.model_file.source} is a "
+            f"{recording.model.kind}",
+            argument="trajectory",
+        )
+    if options.prior_name != "vague":
+        raise BadInput(
+            "--trajectory replaces the per-frame pose prior by its smoothness prior: "
+            f"--prior {options.prior_name} does not apply",
+            argument="prior",
+        )
+    if options.bayes_every != 1:
+        raise BadInput(
+            "--trajectory fits every frame at once: --bayes-every and --ls-only do not apply",
+            argument="bayes-every",
+        )
+    if options.sampler not in SAMPLERS:
+        raise BadInput(
+            f"--trajectory samples with {', '.join(SAMPLERS)}, not {options.sampler!r}",
+            argument="sampler",
+        )
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class TrajectoryResult:
+    """:func:`fit_recording_trajectory`'s result: the table and files of
+    :class:`~bayesik.recording.FitResult` (``result``), and the trajectory's fit
+    (``fit``, a :class:`~bayesik.trajectory.fit.TrajectoryFit`) and draws
+    (``posterior``, a :class:`~bayesik.trajectory.sample.TrajectoryPosterior`)."""
+
+    result: FitResult
+    fit: object
+    posterior: object
+
+
+def fit_recording_trajectory(
+    recording: Recording, options: FitOptions, rate_hz: float | None = None, posterior_path=None
+) -> TrajectoryResult:
+    """Fit ``recording`` (a chain's) as one trajectory; see the module docstring.
+
+    Parameters
+    ----------
+    recording : Recording
+    options : FitOptions
+        ``smoothness`` (``"evidence"``, 1 or 2), ``sampler`` (``default``,
+        ``imh``, ``nuts``), ``seed``, ``n_chains`` and ``n_draws`` are read;
+        the prior must be the default and every frame fitted.
+    rate_hz : float, optional
+        The frame rate, where the file states none (:func:`frame_rate`).
+    posterior_path : path-like, optional
+        Where to write the draws and their predictive markers.
+
+    Returns
+    -------
+    TrajectoryResult
+    """
+    from bayesik.trajectory import SmoothnessPrior, fit_trajectory
+    from bayesik.trajectory.fit import usable_frames
+    from bayesik.trajectory.sample import PARETO_K_MAX, sample_trajectory
+
+    check_trajectory_options(recording, options)
+    rate = frame_rate(recording, rate_hz)
+    n_frames = recording.n_frames
+    part = fit_part(recording, 0, n_frames, dataclasses.replace(options, bayes_every=0))
+    obs = recording.observation(np.arange(n_frames))
+    start = time.perf_counter()
+    try:
+        with warnings.catch_warnings():
+            # what these warnings say, the trajectory flags say per frame
+            warnings.simplefilter("ignore", RuntimeWarning)
+            fit = fit_trajectory(obs, rate, SmoothnessPrior(options.smoothness))
+    except ValueError as error:  # too few frames that fix a pose
+        raise BadInput(f"{recording.data.source}: {error}", argument="trajectory") from error
+    fit_s = time.perf_counter() - start
+    if options.progress:
+        print(
+            f"bayesik fit --trajectory: fitted order {fit.order} in {fit_s:.1f} s; "
+            f"drawing {options.n_chains} x {options.n_draws}",
+            flush=True,
+        )
+    posterior = sample_trajectory(
+        fit,
+        seed=options.seed,
+        n_chains=options.n_chains,
+        n_draws=options.n_draws,
+        sampler=options.sampler,
+    )
+    table = part.table
+    ls_q = np.column_stack([table.values[f"{name}_ls"] for name in fit.param_names])
+    shift = _branch_shifts(fit.q, ls_q, obs.model.angle_mask)
+    _put_summaries(table, posterior, shift, fit.sigma_m)
+    verdict = status.TrajectoryFrames(
+        usable=usable_frames(obs),
+        converged=fit.laplace.converged,
+        reason=fit.laplace.reason,
+        sampler=posterior.sampler,
+        pareto_k=posterior.pareto_k,
+        pareto_k_max=PARETO_K_MAX,
+    )
+    frames = np.arange(n_frames)
+    for flag in status.flags_of("trajectory"):
+        table.flag(flag, frames, verdict)
+    timings = dict(part.timings_s)
+    timings["trajectory_fit_s"] = fit_s
+    timings["bayes_s"] = posterior.duration_s
+    path = None
+    if posterior_path is not None:
+        start = time.perf_counter()
+        path = write_trajectory_posterior(
+            posterior_path, posterior, obs, shift, recording.model.marker_names, options.seed
+        )
+        timings["write_posterior_s"] = time.perf_counter() - start
+    joined = join_parts(
+        recording, [dataclasses.replace(part, table=table, timings_s=timings)], None
+    )
+    result = dataclasses.replace(
+        joined,
+        table=_with_named_velocities(joined.table, recording.model_file),
+        posterior_path=path,
+    )
+    return TrajectoryResult(result, fit, posterior)
+
+
+def _branch_shifts(mode: np.ndarray, ls_q: np.ndarray, angle_mask) -> np.ndarray:
+    """Multiples of 2 pi (T, d) that move each frame's angles (the mode's, unwrapped
+    across the recording) to the branch of its LS estimate, or into [-pi, pi) where
+    LS has none; zero for positions."""
+    wrapped = wrap_angles(mode, angle_mask)
+    centre = np.where(np.isfinite(ls_q), ls_q, wrapped)
+    return np.where(angle_mask, branch_shift(mode, centre), 0.0)
+
+
+def _put_summaries(table: FrameTable, posterior, shift: np.ndarray, sigma_m: float) -> None:
+    """Every frame's posterior columns and velocity columns from the draws."""
+    names = posterior.fit.param_names
+    n_frames, d = shift.shape
+    draws = posterior.q.reshape((-1, n_frames, d)) + shift
+    velocity = posterior.velocity.reshape((-1, n_frames, d))
+    rhat = posterior.per_frame["rhat"]
+    ess_bulk = posterior.per_frame["ess_bulk"]
+    ess_tail = posterior.per_frame["ess_tail"]
+    verdict = _draw_verdicts(posterior, names)
+    withhold = verdict.failed | verdict.disagree
+    frames = np.arange(n_frames)
+    for values, suffixes in (
+        (draws, _SUMMARIES),
+        (velocity, VELOCITY_SUFFIXES),
+    ):
+        low, high = np.quantile(values, (0.025, 0.975), axis=0)
+        summaries = (values.mean(axis=0), values.std(axis=0, ddof=1), low, high)
+        for j, name in enumerate(names):
+            for suffix, summary in zip(suffixes, summaries, strict=True):
+                column = f"{name}_{suffix}"
+                if column not in table.values:
+                    table.values[column] = np.full(n_frames, np.nan)
+                table.put(column, frames, np.where(withhold, np.nan, summary[:, j]))
+    for j, name in enumerate(names):
+        table.put(f"{name}_rhat", frames, rhat[:, j])
+        table.put(f"{name}_ess_bulk", frames, ess_bulk[:, j])
+    table.put("sigma_mean", frames, np.where(withhold, np.nan, sigma_m))
+    table.put("ess_tail_min", frames, np.nanmin(ess_tail, axis=-1))
+    table.put("bayes_fallback", frames, np.full(n_frames, float(posterior.sampler == "nuts")))
+    for flag in status.flags_of("bayes"):
+        table.flag(flag, frames, verdict)
+
+
+def _draw_verdicts(posterior, names) -> status.BayesFrames:
+    """Per-frame verdicts on the draws, over every coordinate and velocity, as the
+    per-frame B-IK flags read them (no far-from-LS test: a smoothed trajectory is
+    not expected to sit on each frame's LS estimate)."""
+    rhat = posterior.per_frame["rhat"]
+    ess = np.minimum(posterior.per_frame["ess_bulk"], posterior.per_frame["ess_tail"])
+    finite = np.where(np.isfinite(rhat), rhat, -np.inf)
+    failed = ~np.all(np.isfinite(rhat), axis=-1)
+    max_rhat = finite.max(axis=-1)
+    n_frames = len(rhat)
+    return status.BayesFrames(
+        diagnostic_names=tuple(names) + tuple(f"{name}_velocity" for name in names),
+        failed=failed,
+        disagree=~failed & (max_rhat > status.RHAT_DISAGREE),
+        max_rhat=max_rhat,
+        worst=finite.argmax(axis=-1),
+        min_ess=np.nanmin(ess, axis=-1),
+        far_sd=None,
+        nuts_skipped=np.zeros(n_frames, dtype=bool),
+    )
+
+
+def _with_named_velocities(table, model_file):
+    """``table`` with each named coordinate's velocity (deg/s or m/s):
+    ``<name>_deg_per_s_mean``, ``_ci_low``, ``_ci_high`` (``_m_per_s_`` for a
+    position), after the raw velocity columns."""
+    columns = {}
+    for c in model_file.coordinates:
+        unit = "deg" if c.is_angle else "m"
+        scale = c.sign * (np.degrees(1.0) if c.is_angle else 1.0)
+        raw = {s: table[f"{c.parameter}_vel_{s}"].to_numpy(dtype=float) for s in _SUMMARIES}
+        low, high = scale * raw["ci_low"], scale * raw["ci_high"]
+        columns[f"{c.name}_{unit}_per_s_mean"] = scale * raw["mean"]
+        columns[f"{c.name}_{unit}_per_s_ci_low"] = np.fmin(low, high)
+        columns[f"{c.name}_{unit}_per_s_ci_high"] = np.fmax(low, high)
+    if not columns:
+        return table
+    import pandas as pd
+
+    return pd.concat([table, pd.DataFrame(columns, index=table.index)], axis=1)
+
+
+def write_trajectory_posterior(path, posterior, obs, shift, marker_names, seed: int):
+    """The draws as ArviZ InferenceData (netCDF), written ``WRITE_BLOCK_FRAMES`` frames
+    at a time.
+
+    Groups: ``posterior`` (each parameter, on the branch of its frame's LS
+    estimate, and ``<param>_velocity``; dims ``chain, draw, frame``),
+    ``posterior_predictive`` (``<marker>_x``, ``<marker>_y``: each model
+    marker's reading at every draw, the noise model included; float32),
+    ``sample_stats`` (each chain's acceptance rate) and ``observed_data``
+    (the markers, NaN where missing). The predictive noise of frame ``f`` draws
+    from a stream of its own (``seed``, ``f``), so it does not depend on the
+    blocks.
+    """
+    import xarray as xr
+
+    names = posterior.fit.param_names
+    n_chains, n_draws, n_frames, d = posterior.q.shape
+    writer = PosteriorWriter(path, marker_names)
+    chain = np.arange(n_chains)
+    draw = np.arange(n_draws)
+    sigma = posterior.fit.sigma_m
+    for lo in range(0, n_frames, WRITE_BLOCK_FRAMES):
+        frames = np.arange(lo, min(lo + WRITE_BLOCK_FRAMES, n_frames))
+        coords = {"chain": chain, "draw": draw, "frame": frames}
+        dims = ("chain", "draw", "frame")
+        q = posterior.q[:, :, frames] + shift[frames]
+        variables = {name: (dims, q[..., j]) for j, name in enumerate(names)}
+        variables |= {
+            f"{name}_velocity": (dims, posterior.velocity[:, :, frames, j])
+            for j, name in enumerate(names)
+        }
+        predicted = chain_markers(q, obs.model)  # (C, N, frames, M, 2)
+        noise_shape = predicted.shape[:2] + predicted.shape[3:]
+        for i, f in enumerate(frames):
+            noise = np.random.default_rng([seed, int(f)]).standard_normal(noise_shape)
+            predicted[:, :, i] += sigma * noise
+        predictive = {}
+        for k, marker in enumerate(marker_names):
+            for a, axis in enumerate("xy"):
+                predictive[f"{marker}_{axis}"] = (dims, predicted[..., k, a].astype(np.float32))
+        shape = (n_chains, n_draws, len(frames))
+        acceptance = np.broadcast_to(posterior.acceptance[:, None, None], shape)
+        stats = {"acceptance_rate": (dims, np.array(acceptance))}
+        observed = xr.Dataset(
+            {"markers": (("frame", "marker", "axis"), np.asarray(obs.markers_m[frames]))},
+            coords={"frame": frames, "marker": list(marker_names), "axis": ["x", "y"]},
+        )
+        datasets = {
+            "posterior": xr.Dataset(variables, coords=coords, attrs=_attrs(posterior)),
+            "posterior_predictive": xr.Dataset(predictive, coords=coords),
+            "sample_stats": xr.Dataset(stats, coords=coords),
+            "observed_data": observed,
+        }
+        writer.append_datasets(datasets, len(frames))
+    return writer.path
+
+
+def _attrs(posterior) -> dict:
+    fit = posterior.fit
+    return {
+        "model": "trajectory",
+        "sampler": posterior.sampler,
+        "order": fit.order,
+        "sigma_m": fit.sigma_m,
+        "rate_hz": fit.rate_hz,
+        "pareto_k": posterior.pareto_k,
+        "rhat_max": posterior.rhat_max,
+        "ess_bulk_min": posterior.ess_bulk_min,
+        "ess_tail_min": posterior.ess_tail_min,
+        "units": "m, rad; velocities m/s, rad/s",
+    }
