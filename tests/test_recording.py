@@ -409,6 +409,23 @@ def test_cli_fit_end_to_end(tmp_path, chain2, capsys):
     assert (table["phi1_ls"].iloc[:10] < 0).all()  # SI radians, thigh pointing down
     config = json.loads((out / "config.json").read_text())
     assert config["units_in"] == "mm" and config["sampler"] == "default"
+    # the predictive markers: every model marker at every draw, noise included
+    import arviz as az
+
+    data = az.from_netcdf(out / "posterior.nc")
+    predictive = data.posterior_predictive
+    names = chain2.model.marker_names
+    assert sorted(predictive.data_vars) == sorted(f"{m}_{a}" for m in names for a in "xy")
+    assert predictive["shank1_x"].dims == ("chain", "draw", "frame")
+    sampled = data.posterior["phi2"].sizes
+    assert predictive["shank1_x"].sizes == sampled
+    observed = data.observed_data["markers"].sel(marker="thigh1", axis="x").values
+    predicted = predictive["thigh1_x"]
+    sigma = data.posterior["sigma"].mean(("chain", "draw")).values
+    spread = predicted.std(("chain", "draw")).values
+    assert np.all(spread >= 0.9 * sigma)  # the noise and the pose's uncertainty
+    z = (observed - predicted.mean(("chain", "draw")).values) / spread
+    assert np.all(np.abs(z) < 4)
 
 
 @pytest.mark.parametrize(

@@ -1,4 +1,9 @@
-"""The posterior file, ``posterior.nc``: ArviZ InferenceData written chunk by chunk."""
+"""The posterior file, ``posterior.nc``: ArviZ InferenceData written chunk by chunk.
+
+A chain's file also holds a ``posterior_predictive`` group
+(:func:`chain_predictive`): every model marker's predicted reading at every
+draw, ``<marker>_x`` and ``<marker>_y`` with dims ``chain, draw, frame``.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +11,57 @@ import pathlib
 import warnings
 
 import numpy as np
+
+PREDICTIVE_BLOCK_FRAMES = 64
+"""Frames whose predictive markers are made and written at once (memory holds
+one block of them: 64 frames x 4000 draws x 12 markers x 2 axes, 25 MB)."""
+
+
+def chain_predictive(model, q, sigma_m, frames, seed: int):
+    """The posterior predictive of a chain's markers, as an ``xarray.Dataset``.
+
+    Parameters
+    ----------
+    model : ChainModel
+    q : ndarray, shape (chains, draws, frames, p)
+        Pose draws.
+    sigma_m : float or ndarray, shape (chains, draws, frames)
+        The marker noise sd of each draw (a trajectory's one fitted value).
+    frames : ndarray of int
+        The frames' numbers: frame ``f``'s noise draws from its own stream
+        (``seed``, ``f``), so the file does not depend on chunking.
+    seed : int
+
+    Returns
+    -------
+    xarray.Dataset
+        ``<marker>_x``, ``<marker>_y`` (float32; m), dims ``chain, draw, frame``:
+        the marker's model position at each draw plus N(0, sigma^2) noise per
+        coordinate, the likelihood's own. For a marker missing in a frame,
+        the honest fill of the gap.
+    """
+    import xarray as xr
+
+    from bayesik.kinematics import chain_markers
+
+    predicted = chain_markers(q, model)  # (C, N, B, M, 2)
+    sigma = np.broadcast_to(np.asarray(sigma_m, dtype=float), predicted.shape[:3])
+    shape = predicted.shape[:2] + predicted.shape[3:]
+    for i, frame in enumerate(frames):
+        noise = np.random.default_rng([seed, int(frame)]).standard_normal(shape)
+        predicted[:, :, i] += sigma[:, :, i, None, None] * noise
+    dims = ("chain", "draw", "frame")
+    variables = {
+        f"{marker}_{axis}": (dims, predicted[..., k, a].astype(np.float32))
+        for k, marker in enumerate(model.marker_names)
+        for a, axis in enumerate("xy")
+    }
+    coords = {
+        "chain": np.arange(q.shape[0]),
+        "draw": np.arange(q.shape[1]),
+        "frame": np.asarray(frames, dtype=np.int64),
+    }
+    return xr.Dataset(variables, coords=coords, attrs={"units": "m"})
 
 
 class PosteriorWriter:
@@ -16,9 +72,12 @@ class PosteriorWriter:
     ``frame``. Read it with ``arviz.from_netcdf(path)``.
     """
 
-    def __init__(self, path, marker_names=None):
+    def __init__(self, path, marker_names=None, predictive=None):
         self.path = pathlib.Path(path)
         self.marker_names = marker_names
+        self.predictive = predictive
+        """``predictive(posterior, frames, block)``: the ``posterior_predictive``
+        dataset of ``frames[block]`` (None: no such group)."""
         self._created = False
         self._frames = 0
 
@@ -47,8 +106,17 @@ class PosteriorWriter:
         return dataset.assign_coords(coords)
 
     def append(self, posterior, frames, observed: dict[str, np.ndarray]) -> None:
-        """Append the posterior of frames ``frames`` with their observed markers."""
-        self.append_datasets(dict(self._datasets(posterior, frames, observed)), len(frames))
+        """Append the posterior of frames ``frames`` with their observed markers (and
+        their predictive markers, :data:`PREDICTIVE_BLOCK_FRAMES` frames at a time)."""
+        datasets = dict(self._datasets(posterior, frames, observed))
+        if self.predictive is None:
+            self.append_datasets(datasets, len(frames))
+            return
+        for lo in range(0, len(frames), PREDICTIVE_BLOCK_FRAMES):
+            block = slice(lo, lo + PREDICTIVE_BLOCK_FRAMES)
+            part = {group: data.isel(frame=block) for group, data in datasets.items()}
+            part["posterior_predictive"] = self.predictive(posterior, frames, block)
+            self.append_datasets(part, len(frames[block]))
 
     def append_datasets(self, datasets: dict, n_frames: int) -> None:
         """Append the groups ``datasets`` (``{group: xarray.Dataset}``) of ``n_frames``

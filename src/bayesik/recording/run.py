@@ -37,7 +37,11 @@ from bayesik.ls import LSFit, LSResult
 from bayesik.observation import ChainObservation
 from bayesik.recording import cluster, status
 from bayesik.recording.options import BAYES_BATCH, DEFAULT_OPTIONS, FitOptions
-from bayesik.recording.posterior_file import PosteriorWriter, merge_posterior_files
+from bayesik.recording.posterior_file import (
+    PosteriorWriter,
+    chain_predictive,
+    merge_posterior_files,
+)
 from bayesik.recording.table import (
     FrameTable,
     put_posterior_columns,
@@ -151,6 +155,20 @@ def _sample(obs, ls_result: LSResult, index, frames, options: FitOptions):
             chunk_size=BAYES_BATCH,
             progress=False,
         )
+
+
+def _predictive(model, seed: int):
+    """A chain's ``posterior_predictive`` maker for :class:`PosteriorWriter` (None
+    for a rotation or a 3D cluster: not there yet)."""
+    if model.kind != "chain":
+        return None
+
+    def predictive(posterior, frames, block):
+        q = np.moveaxis(np.asarray(posterior.draws[block]), 0, 2)  # (C, N, B, p)
+        sigma = np.moveaxis(np.asarray(posterior.sigma_draws[block]), 0, 2)
+        return chain_predictive(model, q, sigma, frames[block], seed)
+
+    return predictive
 
 
 def _observed(obs) -> dict[str, np.ndarray]:
@@ -283,7 +301,9 @@ def fit_part(
                 timings["bayes_s"] += time.perf_counter() - start
                 if posterior_path is not None:
                     start = time.perf_counter()
-                    writer = writer or PosteriorWriter(posterior_path, model.marker_names)
+                    writer = writer or PosteriorWriter(
+                        posterior_path, model.marker_names, _predictive(model, options.seed)
+                    )
                     writer.append(posterior, frames[index], _observed(obs.subset(index)))
                     timings["write_posterior_s"] += time.perf_counter() - start
                 del posterior

@@ -31,10 +31,14 @@ import warnings
 import numpy as np
 
 from bayesik.io import BadInput, Recording
-from bayesik.kinematics import branch_shift, chain_markers, wrap_angles
+from bayesik.kinematics import branch_shift, wrap_angles
 from bayesik.recording import status
 from bayesik.recording.options import FitOptions
-from bayesik.recording.posterior_file import PosteriorWriter
+from bayesik.recording.posterior_file import (
+    PREDICTIVE_BLOCK_FRAMES,
+    PosteriorWriter,
+    chain_predictive,
+)
 from bayesik.recording.run import FitResult, fit_part, join_parts
 from bayesik.recording.table import FrameTable
 
@@ -44,10 +48,6 @@ VELOCITY_SUFFIXES = tuple(f"vel_{s}" for s in _SUMMARIES)
 
 RATE_TOLERANCE = 1e-6
 """A ``time`` column gives the frame rate where its steps agree to this fraction."""
-
-WRITE_BLOCK_FRAMES = 64
-"""Frames per block of the posterior file: its predictive markers are made and
-written a block at a time, so memory holds one block of them."""
 
 
 def frame_rate(recording: Recording, rate_hz: float | None = None) -> float:
@@ -302,17 +302,15 @@ def _with_named_velocities(table, model_file):
 
 
 def write_trajectory_posterior(path, posterior, obs, shift, marker_names, seed: int):
-    """The draws as ArviZ InferenceData (netCDF), written ``WRITE_BLOCK_FRAMES`` frames
+    """The draws as ArviZ InferenceData (netCDF), written ``PREDICTIVE_BLOCK_FRAMES`` frames
     at a time.
 
     Groups: ``posterior`` (each parameter, on the branch of its frame's LS
     estimate, and ``<param>_velocity``; dims ``chain, draw, frame``),
-    ``posterior_predictive`` (``<marker>_x``, ``<marker>_y``: each model
-    marker's reading at every draw, the noise model included; float32),
+    ``posterior_predictive`` (:func:`~bayesik.recording.posterior_file.chain_predictive`:
+    each model marker's reading at every draw, the noise model included),
     ``sample_stats`` (each chain's acceptance rate) and ``observed_data``
-    (the markers, NaN where missing). The predictive noise of frame ``f`` draws
-    from a stream of its own (``seed``, ``f``), so it does not depend on the
-    blocks.
+    (the markers, NaN where missing).
     """
     import xarray as xr
 
@@ -322,8 +320,8 @@ def write_trajectory_posterior(path, posterior, obs, shift, marker_names, seed: 
     chain = np.arange(n_chains)
     draw = np.arange(n_draws)
     sigma = posterior.fit.sigma_m
-    for lo in range(0, n_frames, WRITE_BLOCK_FRAMES):
-        frames = np.arange(lo, min(lo + WRITE_BLOCK_FRAMES, n_frames))
+    for lo in range(0, n_frames, PREDICTIVE_BLOCK_FRAMES):
+        frames = np.arange(lo, min(lo + PREDICTIVE_BLOCK_FRAMES, n_frames))
         coords = {"chain": chain, "draw": draw, "frame": frames}
         dims = ("chain", "draw", "frame")
         q = posterior.q[:, :, frames] + shift[frames]
@@ -332,15 +330,7 @@ def write_trajectory_posterior(path, posterior, obs, shift, marker_names, seed: 
             f"{name}_velocity": (dims, posterior.velocity[:, :, frames, j])
             for j, name in enumerate(names)
         }
-        predicted = chain_markers(q, obs.model)  # (C, N, frames, M, 2)
-        noise_shape = predicted.shape[:2] + predicted.shape[3:]
-        for i, f in enumerate(frames):
-            noise = np.random.default_rng([seed, int(f)]).standard_normal(noise_shape)
-            predicted[:, :, i] += sigma * noise
-        predictive = {}
-        for k, marker in enumerate(marker_names):
-            for a, axis in enumerate("xy"):
-                predictive[f"{marker}_{axis}"] = (dims, predicted[..., k, a].astype(np.float32))
+        predictive = chain_predictive(obs.model, q, sigma, frames, seed)
         shape = (n_chains, n_draws, len(frames))
         acceptance = np.broadcast_to(posterior.acceptance[:, None, None], shape)
         stats = {"acceptance_rate": (dims, np.array(acceptance))}
@@ -350,7 +340,7 @@ def write_trajectory_posterior(path, posterior, obs, shift, marker_names, seed: 
         )
         datasets = {
             "posterior": xr.Dataset(variables, coords=coords, attrs=_attrs(posterior)),
-            "posterior_predictive": xr.Dataset(predictive, coords=coords),
+            "posterior_predictive": predictive,
             "sample_stats": xr.Dataset(stats, coords=coords),
             "observed_data": observed,
         }
