@@ -96,6 +96,14 @@ def add_command(subparsers) -> None:
         "higher evidence (default)",
     )
     trajectory.add_argument(
+        "--residual",
+        choices=("independent", "ar1", "evidence"),
+        default="independent",
+        help="the trajectory's residuals: independent across frames (default), an AR(1) "
+        "series per marker coordinate (experimental; see README), or the one of higher "
+        "evidence",
+    )
+    trajectory.add_argument(
         "--draws",
         type=positive_int,
         default=1000,
@@ -147,6 +155,7 @@ def run(args) -> int:
         trajectory=args.trajectory,
         smoothness=args.smoothness if args.smoothness == "evidence" else int(args.smoothness),
         n_draws=args.draws,
+        residual=args.residual,
     )
     if args.trajectory:
         from bayesik.recording.trajectory import check_trajectory_options, frame_rate

@@ -49,11 +49,11 @@ def _per_frame(obs, marker, seed, n_draws, rng):
     return predicted.reshape(len(draws), -1, 2)  # (T, draws, 2)
 
 
-def _trajectory(obs, marker, seed, n_draws, rng, rate_hz):
+def _trajectory(obs, marker, seed, n_draws, rng, rate_hz, residual):
     from bayesik.trajectory import fit_trajectory
     from bayesik.trajectory.sample import sample_trajectory
 
-    fit = fit_trajectory(obs, rate_hz)
+    fit = fit_trajectory(obs, rate_hz, residual=residual)
     posterior = sample_trajectory(fit, seed=seed, n_chains=4, n_draws=n_draws)
     q = np.moveaxis(posterior.q, 2, 0)  # (T, C, N, p)
     predicted = _predictive(q, fit.sigma_m, obs.model, marker, rng)
@@ -68,6 +68,7 @@ def heldout_marker_coverage(
     prob: float = 0.95,
     seed: int = 0,
     n_draws: int = 1000,
+    residual: str = "independent",
 ) -> pd.DataFrame:
     """Coverage of each held-out marker's posterior predictive interval.
 
@@ -87,6 +88,11 @@ def heldout_marker_coverage(
     n_draws : int
         Per chain (4 chains): the trajectory's draws, and at most this many
         of each per-frame chain's.
+    residual : str
+        The trajectory's residual model (:func:`~bayesik.trajectory.fit_trajectory`).
+        A held-out marker's whole series is unseen, so its predictive is
+        its model position plus N(0, sigma^2) under either model; AR(1)
+        residuals change the pose's posterior and sigma.
 
     Returns
     -------
@@ -111,7 +117,7 @@ def heldout_marker_coverage(
             if method == "per-frame":
                 predicted = _per_frame(held, marker, seed, n_draws, rng)
             else:
-                predicted, ok = _trajectory(held, marker, seed, n_draws, rng, rate_hz)
+                predicted, ok = _trajectory(held, marker, seed, n_draws, rng, rate_hz, residual)
             low = np.quantile(predicted, tail, axis=1)
             high = np.quantile(predicted, 1 - tail, axis=1)
             actual = obs.markers_m[:, marker]

@@ -21,6 +21,9 @@ residual sd of several means the model does not describe the markers (soft
 tissue moving them, a wrong segment length, a mislabelled marker), whatever
 the rest of the recording does."""
 
+RESIDUAL_CHOICES = ("independent", "ar1", "evidence")
+"""A trajectory's residual model: by evidence, independent, or AR(1) per marker coordinate."""
+
 SMOOTHNESS_CHOICES = ("evidence", 1, 2)
 """A trajectory's smoothness prior: by evidence, or the order of the Wiener process."""
 
@@ -62,6 +65,11 @@ class FitOptions:
         the one of higher evidence.
     n_draws : int
         The trajectory's draws per chain (per-frame B-IK keeps its sampler's).
+    residual : ``"independent"``, ``"ar1"`` or ``"evidence"``
+        The trajectory's residual model: independent noise (default), an
+        AR(1) series per marker coordinate (experimental: on the real walk its
+        near-unit correlation lets slowly drifting marker offsets trade
+        against the pose, see README), or the one of higher evidence.
     """
 
     prior: object = "vague"
@@ -75,6 +83,7 @@ class FitOptions:
     trajectory: bool = False
     smoothness: object = "evidence"
     n_draws: int = 1000
+    residual: str = "independent"
 
     def __post_init__(self):
         if self.bayes_every < 0:
@@ -87,6 +96,11 @@ class FitOptions:
             raise BadInput(
                 f"smoothness must be one of {SMOOTHNESS_CHOICES}, got {self.smoothness!r}",
                 argument="smoothness",
+            )
+        if self.residual not in RESIDUAL_CHOICES:
+            raise BadInput(
+                f"residual must be one of {RESIDUAL_CHOICES}, got {self.residual!r}",
+                argument="residual",
             )
         if self.n_draws < 8:
             raise BadInput(f"n_draws must be at least 8, got {self.n_draws}", argument="draws")

@@ -7,8 +7,10 @@ frame's:
 1. **LS per frame**, its columns and flags, as per-frame ``fit`` writes them
    (:func:`~bayesik.recording.fit_part`, LS only).
 2. **The trajectory posterior** (:func:`bayesik.trajectory.fit_trajectory`):
-   a smoothness prior linking frames (order chosen by evidence unless
-   stated), the noise sd and smoothness fitted by type-II maximum likelihood,
+   a smoothness prior linking frames and a residual model (independent, or
+   AR(1) per marker coordinate: each chosen by evidence unless stated), the
+   noise sd, its correlation and the smoothness fitted by type-II maximum
+   likelihood,
    and exact draws of every frame's pose and velocity
    (:func:`~bayesik.trajectory.sample.sample_trajectory`).
 3. **Per frame**, the draws' mean, sd, 95% interval, R-hat and ESS in the
@@ -137,7 +139,7 @@ def fit_recording_trajectory(
     ----------
     recording : Recording
     options : FitOptions
-        ``smoothness`` (``"evidence"``, 1 or 2), ``sampler`` (``default``,
+        ``smoothness`` (``"evidence"``, 1 or 2), ``residual``, ``sampler`` (``default``,
         ``imh``, ``nuts``), ``seed``, ``n_chains`` and ``n_draws`` are read;
         the prior must be the default and every frame fitted.
     rate_hz : float, optional
@@ -163,13 +165,16 @@ def fit_recording_trajectory(
         with warnings.catch_warnings():
             # what these warnings say, the trajectory flags say per frame
             warnings.simplefilter("ignore", RuntimeWarning)
-            fit = fit_trajectory(obs, rate, SmoothnessPrior(options.smoothness))
+            fit = fit_trajectory(
+                obs, rate, SmoothnessPrior(options.smoothness), residual=options.residual
+            )
     except ValueError as error:  # too few frames that fix a pose
         raise BadInput(f"{recording.data.source}: {error}", argument="trajectory") from error
     fit_s = time.perf_counter() - start
     if options.progress:
         print(
-            f"bayesik fit --trajectory: fitted order {fit.order} in {fit_s:.1f} s; "
+            f"bayesik fit --trajectory: fitted order {fit.order}, {fit.residual} residuals, "
+            f"in {fit_s:.1f} s; "
             f"drawing {options.n_chains} x {options.n_draws}",
             flush=True,
         )
@@ -212,8 +217,32 @@ def fit_recording_trajectory(
         joined,
         table=_with_named_velocities(joined.table, recording.model_file),
         posterior_path=path,
+        independence=_independence_with(joined.independence, fit),
     )
     return TrajectoryResult(result, fit, posterior)
+
+
+def _independence_with(independence: dict, fit) -> dict:
+    """The LS residuals' independence verdict, its note saying what the trajectory's
+    residual model makes of it."""
+    if independence.get("independent") is not False:
+        return independence
+    lag1 = independence["lag1_autocorrelation"]
+    cross = independence["cross_correlation"]
+    if fit.residual == "ar1":
+        note = (
+            f"the LS residuals are far from independent noise (lag-1 autocorrelation "
+            f"{lag1:.2f}, cross-correlation {cross:.2f}): the trajectory's AR(1) residuals "
+            f"(lag-1 correlation {fit.rho:.3f}) model the first; the second, markers moving "
+            "together, they do not"
+        )
+    else:
+        note = (
+            f"the trajectory assumes independent noise, and these residuals are far from it "
+            f"(lag-1 autocorrelation {lag1:.2f}, cross-correlation {cross:.2f}): read the "
+            "intervals as too narrow, or fit with --residual ar1"
+        )
+    return independence | {"note": note}
 
 
 def _branch_shifts(mode: np.ndarray, ls_q: np.ndarray, angle_mask) -> np.ndarray:

@@ -98,7 +98,10 @@ def write_fit(
             how = how if options.bayes_every else "LS only"
         else:
             fit = trajectory.fit
-            how = f"trajectory, order {fit.order}, sampler {trajectory.posterior.sampler}"
+            how = (
+                f"trajectory, order {fit.order}, {fit.residual} residuals, "
+                f"sampler {trajectory.posterior.sampler}"
+            )
         axes = plot_estimates(result.table, names, mask)
         figure = axes[0].figure
         figure.suptitle(f"{source}: {len(result.table)} frames, {how}", fontsize=9)
@@ -206,7 +209,10 @@ def _trajectory_record(trajectory) -> dict:
         "smoothness_density": dict(zip(fit.param_names, map(float, fit.density), strict=True)),
         "density_units": f"units^2 / s^{2 * fit.order + 1} (rad or m)",
         "sigma_m": fit.sigma_m,
+        "residual": fit.residual,
+        "rho": fit.rho,
         "log_evidence_by_order": {str(k): float(v) for k, v in fit.evidence_by_order.items()},
+        "log_evidence_by_model": {k: float(v) for k, v in fit.evidence_by_model.items()},
         "converged": bool(laplace.converged),
         "reason": laplace.reason,
         "sampler": posterior.sampler,

@@ -25,7 +25,7 @@ from bayesik.kinematics import chain_markers
 from bayesik.ls import fit_chain_ls
 from bayesik.models import ChainModel
 from bayesik.observation import ChainObservation
-from bayesik.trajectory.laplace import Problem, Spec, TrajectoryLaplace, fit_laplace
+from bayesik.trajectory.laplace import RESIDUALS, Problem, Spec, TrajectoryLaplace, fit_laplace
 from bayesik.trajectory.prior import ORDERS, SmoothnessPrior
 
 DENSITY_STARTS = (0.0, math.log(1e-4))
@@ -36,6 +36,11 @@ high noise the LS start is as rough as the noise, and held a 2-link chain
 RMS off (worse than per-frame LS); started 1e-4 lower it found 0.07 rad. Over
 five designs and the real walk, both orders, the lower start was never the
 worse; 1e-8 lower sometimes was (the chain stuck straight)."""
+
+RHO_START_MAX = 0.9
+"""The AR(1) residuals' correlation starts at the LS residuals' median lag-1
+autocorrelation, at most this (an L-BFGS start at a near-unit correlation sits
+where the evidence's curvature is extreme)."""
 
 MIN_FRAMES = 10
 """Fewer usable frames than this leave the smoothness barely identified: a warning."""
@@ -77,7 +82,10 @@ class TrajectoryFit:
     param_names : tuple of str
     rate_hz : float
     evidence_by_order : dict
-        Conditional log evidence of every order fitted.
+        Conditional log evidence of every order fitted (with the residual
+        model chosen).
+    evidence_by_model : dict
+        Conditional log evidence of every ``(order, residual)`` fitted.
     duration_s : float
     """
 
@@ -86,10 +94,21 @@ class TrajectoryFit:
     rate_hz: float
     evidence_by_order: dict
     duration_s: float
+    evidence_by_model: dict = None
 
     @property
     def order(self) -> int:
         return self.laplace.spec.order
+
+    @property
+    def residual(self) -> str:
+        """``"independent"`` or ``"ar1"``: the residual model fitted."""
+        return self.laplace.spec.residual
+
+    @property
+    def rho(self) -> float:
+        """The AR(1) residuals' lag-1 correlation (0 for independent ones)."""
+        return self.laplace.rho
 
     @property
     def q(self) -> np.ndarray:
@@ -136,11 +155,13 @@ def usable_frames(obs: ChainObservation) -> np.ndarray:
     return np.all(counts >= MIN_MARKERS_PER_SEGMENT, axis=0)
 
 
-def start_from_ls(obs: ChainObservation, dt_s: float, order: int):
+def start_from_ls(obs: ChainObservation, dt_s: float, order: int, residual: str = "independent"):
     """Per-frame LS, angles unwrapped and bridged across unusable frames.
 
     Returns the start ``state`` (T, D) of the scaled state and the start
-    ``hyper``: the median LS sigma-hat, and densities from the variance of
+    ``hyper``: the median LS sigma-hat (for AR(1) residuals, then the LS
+    residuals' median lag-1 autocorrelation, at most :data:`RHO_START_MAX`),
+    and densities from the variance of
     the LS trajectory's ``(order + 1)``-th differences less what the LS
     noise alone gives them (``binom(2 order + 2, order + 1)`` times each
     coordinate's median Laplace variance). Where noise is all there is, the
@@ -174,11 +195,29 @@ def start_from_ls(obs: ChainObservation, dt_s: float, order: int):
     )
     signal = np.where(spread - noise > 1e-3 * spread, spread - noise, 1e-3 * spread)
     density = np.maximum(np.nan_to_num(signal, nan=1e-12), 1e-12) / dt_s ** (2 * order + 1)
-    return state, np.append(np.log(density), np.log(sigma))
+    hyper = np.append(np.log(density), np.log(sigma))
+    if residual == "ar1":
+        rho = _lag1(obs.markers_m[usable] - chain_markers(ls.q, obs.model))
+        hyper = np.append(hyper, np.arctanh(np.clip(rho, 0.0, RHO_START_MAX)))
+    return state, hyper
+
+
+def _lag1(residual: np.ndarray) -> float:
+    """The median lag-1 autocorrelation of residual series (T, m, k) (0 if none)."""
+    series = residual.reshape(len(residual), -1)
+    values = []
+    for column in series.T:
+        pair = np.isfinite(column[1:]) & np.isfinite(column[:-1])
+        if pair.sum() >= 3 and np.std(column[1:][pair]) > 0 and np.std(column[:-1][pair]) > 0:
+            values.append(np.corrcoef(column[1:][pair], column[:-1][pair])[0, 1])
+    return float(np.median(values)) if values else 0.0
 
 
 def fit_trajectory(
-    obs: ChainObservation, rate_hz: float, prior: SmoothnessPrior | None = None
+    obs: ChainObservation,
+    rate_hz: float,
+    prior: SmoothnessPrior | None = None,
+    residual: str = "independent",
 ) -> TrajectoryFit:
     """The posterior of a chain's whole trajectory, in its Laplace approximation.
 
@@ -190,6 +229,11 @@ def fit_trajectory(
         Frame rate (frames are equally spaced).
     prior : SmoothnessPrior, optional
         The prior linking frames (default: Wiener velocity).
+    residual : ``"independent"``, ``"ar1"`` or ``"evidence"``
+        The markers' residuals: independent across frames, each marker
+        coordinate's an AR(1) series (soft tissue and model mismatch move
+        markers smoothly, not frame by frame), or whichever has the higher
+        conditional evidence (each fitted at every order).
 
     Returns
     -------
@@ -213,25 +257,31 @@ def fit_trajectory(
     if not rate_hz > 0:
         raise ValueError(f"rate_hz must be positive, got {rate_hz}")
     dt_s = 1.0 / rate_hz
+    if residual not in RESIDUALS + ("evidence",):
+        raise ValueError(f"residual must be one of {RESIDUALS} or 'evidence', got {residual!r}")
     orders = ORDERS if prior.order == "evidence" else (prior.order,)
+    residuals = RESIDUALS if residual == "evidence" else (residual,)
+    d = obs.model.n_params
     fits = {}
     with jax.enable_x64(True):
-        for order in orders:
-            spec = Spec(_observe(obs.model), dt_s, order, obs.model.n_params)
-            state, hyper = start_from_ls(obs, dt_s, order)
-            problem = Problem(spec, obs.markers_m)
-            candidates = []
-            for shift in DENSITY_STARTS:
-                start = np.append(hyper[:-1] + shift, hyper[-1])
-                candidates.append(fit_laplace(problem, state, start))
-            fits[order] = max(candidates, key=_evidence_key)
-    evidence = {order: fit.conditional_log_evidence for order, fit in fits.items()}
-    best = orders[0]
-    if len(orders) > 1:
+        for noise in residuals:
+            for order in orders:
+                spec = Spec(_observe(obs.model), dt_s, order, d, noise)
+                state, hyper = start_from_ls(obs, dt_s, order, noise)
+                problem = Problem(spec, obs.markers_m)
+                candidates = []
+                for shift in DENSITY_STARTS:
+                    start = hyper.copy()
+                    start[:d] += shift
+                    candidates.append(fit_laplace(problem, state, start))
+                fits[order, noise] = max(candidates, key=_evidence_key)
+    evidence = {key: fit.conditional_log_evidence for key, fit in fits.items()}
+    best = (orders[0], residuals[0])
+    if len(fits) > 1:
         if not all(np.isfinite(value) for value in evidence.values()):
             warnings.warn(
-                f"the orders' evidence could not be compared ({evidence}): order "
-                f"{orders[0]} is kept",
+                f"the models' evidence could not be compared ({evidence}): order "
+                f"{best[0]} with {best[1]} residuals is kept",
                 RuntimeWarning,
                 stacklevel=2,
             )
@@ -242,8 +292,9 @@ def fit_trajectory(
         laplace=fits[best],
         param_names=obs.model.param_names,
         rate_hz=float(rate_hz),
-        evidence_by_order=evidence,
+        evidence_by_order={o: v for (o, r), v in evidence.items() if r == best[1]},
         duration_s=time.perf_counter() - start_time,
+        evidence_by_model={f"order {o}, {r}": v for (o, r), v in evidence.items()},
     )
 
 

@@ -35,6 +35,8 @@ from bayesik.trajectory.prior import (
     transition,
 )
 
+RESIDUALS = ("independent", "ar1")
+
 MAX_NEWTON = 60
 MAX_OUTER = 8
 DECREMENT_TOLERANCE = 1e-9
@@ -63,12 +65,27 @@ class Spec:
         The integrated Wiener process's order (1 or 2).
     n_coords : int
         ``d``, the pose's length.
+    residual : ``"independent"`` or ``"ar1"``
+        The markers' residuals: independent N(0, sigma^2) in every frame, or
+        each marker coordinate's an AR(1) series across frames, stationary sd
+        sigma and lag-1 correlation rho (:func:`neg_log_likelihood`), with
+        one more hyperparameter, ``atanh rho``.
     """
 
     observe: Callable
     dt_s: float
     order: int
     n_coords: int
+    residual: str = "independent"
+
+    def __post_init__(self):
+        if self.residual not in RESIDUALS:
+            raise ValueError(f"residual must be one of {RESIDUALS}, got {self.residual!r}")
+
+    @property
+    def n_hyper(self) -> int:
+        """``(log s_1, ..., log s_d, log sigma[, atanh rho])``."""
+        return self.n_coords + 1 + (self.residual == "ar1")
 
     @property
     def state_size(self) -> int:
@@ -118,7 +135,9 @@ class TrajectoryLaplace:
     density : ndarray, shape (d,)
         Spectral density of each coordinate (units^2 / s^(2 order + 1)).
     sigma_m : float
-        Marker noise sd (m).
+        Marker noise sd (m): the residuals' stationary sd.
+    rho : float
+        The residuals' lag-1 correlation across frames (0 for independent ones).
     log_evidence : float
         Laplace log evidence of all frames.
     conditional_log_evidence : float
@@ -139,6 +158,7 @@ class TrajectoryLaplace:
     covariance: np.ndarray
     density: np.ndarray
     sigma_m: float
+    rho: float
     log_evidence: float
     conditional_log_evidence: float
     n_newton: int
@@ -163,8 +183,9 @@ class TrajectoryLaplace:
 
     @property
     def hyper(self) -> np.ndarray:
-        """``(log s_1, ..., log s_d, log sigma)``."""
-        return np.append(np.log(self.density), np.log(self.sigma_m))
+        """``(log s_1, ..., log s_d, log sigma[, atanh rho])``."""
+        hyper = np.append(np.log(self.density), np.log(self.sigma_m))
+        return np.append(hyper, np.arctanh(self.rho)) if self.spec.residual == "ar1" else hyper
 
 
 # ---------------------------------------------------------------------------
@@ -206,20 +227,58 @@ def residuals(spec: Spec, q, markers, mask):
     return jnp.where(mask[..., None], markers - predicted, 0.0)
 
 
-def neg_log_likelihood(spec: Spec, q, markers, mask, log_sigma):
-    """``-log p(markers | q, sigma)`` for trajectories ``q`` (..., T, d), normalised."""
-    residual = residuals(spec, q, markers, mask)
-    n_observed = jnp.sum(mask) * markers.shape[-1]
-    rss = jnp.sum(residual**2, axis=(-3, -2, -1))
-    return 0.5 * rss * jnp.exp(-2 * log_sigma) + 0.5 * n_observed * (LOG_2PI + 2 * log_sigma)
+def _split(spec: Spec, hyper):
+    """``(log densities (d,), log sigma, rho)`` of ``hyper`` (rho 0 for independent
+    residuals)."""
+    d = spec.n_coords
+    rho = jnp.tanh(hyper[d + 1]) if spec.residual == "ar1" else 0.0
+    return hyper[:d], hyper[d], rho
+
+
+def _pairs(mask):
+    """Where a marker is seen in a frame and in the one before, (..., T, m) (False in
+    the first frame): where an AR(1) residual continues its series."""
+    before = jnp.concatenate([jnp.zeros_like(mask[..., :1, :]), mask[..., :-1, :]], axis=-2)
+    return mask & before
+
+
+def _residual_nll(spec: Spec, residual, mask, log_sigma, rho):
+    """``-log p`` of residuals (..., T, m, k), zero where missing, normalised.
+
+    AR(1): a marker coordinate's residual given its value a frame before is
+    ``N(rho e_{t-1}, sigma^2 (1 - rho^2))``; its first frame, and a frame after
+    one where it was missing, ``N(0, sigma^2)``. The latter drops what a seen
+    residual before a gap says of one after it (the exact conditional,
+    ``rho^k``, would link frames ``k`` apart and end the banded structure), so
+    a gap in one marker costs a little information, never adds any.
+    """
+    k = residual.shape[-1]
+    n_observed = jnp.sum(mask, axis=(-2, -1)) * k
+    base = 0.5 * n_observed * (LOG_2PI + 2 * log_sigma)
+    if spec.residual == "independent":
+        rss = jnp.sum(residual**2, axis=(-3, -2, -1))
+        return 0.5 * rss * jnp.exp(-2 * log_sigma) + base
+    pairs = _pairs(mask)
+    first = jnp.zeros_like(residual[..., :1, :, :])
+    before = jnp.concatenate([first, residual[..., :-1, :, :]], axis=-3)
+    scale = 1.0 - rho**2
+    innovation = jnp.where(pairs[..., None], (residual - rho * before) / jnp.sqrt(scale), residual)
+    rss = jnp.sum(innovation**2, axis=(-3, -2, -1))
+    n_pairs = jnp.sum(pairs, axis=(-2, -1)) * k
+    return 0.5 * rss * jnp.exp(-2 * log_sigma) + base + 0.5 * n_pairs * jnp.log(scale)
+
+
+def neg_log_likelihood(spec: Spec, q, markers, mask, log_sigma, rho=0.0):
+    """``-log p(markers | q, sigma[, rho])`` for trajectories ``q`` (..., T, d), normalised."""
+    return _residual_nll(spec, residuals(spec, q, markers, mask), mask, log_sigma, rho)
 
 
 def neg_log_posterior(spec: Spec, state, hyper, markers, mask):
     """``-log p(markers, state | hyper)`` (the unnormalised posterior of the state)."""
     d = spec.n_coords
-    return neg_log_likelihood(spec, state[..., :d], markers, mask, hyper[-1]) + neg_log_prior(
-        spec, state, hyper[:-1]
-    )
+    log_density, log_sigma, rho = _split(spec, hyper)
+    likelihood = neg_log_likelihood(spec, state[..., :d], markers, mask, log_sigma, rho)
+    return likelihood + neg_log_prior(spec, state, log_density)
 
 
 def _prior_blocks(spec: Spec, log_density, n_frames: int):
@@ -242,13 +301,34 @@ def _jacobian(spec: Spec, q):
 
 
 def precision(spec: Spec, state, hyper, mask):
-    """Gauss–Newton posterior precision at ``state``: its diagonal and lower blocks."""
+    """Gauss–Newton posterior precision at ``state``: its diagonal and lower blocks.
+
+    AR(1) residuals: frame ``t``'s whitened residual ``(e_t - rho e_{t-1}) / c``
+    depends on the poses of ``t`` and ``t - 1``, which adds ``rho^2 J^T J / c^2``
+    to the earlier frame's block and ``-rho J_t^T J_{t-1} / c^2`` below the
+    diagonal: the precision stays block tridiagonal.
+    """
     d, size = spec.n_coords, spec.state_size
-    diagonal, below = _prior_blocks(spec, hyper[:-1], state.shape[0])
+    log_density, log_sigma, rho = _split(spec, hyper)
+    diagonal, below = _prior_blocks(spec, log_density, state.shape[0])
     jacobian = jnp.where(mask[..., None, None], _jacobian(spec, state[:, :d]), 0.0)
-    flat = jacobian.reshape(state.shape[0], -1, d)
-    information = jnp.einsum("toi,toj->tij", flat, flat) * jnp.exp(-2 * hyper[-1])
-    return diagonal + jnp.pad(information, ((0, 0), (0, size - d), (0, size - d))), below
+    weight = jnp.exp(-2 * log_sigma)
+    pad = ((0, 0), (0, size - d), (0, size - d))
+    if spec.residual == "independent":
+        flat = jacobian.reshape(state.shape[0], -1, d)
+        information = jnp.einsum("toi,toj->tij", flat, flat) * weight
+        return diagonal + jnp.pad(information, pad), below
+    pairs = _pairs(mask)  # (T, m)
+    scale = 1.0 - rho**2
+    # each (t, marker) term's own weight: 1 / c^2 where the series continues, else 1
+    own = jnp.where(pairs, 1.0 / scale, 1.0)
+    after = jnp.concatenate([pairs[1:], jnp.zeros_like(pairs[:1])])  # (t + 1) continues t
+    squared = jnp.einsum("tmki,tmkj->tmij", jacobian, jacobian)
+    weights = own + jnp.where(after, rho**2 / scale, 0.0)
+    information = jnp.einsum("tm,tmij->tij", weights, squared) * weight
+    previous = jnp.concatenate([jnp.zeros_like(jacobian[:1]), jacobian[:-1]])
+    cross = jnp.einsum("tm,tmki,tmkj->tij", jnp.where(pairs, -rho / scale, 0.0), jacobian, previous)
+    return diagonal + jnp.pad(information, pad), below + jnp.pad(cross * weight, pad)
 
 
 def _gauss_newton(spec, state, hyper, markers, mask):
@@ -283,11 +363,9 @@ def _linearised_evidence(spec, hyper, state, markers, mask):
         "tmkd,td->tmk", _jacobian(spec, q), step[:, :d]
     )
     linear_residual = jnp.where(mask[..., None], linear_residual, 0.0)
-    n_observed = jnp.sum(mask) * markers.shape[-1]
-    log_sigma = hyper[-1]
-    neg_log_lik = 0.5 * jnp.sum(linear_residual**2) * jnp.exp(-2 * log_sigma)
-    neg_log_lik = neg_log_lik + 0.5 * n_observed * (LOG_2PI + 2 * log_sigma)
-    neg_log_joint = neg_log_lik + neg_log_prior(spec, state + step, hyper[:-1])
+    log_density, log_sigma, rho = _split(spec, hyper)
+    neg_log_lik = _residual_nll(spec, linear_residual, mask, log_sigma, rho)
+    neg_log_joint = neg_log_lik + neg_log_prior(spec, state + step, log_density)
     size = spec.state_size * state.shape[0]
     return -neg_log_joint + 0.5 * size * LOG_2PI - 0.5 * banded.log_det(factors)
 
@@ -369,8 +447,8 @@ def fit_laplace(problem: Problem, state, hyper) -> TrajectoryLaplace:
     problem : Problem
     state : ndarray, shape (T, D)
         Where Gauss–Newton starts (where it first linearises, nothing more).
-    hyper : ndarray, shape (d + 1,)
-        Starting ``(log s_1, ..., log s_d, log sigma)``.
+    hyper : ndarray, shape (spec.n_hyper,)
+        Starting ``(log s_1, ..., log s_d, log sigma[, atanh rho])``.
     """
     hyper = np.asarray(hyper, dtype=float)
     state, total_newton, newton_ok = posterior_mode(problem, state, hyper)
@@ -427,8 +505,9 @@ def laplace_at(problem: Problem, state, hyper, n_newton=0, n_outer=0, reason="")
         factors=np.asarray(factors),
         unders=np.asarray(unders),
         covariance=np.asarray(covariance),
-        density=np.exp(hyper[:-1]),
-        sigma_m=float(np.exp(hyper[-1])),
+        density=np.exp(hyper[: spec.n_coords]),
+        sigma_m=float(np.exp(hyper[spec.n_coords])),
+        rho=float(np.tanh(hyper[spec.n_coords + 1])) if spec.residual == "ar1" else 0.0,
         log_evidence=evidence,
         conditional_log_evidence=conditional,
         n_newton=int(n_newton),
