@@ -15,6 +15,8 @@ module                     what it holds
 :mod:`.figure`             ``estimates.png``
 :mod:`.write`              :func:`write_fit`: all of it into a folder, all or
                            nothing
+:mod:`.trajectory`         ``fit --trajectory``: a chain's recording as one
+                           trajectory, its velocities and predictive markers
 :mod:`.heldout`            held-out-marker calibration, per frame and as a
                            trajectory (no truth needed)
 =========================  ====================================================
