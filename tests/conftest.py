@@ -14,6 +14,16 @@ except (OSError, AttributeError):
     _LIBC = None
 
 
+def release_memory():
+    """Forget every compiled program and give freed heap back to the system."""
+    if "bayesik.bayes.program" in sys.modules:
+        sys.modules["bayesik.bayes.program"].clear_compiled()
+    jax.clear_caches()
+    gc.collect()
+    if _LIBC is not None:
+        _LIBC.malloc_trim(0)
+
+
 @pytest.fixture(autouse=True, scope="module")
 def _release_memory_after_each_module():
     """After each test module: forget its compiled programs and give freed heap back.
@@ -23,12 +33,45 @@ def _release_memory_after_each_module():
     the process keeps every module's programs and freed heap to the end.
     """
     yield
-    if "bayesik.bayes.program" in sys.modules:
-        sys.modules["bayesik.bayes.program"].clear_compiled()
-        jax.clear_caches()
-    gc.collect()
-    if _LIBC is not None:
-        _LIBC.malloc_trim(0)
+    release_memory()
+
+
+def pytest_configure(config):
+    config.addinivalue_line(
+        "markers",
+        "jax_programs(name): the test compiles (or reuses) the JAX programs of the shapes "
+        "`name`; before a test marked with another name they are released",
+    )
+
+
+_held_programs = None
+"""The name of the last marked test's programs, until they are released."""
+
+
+def _programs(item):
+    marker = None if item is None else item.get_closest_marker("jax_programs")
+    return None if marker is None else marker.args[0]
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_runtest_teardown(item, nextitem):
+    """Within a module too: one group of tests' compiled programs go before the next's.
+
+    Compiled executables are what a module's memory grows by; tests/test_trajectory.py,
+    whose tests compile programs of several shapes, held them all at once (2.4 GB)
+    without this. Unmarked tests (compiling little) neither hold nor release them.
+    """
+    global _held_programs
+    name = _programs(item)
+    if name is not None:
+        _held_programs = name
+    following = _programs(nextitem)
+    same_module = nextitem is not None and nextitem.path == item.path
+    if not same_module:
+        _held_programs = None  # released by the module's own fixture
+    elif _held_programs is not None and following not in (None, _held_programs):
+        release_memory()
+        _held_programs = None
 
 
 @pytest.fixture

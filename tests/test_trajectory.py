@@ -28,6 +28,12 @@ from bayesik.trajectory.laplace import (
 from bayesik.trajectory.prior import SmoothnessPrior, initial_sd, scaled_density, transition
 from bayesik.trajectory.sample import sample_trajectory
 
+# Tests marked with the same programs run together; the conftest releases each
+# group's compiled programs before the next group's (together they passed 2 GB)
+LINEAR = pytest.mark.jax_programs("linear model, 12 frames")
+CHAIN = pytest.mark.jax_programs("2-link chain, 60 frames")
+SHORT = pytest.mark.jax_programs("1-link chain, 8 frames")
+
 # ---------------------------------------------------------------------------
 # The banded algebra against dense linear algebra
 
@@ -166,9 +172,10 @@ def linear_problem(order, n_frames=15, seed=0):
     return Problem(spec, markers), hyper, observe
 
 
+@LINEAR
 @pytest.mark.parametrize("order", [1, 2])
 def test_a_linear_model_s_laplace_fit_is_the_kalman_rts_smoother(order, x64):
-    problem, hyper, observe = linear_problem(order)
+    problem, hyper, observe = linear_problem(order, n_frames=12)  # the shapes of the next test
     start = np.zeros((problem.n_frames, problem.spec.state_size))
     state, _, converged = posterior_mode(problem, start, hyper)
     assert converged
@@ -187,6 +194,7 @@ def test_a_linear_model_s_laplace_fit_is_the_kalman_rts_smoother(order, x64):
     np.testing.assert_allclose(fit.derivative_sd(1), kalman.velocity_sd, rtol=1e-6)
 
 
+@LINEAR
 @pytest.mark.parametrize("order", [1, 2])
 def test_a_linear_model_s_laplace_evidence_is_its_exact_marginal_likelihood(order, x64):
     problem, hyper, observe = linear_problem(order, n_frames=12)
@@ -254,6 +262,7 @@ def chain_fit():
     return obs, q, fit_trajectory(obs, 100.0)
 
 
+@CHAIN
 def test_a_hidden_segment_is_bridged_by_the_prior_with_intervals_that_widen(chain_fit):
     obs, q, fit = chain_fit
     assert fit.laplace.converged
@@ -268,6 +277,7 @@ def test_a_hidden_segment_is_bridged_by_the_prior_with_intervals_that_widen(chai
     assert np.all(np.abs(fit.q - q)[25:35, 3] < 4 * fit.q_sd[25:35, 3])
 
 
+@CHAIN
 def test_the_noise_sd_is_learned_from_the_markers(chain_fit):
     obs, _, fit = chain_fit
     # 60 frames x 8 markers x 2 coordinates, less the hidden ones: the sd is
@@ -276,10 +286,13 @@ def test_the_noise_sd_is_learned_from_the_markers(chain_fit):
     assert fit.evidence_by_order.keys() == {1}
 
 
+@CHAIN
 def test_the_trajectory_beats_per_frame_ls_where_the_movement_is_smooth():
     from bayesik.ls import fit_chain_ls
 
-    model, q, markers = walking_like(n_frames=100, sigma_m=5e-3, seed=3)
+    # 60 frames, as chain_fit's (its compiled programs are reused): the ratio
+    # is up to 0.41 here (0.29 over 100 frames; 0.48 at most over seeds 0-6)
+    model, q, markers = walking_like(sigma_m=5e-3, seed=3)
     obs = ChainObservation(model, markers)
     fit = fit_trajectory(obs, 100.0)
     rmse_trajectory = np.sqrt(np.mean((fit.q - q) ** 2, axis=0))
@@ -287,6 +300,7 @@ def test_the_trajectory_beats_per_frame_ls_where_the_movement_is_smooth():
     assert np.all(rmse_trajectory < 0.6 * rmse_ls)
 
 
+@CHAIN
 def test_high_noise_does_not_hold_the_fit_in_the_per_frame_noise():
     from bayesik.ls import fit_chain_ls
 
@@ -302,6 +316,7 @@ def test_high_noise_does_not_hold_the_fit_in_the_per_frame_noise():
     assert np.max(np.abs(fit.q - q) / fit.q_sd) < 5
 
 
+@CHAIN
 def test_orders_are_compared_on_the_frames_after_the_first_observed_ones():
     model, _, markers = walking_like(seed=5)
     markers[:15] = np.nan  # nothing seen for the first 15 frames
@@ -324,12 +339,14 @@ def test_orders_are_compared_on_the_frames_after_the_first_observed_ones():
     assert laplace.conditional_log_evidence == pytest.approx(masked, abs=1e-3)
 
 
+@CHAIN
 def test_a_fit_without_noise_warns_that_its_intervals_mean_nothing():
     model, _, markers = walking_like(sigma_m=0.0)
     with pytest.warns(RuntimeWarning, match="noise sd came out"):
         fit_trajectory(ChainObservation(model, markers), 100.0)
 
 
+@CHAIN
 def test_the_start_only_sets_where_gauss_newton_begins(chain_fit, x64):
     obs, _, fit = chain_fit
     problem = fit.laplace.problem
@@ -351,9 +368,88 @@ def test_a_trajectory_needs_frames_it_can_start_from():
 
 
 # ---------------------------------------------------------------------------
+# Baselines
+
+
+def test_the_lowpass_baseline_leaves_gaps_as_gaps():
+    rate = 100.0
+    t = np.arange(300) / rate
+    q = np.stack([np.sin(2 * np.pi * t), 3.0 + np.cos(2 * np.pi * t)], axis=1)
+    noisy = q + 0.01 * np.random.default_rng(0).normal(size=q.shape)
+    noisy[100:120] = np.nan
+    smooth = lowpass_ls(noisy, rate, angle_mask=np.array([False, True]))
+    assert np.all(np.isnan(smooth[100:120])) and np.all(np.isfinite(smooth[:100]))
+    inner = np.r_[20:80, 140:280]
+    assert np.abs(smooth - q)[inner].max() < 0.01
+    # wrapped angles are unwrapped before filtering, so a wrap does not ring
+    wrapped = np.angle(np.exp(1j * noisy[:, 1]))
+    np.testing.assert_allclose(
+        np.angle(
+            np.exp(
+                1j
+                * lowpass_ls(
+                    np.stack([noisy[:, 0], wrapped], 1), rate, angle_mask=np.array([False, True])
+                )[:, 1]
+            )
+        ),
+        np.angle(np.exp(1j * smooth[:, 1])),
+        atol=1e-9,
+        equal_nan=True,
+    )
+    with pytest.raises(ValueError, match="Nyquist"):
+        lowpass_ls(noisy, rate, cutoff_hz=60.0)
+
+
+@CHAIN
+def test_the_kalman_baseline_runs_on_a_chain_and_is_near_the_trajectory_mode(chain_fit):
+    obs, q, fit = chain_fit
+    model = obs.model
+    kalman = kalman_smoother(
+        lambda pose: chain_jacobian(pose, model),
+        obs.markers_m,
+        100.0,
+        fit.density,
+        fit.sigma_m,
+        first_q=fit.q[0],
+    )
+    # linearised at the prediction rather than at the mode: close, not equal
+    assert np.max(np.abs(kalman.q - fit.q) / fit.q_sd) < 0.5
+    assert math.isfinite(kalman.velocity_sd.sum())
+
+
+# ---------------------------------------------------------------------------
+# Held-out markers (bayesik.recording.heldout)
+
+
+@CHAIN
+def test_a_held_out_marker_is_predicted_at_about_its_rate_and_a_drift_is_caught():
+    from bayesik.recording.heldout import heldout_marker_coverage
+
+    model, _, markers = walking_like()  # the chain_fit shapes: its programs are reused
+    obs = ChainObservation(model, markers)
+    table = heldout_marker_coverage(
+        obs, 100.0, methods=("trajectory",), markers=[1, 6], n_draws=250
+    )
+    assert list(table["cells"]) == [120, 120]
+    # 60 frames x 2 coordinates, correlated over frames: a loose band about 95%
+    assert np.all((table["coverage"] > 0.85) & (table["coverage"] <= 1.0)), table
+    # a slow 10 mm drift of marker 6 (5 sigma), as soft tissue moves a skin
+    # marker: the model cannot see it, and the prediction misses it
+    drifted = np.array(markers)
+    drifted[:, 6, 0] += 10e-3 * np.sin(np.linspace(0, np.pi, len(drifted)))
+    missed = heldout_marker_coverage(
+        ChainObservation(model, drifted), 100.0, methods=("trajectory",), markers=[6], n_draws=250
+    )
+    assert missed["coverage"].iloc[0] < 0.75, missed
+    with pytest.raises(ValueError, match="methods must be"):
+        heldout_marker_coverage(obs, 100.0, methods=("kalman",))
+
+
+# ---------------------------------------------------------------------------
 # The sampler
 
 
+@CHAIN
 def test_a_longer_run_begins_with_the_draws_of_a_shorter_one(chain_fit):
     _, _, fit = chain_fit
     short = sample_trajectory(fit, seed=4, n_chains=2, n_draws=40, sampler="imh")
@@ -364,6 +460,7 @@ def test_a_longer_run_begins_with_the_draws_of_a_shorter_one(chain_fit):
     assert not np.array_equal(short.q, other.q)
 
 
+@CHAIN
 def test_the_independence_chain_fits_and_mixes_where_the_laplace_is_close(chain_fit):
     _, q, fit = chain_fit
     posterior = sample_trajectory(fit, seed=0, n_chains=4, n_draws=250, sampler="imh")
@@ -375,6 +472,7 @@ def test_the_independence_chain_fits_and_mixes_where_the_laplace_is_close(chain_
     assert np.median(sd / fit.q_sd) == pytest.approx(1.0, abs=0.05)
 
 
+@SHORT
 @pytest.mark.slow
 def test_the_sampler_agrees_with_long_nuts_on_a_short_nonlinear_trajectory(x64):
     import blackjax
@@ -433,55 +531,7 @@ def test_the_sampler_agrees_with_long_nuts_on_a_short_nonlinear_trajectory(x64):
     assert posterior.rhat_max <= 1.01 and posterior.ess_tail_min >= 400
 
 
-# ---------------------------------------------------------------------------
-# Baselines
-
-
-def test_the_lowpass_baseline_leaves_gaps_as_gaps():
-    rate = 100.0
-    t = np.arange(300) / rate
-    q = np.stack([np.sin(2 * np.pi * t), 3.0 + np.cos(2 * np.pi * t)], axis=1)
-    noisy = q + 0.01 * np.random.default_rng(0).normal(size=q.shape)
-    noisy[100:120] = np.nan
-    smooth = lowpass_ls(noisy, rate, angle_mask=np.array([False, True]))
-    assert np.all(np.isnan(smooth[100:120])) and np.all(np.isfinite(smooth[:100]))
-    inner = np.r_[20:80, 140:280]
-    assert np.abs(smooth - q)[inner].max() < 0.01
-    # wrapped angles are unwrapped before filtering, so a wrap does not ring
-    wrapped = np.angle(np.exp(1j * noisy[:, 1]))
-    np.testing.assert_allclose(
-        np.angle(
-            np.exp(
-                1j
-                * lowpass_ls(
-                    np.stack([noisy[:, 0], wrapped], 1), rate, angle_mask=np.array([False, True])
-                )[:, 1]
-            )
-        ),
-        np.angle(np.exp(1j * smooth[:, 1])),
-        atol=1e-9,
-        equal_nan=True,
-    )
-    with pytest.raises(ValueError, match="Nyquist"):
-        lowpass_ls(noisy, rate, cutoff_hz=60.0)
-
-
-def test_the_kalman_baseline_runs_on_a_chain_and_is_near_the_trajectory_mode(chain_fit):
-    obs, q, fit = chain_fit
-    model = obs.model
-    kalman = kalman_smoother(
-        lambda pose: chain_jacobian(pose, model),
-        obs.markers_m,
-        100.0,
-        fit.density,
-        fit.sigma_m,
-        first_q=fit.q[0],
-    )
-    # linearised at the prediction rather than at the mode: close, not equal
-    assert np.max(np.abs(kalman.q - fit.q) / fit.q_sd) < 0.5
-    assert math.isfinite(kalman.velocity_sd.sum())
-
-
+@SHORT
 @pytest.mark.slow
 def test_the_default_sampler_draws_by_nuts_where_the_independence_chain_does_not_mix():
     # 30 mm noise on 8 frames: the Laplace proposal's ratios have k-hat > 0.5
@@ -496,30 +546,3 @@ def test_the_default_sampler_draws_by_nuts_where_the_independence_chain_does_not
     assert np.isnan(posterior.pareto_k)
     with pytest.raises(ValueError, match="sampler must be"):
         sample_trajectory(fit, sampler="metropolis")
-
-
-# ---------------------------------------------------------------------------
-# Held-out markers (bayesik.recording.heldout)
-
-
-def test_a_held_out_marker_is_predicted_at_about_its_rate_and_a_drift_is_caught():
-    from bayesik.recording.heldout import heldout_marker_coverage
-
-    model, _, markers = walking_like()  # the chain_fit shapes: its programs are reused
-    obs = ChainObservation(model, markers)
-    table = heldout_marker_coverage(
-        obs, 100.0, methods=("trajectory",), markers=[1, 6], n_draws=250
-    )
-    assert list(table["cells"]) == [120, 120]
-    # 60 frames x 2 coordinates, correlated over frames: a loose band about 95%
-    assert np.all((table["coverage"] > 0.85) & (table["coverage"] <= 1.0)), table
-    # a slow 10 mm drift of marker 6 (5 sigma), as soft tissue moves a skin
-    # marker: the model cannot see it, and the prediction misses it
-    drifted = np.array(markers)
-    drifted[:, 6, 0] += 10e-3 * np.sin(np.linspace(0, np.pi, len(drifted)))
-    missed = heldout_marker_coverage(
-        ChainObservation(model, drifted), 100.0, methods=("trajectory",), markers=[6], n_draws=250
-    )
-    assert missed["coverage"].iloc[0] < 0.75, missed
-    with pytest.raises(ValueError, match="methods must be"):
-        heldout_marker_coverage(obs, 100.0, methods=("kalman",))
