@@ -82,6 +82,8 @@ def test_a_trajectory_fit_writes_the_per_frame_outputs_and_the_velocities(fitted
     assert table["sigma_mean"].dropna().unique().tolist() == [pytest.approx(trajectory["sigma_m"])]
     assert 0.5 < trajectory["sigma_m"] / table["sigma_ls"].median() < 2
     assert config["prior"] == "trajectory smoothness" and "vague_prior" not in config
+    assert trajectory["warnings"] == [] and trajectory["residual"] == "independent"
+    assert trajectory["rho"] == 0.0
 
 
 def test_frames_without_their_markers_are_bridged_with_wider_intervals(fitted):
@@ -190,11 +192,16 @@ def test_the_frame_rate_comes_from_the_file_its_time_column_or_the_user():
         return io.Recording(model_file, data, "m", None, 1.0)
 
     assert frame_rate(recording(np.arange(5) / 250.0)) == pytest.approx(250.0)
+    # a time column written to the microsecond (120 Hz steps 1e-4 apart)
+    # its rate within what 1e-6 s of rounding over 4 steps (0.033 s) leaves: 3e-5
+    assert frame_rate(recording(np.round(np.arange(5) / 120.0, 6))) == pytest.approx(120.0, 1e-4)
     assert frame_rate(recording(None), rate_hz=60.0) == 60.0
-    assert frame_rate(recording(np.arange(5) / 250.0), rate_hz=60.0) == 60.0
+    assert frame_rate(recording(np.arange(5) / 250.0), rate_hz=250.0) == pytest.approx(250.0)
+    with pytest.raises(io.BadInput, match="contradicts"):
+        frame_rate(recording(np.arange(5) / 250.0), rate_hz=60.0)
     with pytest.raises(io.BadInput, match="give --rate-hz"):
         frame_rate(recording(None))
-    with pytest.raises(io.BadInput, match="unequal"):
+    with pytest.raises(io.BadInput, match="unequal"):  # a frame dropped
         frame_rate(recording(np.array([0.0, 0.01, 0.02, 0.04, 0.05])))
     with pytest.raises(io.BadInput, match="positive"):
         frame_rate(recording(None), rate_hz=-1.0)

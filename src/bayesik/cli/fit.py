@@ -115,7 +115,8 @@ def add_command(subparsers) -> None:
         type=float,
         default=None,
         metavar="HZ",
-        help="frame rate, where the file states none (a .csv without a time column)",
+        help="frame rate, where the file states none (a .csv without a time column); one "
+        "that contradicts the file's is refused",
     )
     fit.add_argument(
         "--misfit-mm",
@@ -189,4 +190,10 @@ def run(args) -> int:
             print("note: B-IK could sample no frame (see each frame's status): no posterior.nc")
         if result.independence.get("independent") is False:
             print(f"note: {result.independence['note']}")
+        if args.trajectory:
+            import json
+
+            config = json.loads((args.out / "config.json").read_text())
+            for warning in config["trajectory"]["warnings"]:
+                print(f"warning: {warning}")
     return 0

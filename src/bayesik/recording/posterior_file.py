@@ -14,7 +14,8 @@ import numpy as np
 
 PREDICTIVE_BLOCK_FRAMES = 64
 """Frames whose predictive markers are made and written at once (memory holds
-one block of them: 64 frames x 4000 draws x 12 markers x 2 axes, 25 MB)."""
+one block of them: 64 frames x 4000 draws x 12 markers x 2 axes, 50 MB in
+float64 and its float32 copy, about 75 MB with the intermediates)."""
 
 
 def chain_predictive(model, q, sigma_m, frames, seed: int):

@@ -596,8 +596,9 @@ def _gimbal_lock(c: GimbalFrames):
 @dataclass(frozen=True, eq=False)
 class TrajectoryFrames:
     """A recording fitted as one trajectory (``fit --trajectory``): which frames the
-    markers fix (``usable``), and the whole fit's verdicts: ``converged`` and why
-    not (``reason``), the sampler that drew, its Pareto k-hat and its bound."""
+    markers fix (``usable``: per-frame LS identifiable), and the whole fit's
+    verdicts: ``converged`` and why not (``reason``), the sampler that drew,
+    its Pareto k-hat and its bound, and NUTS's divergent transitions."""
 
     usable: np.ndarray
     converged: bool
@@ -605,14 +606,15 @@ class TrajectoryFrames:
     sampler: str
     pareto_k: float
     pareto_k_max: float
+    divergences: int = 0
 
 
 @register(
     "bridged",
     "bridged",
-    "trajectory only: a segment shows fewer than 2 markers, so the frame's pose comes from "
-    "the smoothness prior across the frames around it (its interval widens), not from its "
-    "own markers",
+    "trajectory only: the frame's markers cannot fix its pose (per-frame LS "
+    "`unidentifiable`), so it comes from the smoothness prior across the frames around it "
+    "(its interval widens)",
     "trajectory",
     in_figure=True,
 )
@@ -644,6 +646,21 @@ def _trajectory_proposal_tails(c: TrajectoryFrames):
     suspect = c.sampler.startswith("imh") and not c.pareto_k <= c.pareto_k_max
     reason = f"pareto k-hat {c.pareto_k:.2f} > {c.pareto_k_max}: IMH draws kept, tails suspect"
     return np.full(len(c.usable), suspect), lambda i: reason
+
+
+@register(
+    "trajectory-divergent",
+    "trajectory-divergent(...)",
+    "trajectory only: NUTS drew the trajectory with divergent transitions (every frame "
+    "flagged): the draws may miss part of the posterior",
+    "trajectory",
+    in_figure=True,
+)
+def _trajectory_divergent(c: TrajectoryFrames):
+    return (
+        np.full(len(c.usable), c.divergences > 0),
+        lambda i: f"{c.divergences} divergent transitions",
+    )
 
 
 @register(

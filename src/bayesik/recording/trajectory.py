@@ -18,7 +18,9 @@ frame's:
    the velocities in ``<param>_vel_mean``, ``_vel_sd``, ``_vel_ci_low``,
    ``_vel_ci_high`` (rad/s, m/s). ``sigma_mean`` is the fitted noise sd (a
    point estimate: its interval columns are empty). Frames whose markers do
-   not fix the pose are flagged ``bridged``: the prior carries them.
+   not fix the pose (per-frame LS ``unidentifiable``) are flagged
+   ``bridged``: the prior carries them. The per-frame LS flags stay as they
+   are: they describe each frame's own LS fit, not the trajectory.
 
 The draws and their posterior predictive go to the posterior file frame block
 by frame block (:func:`write_trajectory_posterior`).
@@ -48,45 +50,68 @@ _SUMMARIES = ("mean", "sd", "ci_low", "ci_high")
 VELOCITY_SUFFIXES = tuple(f"vel_{s}" for s in _SUMMARIES)
 """The velocity columns of every parameter, ``<param>_<suffix>`` (rad/s, m/s)."""
 
-RATE_TOLERANCE = 1e-6
-"""A ``time`` column gives the frame rate where its steps agree to this fraction."""
+RATE_TOLERANCE = 1e-2
+"""A ``time`` column (s) gives the frame rate where every step is within this
+fraction of the mean step: a column written to a few decimals (120 Hz to the
+microsecond is 1e-4 off) passes, a dropped frame (a step twice as long) does not."""
 
 
 def frame_rate(recording: Recording, rate_hz: float | None = None) -> float:
-    """The recording's frame rate (Hz): ``rate_hz`` if given, else the file's (TRC,
-    C3D), else a ``time`` column's, whose steps must be equal.
+    """The recording's frame rate (Hz): the file's (TRC, C3D), else a ``time``
+    column's (in seconds, equal steps), else ``rate_hz``.
 
     Raises
     ------
     BadInput
-        No rate given or stated, unequal time steps, or a rate that is not positive.
+        No rate stated or given, unequal time steps, a rate that is not
+        positive, or a ``rate_hz`` that contradicts the file's.
     """
     data = recording.data
-    if rate_hz is not None:
-        if not (np.isfinite(rate_hz) and rate_hz > 0):
-            raise BadInput(f"the frame rate must be positive, got {rate_hz}", argument="rate-hz")
+    if rate_hz is not None and not (np.isfinite(rate_hz) and rate_hz > 0):
+        raise BadInput(f"the frame rate must be positive, got {rate_hz}", argument="rate-hz")
+    stated = _stated_rate(data)
+    if stated is None:
+        if rate_hz is None:
+            raise BadInput(
+                f"{data.source} states no frame rate and has no time column: give --rate-hz",
+                argument="rate-hz",
+            )
         return float(rate_hz)
-    if data.rate_hz:
-        return float(data.rate_hz)
-    if data.time is not None and len(data.time) > 1:
-        steps = np.diff(np.asarray(data.time, dtype=float))
-        step = float(np.median(steps))
-        if step > 0 and np.all(np.abs(steps - step) <= RATE_TOLERANCE * step):
-            return 1.0 / step
+    if rate_hz is not None and abs(rate_hz - stated) > RATE_TOLERANCE * stated:
         raise BadInput(
-            f"{data.source}: the time column's steps are unequal ({steps.min():.6g} to "
-            f"{steps.max():.6g}); a trajectory needs equally spaced frames: resample, or "
-            "give --rate-hz if the time column is wrong",
+            f"--rate-hz {rate_hz:g} contradicts {data.source}, whose frames are "
+            f"{stated:.6g} Hz apart: leave --rate-hz out",
             argument="rate-hz",
         )
-    raise BadInput(
-        f"{data.source} states no frame rate and has no time column: give --rate-hz",
-        argument="rate-hz",
-    )
+    return stated
 
 
-def velocity_columns(param_names) -> list[str]:
-    return [f"{name}_{suffix}" for name in param_names for suffix in VELOCITY_SUFFIXES]
+def _stated_rate(data) -> float | None:
+    """The rate a file states, or its ``time`` column's (s); None if neither."""
+    if data.rate_hz:
+        return float(data.rate_hz)
+    if data.time is None or len(data.time) < 2:
+        return None
+    time = np.asarray(data.time, dtype=float)
+    step = (time[-1] - time[0]) / (len(time) - 1)
+    steps = np.diff(time)
+    if not step > 0 or np.any(np.abs(steps - step) > RATE_TOLERANCE * step):
+        raise BadInput(
+            f"{data.source}: the time column's steps are unequal ({steps.min():.6g} to "
+            f"{steps.max():.6g} s); a trajectory needs equally spaced frames: resample, or "
+            "fill the missing frames with empty cells",
+            argument="rate-hz",
+        )
+    return 1.0 / step
+
+
+def with_frame_rate(recording: Recording, rate_hz: float) -> Recording:
+    """``recording`` whose data states ``rate_hz`` (where it stated none), so that
+    the output files' times are ``frame / rate``."""
+    if recording.data.rate_hz or recording.data.time is not None:
+        return recording
+    data = dataclasses.replace(recording.data, rate_hz=float(rate_hz))
+    return dataclasses.replace(recording, data=data)
 
 
 def check_trajectory_options(recording: Recording, options: FitOptions) -> None:
@@ -123,11 +148,15 @@ class TrajectoryResult:
     """:func:`fit_recording_trajectory`'s result: the table and files of
     :class:`~bayesik.recording.FitResult` (``result``), and the trajectory's fit
     (``fit``, a :class:`~bayesik.trajectory.fit.TrajectoryFit`) and draws
-    (``posterior``, a :class:`~bayesik.trajectory.sample.TrajectoryPosterior`)."""
+    (``posterior``, a :class:`~bayesik.trajectory.sample.TrajectoryPosterior`), and
+    its ``warnings``."""
 
     result: FitResult
     fit: object
     posterior: object
+    warnings: list = dataclasses.field(default_factory=list)
+    """What the trajectory fit warned of (a fit that did not converge, a noise sd
+    of zero, too few frames that fix a pose, orders that could not be compared)."""
 
 
 def fit_recording_trajectory(
@@ -152,7 +181,6 @@ def fit_recording_trajectory(
     TrajectoryResult
     """
     from bayesik.trajectory import SmoothnessPrior, fit_trajectory
-    from bayesik.trajectory.fit import usable_frames
     from bayesik.trajectory.sample import PARETO_K_MAX, sample_trajectory
 
     check_trajectory_options(recording, options)
@@ -162,14 +190,14 @@ def fit_recording_trajectory(
     obs = recording.observation(np.arange(n_frames))
     start = time.perf_counter()
     try:
-        with warnings.catch_warnings():
-            # what these warnings say, the trajectory flags say per frame
-            warnings.simplefilter("ignore", RuntimeWarning)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", RuntimeWarning)
             fit = fit_trajectory(
                 obs, rate, SmoothnessPrior(options.smoothness), residual=options.residual
             )
-    except ValueError as error:  # too few frames that fix a pose
+    except (ValueError, FloatingPointError) as error:  # too few frames that fix a pose
         raise BadInput(f"{recording.data.source}: {error}", argument="trajectory") from error
+    said = sorted({str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)})
     fit_s = time.perf_counter() - start
     if options.progress:
         print(
@@ -188,14 +216,15 @@ def fit_recording_trajectory(
     table = part.table
     ls_q = np.column_stack([table.values[f"{name}_ls"] for name in fit.param_names])
     shift = _branch_shifts(fit.q, ls_q, obs.model.angle_mask)
-    _put_summaries(table, posterior, shift, fit.sigma_m)
+    _put_summaries(table, posterior, shift, fit.sigma_m, fallback=options.sampler != "nuts")
     verdict = status.TrajectoryFrames(
-        usable=usable_frames(obs),
+        usable=~np.all(np.isnan(ls_q), axis=1),
         converged=fit.laplace.converged,
         reason=fit.laplace.reason,
         sampler=posterior.sampler,
         pareto_k=posterior.pareto_k,
         pareto_k_max=PARETO_K_MAX,
+        divergences=posterior.divergences,
     )
     frames = np.arange(n_frames)
     for flag in status.flags_of("trajectory"):
@@ -219,7 +248,7 @@ def fit_recording_trajectory(
         posterior_path=path,
         independence=_independence_with(joined.independence, fit),
     )
-    return TrajectoryResult(result, fit, posterior)
+    return TrajectoryResult(result, fit, posterior, said)
 
 
 def _independence_with(independence: dict, fit) -> dict:
@@ -254,8 +283,11 @@ def _branch_shifts(mode: np.ndarray, ls_q: np.ndarray, angle_mask) -> np.ndarray
     return np.where(angle_mask, branch_shift(mode, centre), 0.0)
 
 
-def _put_summaries(table: FrameTable, posterior, shift: np.ndarray, sigma_m: float) -> None:
-    """Every frame's posterior columns and velocity columns from the draws."""
+def _put_summaries(
+    table: FrameTable, posterior, shift: np.ndarray, sigma_m: float, fallback: bool
+) -> None:
+    """Every frame's posterior columns and velocity columns from the draws
+    (``bayes_fallback``: NUTS drew where ``fallback`` allowed another sampler)."""
     names = posterior.fit.param_names
     n_frames, d = shift.shape
     draws = posterior.q.reshape((-1, n_frames, d)) + shift
@@ -283,7 +315,8 @@ def _put_summaries(table: FrameTable, posterior, shift: np.ndarray, sigma_m: flo
         table.put(f"{name}_ess_bulk", frames, ess_bulk[:, j])
     table.put("sigma_mean", frames, np.where(withhold, np.nan, sigma_m))
     table.put("ess_tail_min", frames, np.nanmin(ess_tail, axis=-1))
-    table.put("bayes_fallback", frames, np.full(n_frames, float(posterior.sampler == "nuts")))
+    drawn_again = fallback and posterior.sampler == "nuts"
+    table.put("bayes_fallback", frames, np.full(n_frames, float(drawn_again)))
     for flag in status.flags_of("bayes"):
         table.flag(flag, frames, verdict)
 
@@ -337,7 +370,9 @@ def write_trajectory_posterior(path, posterior, obs, shift, marker_names, seed: 
     Groups: ``posterior`` (each parameter, on the branch of its frame's LS
     estimate, and ``<param>_velocity``; dims ``chain, draw, frame``),
     ``posterior_predictive`` (:func:`~bayesik.recording.posterior_file.chain_predictive`:
-    each model marker's reading at every draw, the noise model included),
+    each model marker's reading at every draw, the noise model included; for
+    AR(1) residuals each frame's marginal, N(0, sigma^2), without the
+    correlation across frames),
     ``sample_stats`` (each chain's acceptance rate) and ``observed_data``
     (the markers, NaN where missing).
     """
@@ -383,6 +418,9 @@ def _attrs(posterior) -> dict:
         "model": "trajectory",
         "sampler": posterior.sampler,
         "order": fit.order,
+        "residual": fit.residual,
+        "rho": fit.rho,
+        "divergences": posterior.divergences,
         "sigma_m": fit.sigma_m,
         "rate_hz": fit.rate_hz,
         "pareto_k": posterior.pareto_k,

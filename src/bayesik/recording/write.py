@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import pathlib
 import time
 
@@ -73,9 +74,14 @@ def write_fit(
         posterior_path = staging / "posterior.nc" if options.bayes_every else None
         trajectory = None
         if options.trajectory:
-            from bayesik.recording.trajectory import fit_recording_trajectory
+            from bayesik.recording.trajectory import (
+                fit_recording_trajectory,
+                frame_rate,
+                with_frame_rate,
+            )
 
-            trajectory = fit_recording_trajectory(recording, options, rate_hz, posterior_path)
+            recording = with_frame_rate(recording, frame_rate(recording, rate_hz))
+            trajectory = fit_recording_trajectory(recording, options, None, posterior_path)
             result = trajectory.result
         elif parts is None:
             result = fit_recording(recording, options, posterior_path)
@@ -203,7 +209,7 @@ def _trajectory_record(trajectory) -> dict:
     (type-II ML point estimates), evidence, convergence and draws."""
     fit, posterior = trajectory.fit, trajectory.posterior
     laplace = fit.laplace
-    return {
+    record = {
         "rate_hz": fit.rate_hz,
         "smoothness_order": fit.order,
         "smoothness_density": dict(zip(fit.param_names, map(float, fit.density), strict=True)),
@@ -225,4 +231,17 @@ def _trajectory_record(trajectory) -> dict:
         "divergences": int(posterior.divergences),
         "hyperparameters": "type-II maximum likelihood (point estimates; their uncertainty "
         "is not propagated)",
+        "warnings": list(trajectory.warnings),
     }
+    return _finite_or_none(record)
+
+
+def _finite_or_none(value):
+    """``value`` with every NaN or infinite float (nested) as None: JSON has no NaN."""
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite_or_none(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

@@ -278,15 +278,16 @@ def fit_trajectory(
     evidence = {key: fit.conditional_log_evidence for key, fit in fits.items()}
     best = (orders[0], residuals[0])
     if len(fits) > 1:
-        if not all(np.isfinite(value) for value in evidence.values()):
+        finite = {key: value for key, value in evidence.items() if np.isfinite(value)}
+        if finite:
+            best = max(finite, key=finite.get)
+        if len(finite) < len(evidence):
             warnings.warn(
-                f"the models' evidence could not be compared ({evidence}): order "
+                f"the models' evidence could not all be compared ({evidence}): order "
                 f"{best[0]} with {best[1]} residuals is kept",
                 RuntimeWarning,
                 stacklevel=2,
             )
-        else:
-            best = max(evidence, key=evidence.get)
     _warn_if_doubtful(fits[best], usable_frames(obs))
     return TrajectoryFit(
         laplace=fits[best],

@@ -2,7 +2,8 @@
 
 The model (:mod:`.prior`): every coordinate an integrated Wiener process of
 density ``s[j]`` across frames; every observed marker coordinate
-``y = f(q_t) + N(0, sigma^2)``, missing markers dropping out. For given
+``y = f(q_t) + e``, missing markers dropping out, with ``e`` independent
+``N(0, sigma^2)`` or an AR(1) series across frames (:attr:`Spec.residual`). For given
 ``(s, sigma)`` the mode is found by Gauss–Newton over the whole trajectory
 (an iterated extended Kalman/RTS smoother in information form,
 :mod:`.banded`), from a start that only sets where it linearises first.
