@@ -203,7 +203,8 @@ def fit_posterior(
         if moved is not None:
             standard = standardise(moved, prior_rows, n_coords, foldable)
     if cor_params:
-        standard = to_translation_coordinates(standard)
+        # about the before-frame's marker centroid (data): no banana in u
+        standard = to_translation_coordinates(standard, stats.local_mean[:, 0])
     spec_fields = {
         "kind": kind,
         "lengths_m": tuple(obs.model.lengths_m) if kind == "chain" else (),

@@ -406,26 +406,36 @@ def prior_standardisation(prior: PriorArrays) -> Standardisation:
     )
 
 
-def to_translation_coordinates(standard: Standardisation) -> Standardisation:
+def to_translation_coordinates(standard: Standardisation, anchor=None) -> Standardisation:
     """Carry a rotation's standardisation from CoR to translation coordinates.
 
     The coordinates are ``u = (I - R)(r - a)`` and the angle, about the anchor
-    ``a`` = the CoR of ``mu``: ``mu`` maps to ``u = 0``, the covariance is
+    ``a`` (n, 2): by default the CoR of ``mu``; :func:`fit_posterior` gives the
+    before-frame's marker centroid, about which the likelihood's centre in
+    ``u`` given the angle does not move with the angle (about the CoR it
+    sweeps an arc of the plate's distance from it, a banana where the turn is
+    uncertain). ``mu`` maps to ``u = (I - R)(r_mu - a)``, the covariance is
     carried by the Jacobian there (exact for a Laplace covariance at a mode),
     and moving the scene moves ``a`` with it, so the draws repeat to rounding.
-    Poses where that is singular keep their CoR-space spread.
+    Poses where that is singular keep their CoR-space spread (about ``a`` = the
+    CoR of ``mu``).
     """
     mu, chol = standard.mu, standard.chol
-    anchor = mu[:, :2].copy()
     angle = mu[:, 2]
-    moved = mu.copy()
-    moved[:, :2] = 0.0
+    own = mu[:, :2].copy()
+    anchor = own if anchor is None else np.array(anchor, dtype=float)
+    anchor = np.where(np.isfinite(anchor), anchor, own)
     jac = np.broadcast_to(np.eye(mu.shape[1]), chol.shape).copy()
-    jac[:, :3, :3] = kinematics.translation_jacobian(np.zeros_like(anchor), angle)
+    jac[:, :3, :3] = kinematics.translation_jacobian(own - anchor, angle)
     cov = jac @ chol @ np.swapaxes(jac @ chol, -1, -2)
     usable = standard.ok & np.all(np.isfinite(cov), axis=(-2, -1))
     usable &= np.abs(np.sin(0.5 * angle)) > 1e-6
-    cov = np.where(usable[:, None, None], cov, chol @ np.swapaxes(chol, -1, -2))
+    anchor = np.where(usable[:, None], anchor, own)
+    moved = mu.copy()
+    moved[:, :2] = kinematics.translation_from_cor(own - anchor, angle)
+    jac[:, :3, :3] = kinematics.translation_jacobian(own - anchor, angle)
+    carried = jac @ chol @ np.swapaxes(jac @ chol, -1, -2)
+    cov = np.where(usable[:, None, None], carried, chol @ np.swapaxes(chol, -1, -2))
     chol_u = np.linalg.cholesky(cov)
     jac = np.where(usable[:, None, None], jac, np.eye(mu.shape[1]))
     # the direction z moves in as sigma changes, in the new standardised units
