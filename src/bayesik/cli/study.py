@@ -19,14 +19,19 @@ ROTATION3D = "rotation3d"
 
 ROTATION3D_ONLY = ("serrien-2020",)
 
+TRAJECTORY = "trajectory"
+"""The trajectory study (:mod:`bayesik.study.trajectory`): one real stride."""
+TRAJECTORY_N = 100
+
 
 def _add_study_options(parser, config_help: str, config_default) -> None:
     parser.add_argument("--out", required=True, type=out_path, help="output folder")
     parser.add_argument(
         "--n",
         type=count_up_to(100_000),
-        default=1000,
-        help="simulations per model (per sigma in 3D), 1 to 100000 (default 1000)",
+        default=None,
+        help="simulations per model (per sigma in 3D, per design for the trajectory), 1 to "
+        f"100000 (default 1000; trajectory {TRAJECTORY_N})",
     )
     add_seed(parser)
     parser.add_argument(
@@ -41,7 +46,7 @@ def _add_study_options(parser, config_help: str, config_default) -> None:
 
 def add_commands(subparsers) -> None:
     study = subparsers.add_parser("study", help="Monte Carlo study of one model: LS-IK vs B-IK")
-    study.add_argument("--model", choices=MODEL_NAMES + (ROTATION3D,), required=True)
+    study.add_argument("--model", choices=MODEL_NAMES + (ROTATION3D, TRAJECTORY), required=True)
     _add_study_options(study, "what the estimators may take from the truth", "truth-blind")
     study.set_defaults(run=run_study)
     reproduce = subparsers.add_parser(
@@ -73,6 +78,9 @@ def run_study(args) -> int:
 def _run_study(args) -> int:
     from bayesik.study.runner import run_study as study
 
+    if args.model == TRAJECTORY:
+        return _run_trajectory(args)
+    args.n = 1000 if args.n is None else args.n
     if args.model == ROTATION3D:
         return _run_rotation3d(args)
     if args.config in ROTATION3D_ONLY:
@@ -114,6 +122,30 @@ def _run_rotation3d(args) -> int:
     return 0
 
 
+def _run_trajectory(args) -> int:
+    from pathlib import Path
+
+    from bayesik.study import trajectory
+
+    if args.config != "truth-blind":
+        raise UsageError(f"bayesik study: --model {TRAJECTORY} is truth-blind only")
+    if args.resume:
+        raise UsageError(f"bayesik study: --model {TRAJECTORY} does not resume: run it again")
+    if (Path(args.out) / "trajectory_scores.csv").exists() and not args.overwrite:
+        raise UsageError(
+            f"bayesik study: {args.out} holds a trajectory study: pass --overwrite to replace it"
+        )
+    written = trajectory.run_trajectory_study(
+        args.out,
+        n=TRAJECTORY_N if args.n is None else args.n,
+        seed=args.seed,
+        progress=not args.quiet,
+    )
+    print(written["markdown"].read_text(), end="")
+    print(f"wrote {', '.join(path.name for path in written.values())} in {args.out}")
+    return 0
+
+
 def run_reproduce(args) -> int:
     from bayesik.io.output import folder_lock
 
@@ -134,7 +166,7 @@ def _run_reproduce(args) -> int:
         )
     run_reproduction(
         args.out,
-        n=args.n,
+        n=1000 if args.n is None else args.n,
         seed=args.seed,
         configs=(args.config,) if args.config else CONFIG_NAMES,
         rotation3d_configs=() if args.config else rotation3d.CONFIGS,

@@ -1,0 +1,336 @@
+"""The trajectory study (issue 18), after Pohl, Schofield & Ferber (J Biomech 2022).
+
+**Truth.** One real stride: OpenSim's subject01 walk (``tests/data/opensim-core``,
+Apache-2.0), its leg calibrated on the static trial, fitted frame by frame by
+LS, low-passed (Butterworth, 6 Hz) and cut from one deepest thigh extension to
+the next (75 frames at 60 Hz, 1.23 s; ``examples/lab/stride_truth.py`` made
+``data/walk_stride.csv`` and ``data/walk_leg.toml``). A cubic spline through
+it gives the pose and its velocity at :data:`RATE_HZ`.
+
+**Markers** at :data:`RATE_HZ`, with noise whose sd varies over the stride,
+``sigma(t) = sigma_mid (1 + 0.5 sin(2 pi t / T + u))`` with ``sigma_mid``
+1 mm and a phase ``u`` drawn per simulation (0.5 to 1.5 mm). Designs:
+
+- ``base``: that alone;
+- ``gap``: the foot's markers unseen for :data:`GAP_FRACTION` of the stride
+  (its middle), as an occlusion. The foot, not the shank: with the shank
+  unseen, the thigh's markers fix the knee and the foot's the ankle, so the
+  shank's angle stays determined (LS estimates every frame);
+- ``sta``: soft-tissue artefact: every segment's cluster moves rigidly in the
+  segment's frame, by :data:`STA_AMPLITUDE_M` times the proximal joint's angle
+  (scaled to -1..1 over the stride) along a direction drawn per simulation:
+  offsets that follow the joint angles, as the STA literature describes them
+  (Leardini et al. 2005), which no method here models.
+
+**Methods** (each sees the markers and the model only): per-frame LS (the
+plate-fit Gauss–Newton, its Laplace interval); LS + a 4th-order zero-lag
+Butterworth at 6 Hz (no interval); the extended Kalman/RTS smoother at the
+trajectory fit's hyperparameters (its interval); per-frame B-IK (the default
+sampler, the vague prior); trajectory B-IK (order 1, independent residuals,
+4 x 1000 exact draws). Velocities are the smoothers' own, and the per-frame
+methods' central differences (no interval).
+
+**Metrics** per design, method, coordinate and quantity (pose, velocity):
+bias, RMSE, mean 95% interval width and coverage over every frame of every
+simulation where the method gives an estimate (``estimated``: the share of
+frames it does). Angles in degrees (deg/s), positions in mm (mm/s).
+
+Each simulation has its own random stream (``default_rng([seed, design,
+sim])``), so results do not depend on which run first.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+DESIGNS = ("base", "gap", "sta")
+METHODS = ("per-frame LS", "LS + Butterworth", "Kalman/RTS", "per-frame B-IK", "trajectory B-IK")
+RATE_HZ = 200.0
+SIGMA_MID_M = 1e-3
+GAP_FRACTION = 0.2
+GAP_SEGMENT = 2
+"""The segment the gap design hides (the foot)."""
+STA_AMPLITUDE_M = (0.010, 0.006, 0.004)
+"""Thigh, shank and foot clusters' largest rigid offset (m): thigh artefact is the
+largest in the literature, 10 to 30 mm; shank 5 to 10 mm."""
+QUANTITIES = ("pose", "velocity")
+SCORE_COLUMNS = ["design", "sim", "method", "coordinate", "quantity", "estimated",
+                 "bias", "mse", "width", "covered"]  # fmt: skip
+
+
+def load_stride():
+    """The leg's model file and the stride's truth at 60 Hz: ``(model_file, time_s, q)``."""
+    from bayesik.io import read_model
+
+    data = resources.files("bayesik.study") / "data"
+    with resources.as_file(data / "walk_leg.toml") as path:
+        model_file = read_model(path)
+    with resources.as_file(data / "walk_stride.csv") as path:
+        table = pd.read_csv(path)
+    q = table[list(model_file.model.param_names)].to_numpy()
+    return model_file, table["time"].to_numpy(), q
+
+
+def truth_at(rate_hz: float = RATE_HZ):
+    """The stride resampled: ``(time_s, q, velocity)`` at ``rate_hz`` (a cubic spline)."""
+    from scipy.interpolate import CubicSpline
+
+    _, time_s, q = load_stride()
+    spline = CubicSpline(time_s, q, axis=0)
+    t = np.arange(0.0, time_s[-1] + 1e-12, 1.0 / rate_hz)
+    return t, spline(t), spline(t, 1)
+
+
+def simulate_trial(model, t, q, design: str, sim: int, seed: int):
+    """The markers of one simulation of ``design`` (T, m, 2), NaN where unseen."""
+    from bayesik.kinematics import chain_markers
+
+    rng = np.random.default_rng([seed, DESIGNS.index(design), sim])
+    markers = chain_markers(q, model)
+    period = t[-1] + (t[1] - t[0])
+    sigma = SIGMA_MID_M * (1 + 0.5 * np.sin(2 * np.pi * t / period + rng.uniform(0, 2 * np.pi)))
+    noise = sigma[:, None, None] * rng.standard_normal(markers.shape)
+    if design == "sta":
+        directions = rng.standard_normal((len(STA_AMPLITUDE_M), 2))
+        markers = markers + sta_offsets(model, q, directions)
+    markers = markers + noise
+    if design == "gap":
+        n = len(t)
+        width = int(round(GAP_FRACTION * n))
+        start = (n - width) // 2
+        markers[start : start + width, np.asarray(model.marker_segment) == GAP_SEGMENT] = np.nan
+    return markers
+
+
+def sta_offsets(model, q, directions) -> np.ndarray:
+    """The artefact of the ``sta`` design (T, m, 2): segment ``s``'s cluster moved
+    rigidly, in the segment's frame, along ``directions[s]`` by
+    ``STA_AMPLITUDE_M[s]`` times its proximal joint's angle scaled to -1..1 over
+    the stride."""
+    psi = np.cumsum(q[:, 2:], axis=1)  # each segment's absolute angle
+    segments = np.asarray(model.marker_segment)
+    offsets = np.zeros((len(q), model.n_markers, 2))
+    for s, amplitude in enumerate(STA_AMPLITUDE_M):
+        angle = q[:, 2 + s]
+        scaled = 2 * (angle - angle.min()) / (angle.max() - angle.min()) - 1
+        unit = np.asarray(directions[s]) / np.linalg.norm(directions[s])
+        local = amplitude * scaled[:, None] * unit
+        c, sn = np.cos(psi[:, s]), np.sin(psi[:, s])
+        x = c * local[:, 0] - sn * local[:, 1]
+        world = np.stack([x, sn * local[:, 0] + c * local[:, 1]], axis=1)
+        offsets[:, segments == s] = world[:, None, :]
+    return offsets
+
+
+def _ls(obs):
+    from bayesik.ls import fit_chain_ls
+
+    ls = fit_chain_ls(obs)
+    q = ls.q.copy()
+    sd = np.sqrt(np.diagonal(ls.cov, axis1=-2, axis2=-1))
+    return q, sd
+
+
+def _unwrap(q, angle_mask):
+    """Angles unwrapped over the frames where they are finite."""
+    q = q.copy()
+    for j in np.flatnonzero(angle_mask):
+        finite = np.isfinite(q[:, j])
+        q[finite, j] = np.unwrap(q[finite, j])
+    return q
+
+
+def estimate(obs, rate_hz: float, seed: int) -> dict:
+    """Every method's estimates of one simulated trial.
+
+    Returns ``{method: (q, q_low, q_high, velocity, velocity_low, velocity_high)}``,
+    each (T, d), NaN where the method gives none.
+    """
+    from bayesik.bayes import fit_posterior
+    from bayesik.kinematics import chain_jacobian
+    from bayesik.trajectory import fit_trajectory
+    from bayesik.trajectory.baselines import kalman_smoother, lowpass_ls
+    from bayesik.trajectory.sample import sample_trajectory
+
+    model = obs.model
+    mask = np.asarray(model.angle_mask)
+    none = np.full((obs.n_poses, model.n_params), np.nan)
+    q_ls, sd_ls = _ls(obs)
+    q_ls = _unwrap(q_ls, mask)
+    velocity_ls = np.gradient(q_ls, axis=0) * rate_hz
+    half = 1.96 * sd_ls
+    results = {"per-frame LS": (q_ls, q_ls - half, q_ls + half, velocity_ls, none, none)}
+    low = lowpass_ls(q_ls, rate_hz, angle_mask=mask)
+    results["LS + Butterworth"] = (low, none, none, np.gradient(low, axis=0) * rate_hz, none, none)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        fit = fit_trajectory(obs, rate_hz)
+        posterior = sample_trajectory(fit, seed=seed)
+    first = q_ls[np.flatnonzero(np.all(np.isfinite(q_ls), axis=1))[0]]
+    kalman = kalman_smoother(
+        lambda q: chain_jacobian(q, model), obs.markers_m, rate_hz, fit.density, fit.sigma_m, first
+    )
+    results["Kalman/RTS"] = (
+        kalman.q,
+        kalman.q - 1.96 * kalman.q_sd,
+        kalman.q + 1.96 * kalman.q_sd,
+        kalman.velocity,
+        kalman.velocity - 1.96 * kalman.velocity_sd,
+        kalman.velocity + 1.96 * kalman.velocity_sd,
+    )
+    seen = np.flatnonzero(np.all(np.isfinite(q_ls), axis=1))
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        frames = fit_posterior(obs.subset(seen), seed=seed)
+    mean, lo, hi = (none.copy() for _ in range(3))
+    mean[seen] = frames.mean
+    lo[seen], hi[seen] = frames.interval(0.95)
+    unwrapped = _unwrap(mean, mask)  # the interval moves with its mean
+    lo, hi, mean = lo + unwrapped - mean, hi + unwrapped - mean, unwrapped
+    results["per-frame B-IK"] = (mean, lo, hi, np.gradient(mean, axis=0) * rate_hz, none, none)
+    q_lo, q_hi = posterior.interval("q")
+    v_lo, v_hi = posterior.interval("velocity")
+    draws_mean = posterior.q.mean(axis=(0, 1))
+    results["trajectory B-IK"] = (
+        draws_mean,
+        q_lo,
+        q_hi,
+        posterior.velocity.mean(axis=(0, 1)),
+        v_lo,
+        v_hi,
+    )
+    return results
+
+
+def _branch(values, centre, is_angle):
+    """``values`` moved by multiples of 2 pi next to ``centre`` (angles only)."""
+    if not is_angle:
+        return values
+    return values + 2 * np.pi * np.round((centre - values) / (2 * np.pi))
+
+
+def score(results: dict, q_true, velocity_true, model, design: str, sim: int) -> list[dict]:
+    """One row per method, coordinate and quantity: the sums the table averages."""
+    rows = []
+    mask = np.asarray(model.angle_mask)
+    for method, (q, q_lo, q_hi, v, v_lo, v_hi) in results.items():
+        for quantity, (centre, lo, hi, truth) in (
+            ("pose", (q, q_lo, q_hi, q_true)),
+            ("velocity", (v, v_lo, v_hi, velocity_true)),
+        ):
+            for j, name in enumerate(model.param_names):
+                scale = np.degrees(1.0) if mask[j] else 1e3
+                shift = (
+                    _branch(truth[:, j], centre[:, j], mask[j]) - truth[:, j]
+                    if quantity == "pose"
+                    else 0.0
+                )
+                target = truth[:, j] + np.nan_to_num(shift)
+                finite = np.isfinite(centre[:, j])
+                error = (centre[finite, j] - target[finite]) * scale
+                has_interval = finite & np.isfinite(lo[:, j]) & np.isfinite(hi[:, j])
+                inside = (lo[has_interval, j] <= target[has_interval]) & (
+                    target[has_interval] <= hi[has_interval, j]
+                )
+                rows.append(
+                    {
+                        "design": design,
+                        "sim": sim,
+                        "method": method,
+                        "coordinate": name,
+                        "quantity": quantity,
+                        "estimated": float(finite.mean()),
+                        "bias": float(error.mean()) if error.size else np.nan,
+                        "mse": float(np.mean(error**2)) if error.size else np.nan,
+                        "width": float(np.mean((hi - lo)[has_interval, j]) * scale)
+                        if has_interval.any()
+                        else np.nan,
+                        "covered": float(inside.mean()) if has_interval.any() else np.nan,
+                    }
+                )
+    return rows
+
+
+def trajectory_table(scores: pd.DataFrame) -> pd.DataFrame:
+    """Per design, method, coordinate and quantity: bias, RMSE, width, coverage, estimated."""
+    grouped = scores.groupby(["design", "quantity", "coordinate", "method"], sort=False)
+    table = grouped.agg(
+        n_sims=("sim", "nunique"),
+        estimated=("estimated", "mean"),
+        bias=("bias", "mean"),
+        rmse=("mse", lambda m: float(np.sqrt(np.nanmean(m)))),
+        width_95=("width", "mean"),
+        coverage_95=("covered", "mean"),
+    )
+    return table.reset_index()
+
+
+def run_trajectory_study(
+    out_dir, n: int = 100, seed: int = 0, designs=DESIGNS, progress: bool = True
+) -> dict:
+    """Run ``n`` simulations of every design; write ``trajectory_scores.csv`` (one row
+    per simulation, method, coordinate and quantity, appended as each simulation
+    ends, so a killed run keeps what it did), ``trajectory_table.csv`` and ``.md``.
+
+    Returns ``{name: path}``.
+    """
+    from bayesik.io.tables import write_csv_atomic
+    from bayesik.observation import ChainObservation
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    model_file, _, _ = load_stride()
+    model = model_file.model
+    t, q_true, velocity_true = truth_at(RATE_HZ)
+    scores_path = out / "trajectory_scores.csv"
+    scores_path.unlink(missing_ok=True)
+    start = time.perf_counter()
+    for design in designs:
+        for sim in range(n):
+            markers = simulate_trial(model, t, q_true, design, sim, seed)
+            results = estimate(ChainObservation(model, markers), RATE_HZ, seed + sim)
+            rows = pd.DataFrame(score(results, q_true, velocity_true, model, design, sim))
+            rows.to_csv(scores_path, mode="a", header=not scores_path.exists(), index=False)
+            if progress:
+                print(
+                    f"trajectory study: {design} {sim + 1}/{n} "
+                    f"({time.perf_counter() - start:.0f} s)",
+                    flush=True,
+                )
+    table = trajectory_table(pd.read_csv(scores_path))
+    write_csv_atomic(table, out / "trajectory_table.csv")
+    markdown = out / "trajectory_table.md"
+    markdown.write_text(format_table(table, n, seed))
+    return {"scores": scores_path, "table": out / "trajectory_table.csv", "markdown": markdown}
+
+
+def format_table(table: pd.DataFrame, n: int, seed: int) -> str:
+    """The table as Markdown: one block per design and quantity."""
+    lines = [
+        f"# Trajectory study: one real stride, {n} simulations per design (seed {seed})",
+        "",
+        f"Markers at {RATE_HZ:g} Hz, noise sd 0.5-1.5 mm varying over the stride. Angles "
+        "in deg (deg/s), positions in mm (mm/s); width and coverage of the 95% "
+        "intervals; `estimated`: share of frames with an estimate.",
+    ]
+    for (design, quantity), block in table.groupby(["design", "quantity"], sort=False):
+        lines += ["", f"## {design}, {quantity}", ""]
+        lines += ["| coordinate | method | bias | RMSE | width | coverage | estimated |",
+                  "|---|---|---|---|---|---|---|"]  # fmt: skip
+        for row in block.itertuples():
+
+            def cell(value, form):
+                return "" if not np.isfinite(value) else format(value, form)
+
+            lines.append(
+                f"| {row.coordinate} | {row.method} | {cell(row.bias, '.3f')} | "
+                f"{cell(row.rmse, '.3f')} | {cell(row.width_95, '.3f')} | "
+                f"{cell(row.coverage_95, '.1%')} | {cell(row.estimated, '.0%')} |"
+            )
+    return "\n".join(lines) + "\n"
