@@ -93,9 +93,10 @@ def dense_model(problem, hyper):
     return cov, np.array(rows), y, noise
 
 
-@pytest.mark.parametrize("order", [1, 2])
-def test_an_ar1_linear_model_s_laplace_fit_is_its_exact_posterior_and_evidence(order, x64):
-    problem, hyper = ar1_problem(order)
+def test_an_ar1_linear_model_s_laplace_fit_is_its_exact_posterior_and_evidence(x64):
+    # order 2 only: the residual model is the same at either order, and order 1's
+    # prior is checked against the Kalman/RTS smoother in test_trajectory
+    problem, hyper = ar1_problem(2)
     cov, h, y, noise = dense_model(problem, hyper)
     start = np.zeros((problem.n_frames, problem.spec.state_size))
     state, _, converged = posterior_mode(problem, start, hyper)
@@ -128,9 +129,9 @@ def test_an_ar1_linear_model_s_laplace_fit_is_its_exact_posterior_and_evidence(o
 
 
 def test_ar1_residuals_with_zero_correlation_are_the_independent_model(x64):
-    problem, hyper = ar1_problem(1)
+    problem, hyper = ar1_problem(2)
     hyper[-1] = 0.0  # atanh(0)
-    independent = Problem(Spec(problem.spec.observe, 0.01, 1, 2, "independent"), problem.markers)
+    independent = Problem(Spec(problem.spec.observe, 0.01, 2, 2, "independent"), problem.markers)
     start = np.zeros((problem.n_frames, problem.spec.state_size))
     ar1 = laplace_at(problem, posterior_mode(problem, start, hyper)[0], hyper)
     plain = laplace_at(independent, posterior_mode(independent, start, hyper[:-1])[0], hyper[:-1])
