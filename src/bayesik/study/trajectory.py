@@ -22,13 +22,15 @@ it gives the pose and its velocity at :data:`RATE_HZ`.
   offsets that follow the joint angles, as the STA literature describes them
   (Leardini et al. 2005), which no method here models.
 
-**Methods** (each sees the markers and the model only): per-frame LS (the
-plate-fit Gauss–Newton, its Laplace interval); LS + a 4th-order zero-lag
+**Methods** (each sees the markers and the model only): per-frame LS
+(multi-start, as ``bayesik fit`` runs it, NaN where the frame's markers do not
+fix the pose; its Laplace interval); LS + a 4th-order zero-lag
 Butterworth at 6 Hz (no interval); the extended Kalman/RTS smoother at the
 trajectory fit's hyperparameters (its interval); per-frame B-IK (the default
 sampler, the vague prior); trajectory B-IK (order 1, independent residuals,
-4 x 1000 exact draws). Velocities are the smoothers' own, and the per-frame
-methods' central differences (no interval).
+4 x 1000 exact draws), and the same with AR(1) residuals (experimental).
+Velocities are the smoothers' own, and the per-frame methods' central
+differences (no interval).
 
 **Metrics** per design, method, coordinate and quantity (pose, velocity):
 bias, RMSE, mean 95% interval width and coverage over every frame of every
@@ -50,7 +52,14 @@ import numpy as np
 import pandas as pd
 
 DESIGNS = ("base", "gap", "sta")
-METHODS = ("per-frame LS", "LS + Butterworth", "Kalman/RTS", "per-frame B-IK", "trajectory B-IK")
+METHODS = (
+    "per-frame LS",
+    "LS + Butterworth",
+    "Kalman/RTS",
+    "per-frame B-IK",
+    "trajectory B-IK",
+    "trajectory B-IK, AR(1)",
+)
 RATE_HZ = 200.0
 SIGMA_MID_M = 1e-3
 GAP_FRACTION = 0.2
@@ -129,11 +138,14 @@ def sta_offsets(model, q, directions) -> np.ndarray:
 
 
 def _ls(obs):
-    from bayesik.ls import fit_chain_ls
+    """Multi-start LS as ``bayesik fit`` runs it: NaN where ``J^T J`` is singular
+    (the frame's markers do not fix its pose)."""
+    from bayesik import ls
 
-    ls = fit_chain_ls(obs)
-    q = ls.q.copy()
-    sd = np.sqrt(np.diagonal(ls.cov, axis1=-2, axis2=-1))
+    fit = ls.fit_multistart(obs)
+    singular = ls.is_singular(fit.jtj)[:, None]
+    q = np.where(singular, np.nan, fit.result.q)
+    sd = np.where(singular, np.nan, np.sqrt(np.diagonal(fit.result.cov, axis1=-2, axis2=-1)))
     return q, sd
 
 
