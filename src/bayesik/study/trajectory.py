@@ -217,6 +217,16 @@ def estimate(obs, rate_hz: float, seed: int) -> dict:
         v_lo,
         v_hi,
     )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        fit_ar1 = fit_trajectory(obs, rate_hz, residual="ar1")
+        ar1 = sample_trajectory(fit_ar1, seed=seed)
+    results["trajectory B-IK, AR(1)"] = (
+        ar1.q.mean(axis=(0, 1)),
+        *ar1.interval("q"),
+        ar1.velocity.mean(axis=(0, 1)),
+        *ar1.interval("velocity"),
+    )
     return results
 
 
