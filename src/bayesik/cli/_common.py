@@ -94,6 +94,23 @@ LENGTH_MAX_MM = 1e6
 
 length_mm.limits = f"more than 0, at most {LENGTH_MAX_MM:.0f}"
 
+RATE_MAX_HZ = 1e5
+"""The highest frame rate an argument takes (motion capture runs to a few kHz)."""
+
+
+def rate_hz(text: str) -> float:
+    """A frame rate in Hz: more than 0, at most :data:`RATE_MAX_HZ` (finite)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 0 < value <= RATE_MAX_HZ:  # NaN fails too
+        raise argparse.ArgumentTypeError(f"must be more than 0, at most {RATE_MAX_HZ:.0f}")
+    return value
+
+
+rate_hz.limits = f"more than 0, at most {RATE_MAX_HZ:.0f}"
+
 
 def state_limits(parser: argparse.ArgumentParser) -> None:
     """Put each bounded argument's limits in its ``--help`` text, in every subcommand

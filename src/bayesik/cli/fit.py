@@ -15,6 +15,7 @@ from bayesik.cli._common import (
     non_negative_int,
     out_path,
     positive_int,
+    rate_hz,
 )
 from bayesik.recording.options import MISFIT_SIGMA_M, PRIOR_CHOICES
 from bayesik.units import LENGTH_UNITS
@@ -112,7 +113,7 @@ def add_command(subparsers) -> None:
     )
     trajectory.add_argument(
         "--rate-hz",
-        type=float,
+        type=rate_hz,
         default=None,
         metavar="HZ",
         help="frame rate, where the file states none (a .csv without a time column); one "
