@@ -489,15 +489,23 @@ def conditional_evidence(spec: Spec, hyper, state, markers, mask, evidence: floa
     return value if np.isfinite(value) else float("nan")
 
 
+@functools.partial(jax.jit, static_argnums=0)
+def _approximation(spec, state, hyper, markers, mask):
+    """The factor, the marginal covariances and the evidence at ``state``, compiled as
+    one program (op by op they were some 50 to 100 small compilations per shape)."""
+    factors, unders = banded.cholesky(*precision(spec, state, hyper, mask))
+    covariance = banded.marginal_covariances(factors, unders)
+    return factors, unders, covariance, _linearised_evidence(spec, hyper, state, markers, mask)
+
+
 def laplace_at(problem: Problem, state, hyper, n_newton=0, n_outer=0, reason=""):
     """The Laplace approximation at ``state`` (a mode) for fixed ``hyper``; ``reason``
     says why the fit did not converge (empty where it did)."""
     spec = problem.spec
     markers, mask = problem.arrays()
     state_j, hyper_j = jnp.asarray(state), jnp.asarray(hyper)
-    factors, unders = banded.cholesky(*precision(spec, state_j, hyper_j, mask))
-    covariance = banded.marginal_covariances(factors, unders)
-    evidence = float(_evidence(spec, hyper_j, state_j, markers, mask))
+    factors, unders, covariance, evidence = _approximation(spec, state_j, hyper_j, markers, mask)
+    evidence = float(evidence)
     conditional = conditional_evidence(spec, hyper_j, state_j, markers, mask, evidence)
     hyper = np.asarray(hyper, dtype=float)
     return TrajectoryLaplace(
