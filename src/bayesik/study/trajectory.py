@@ -230,15 +230,11 @@ def estimate(obs, rate_hz: float, seed: int) -> dict:
     return results
 
 
-def _branch(values, centre, is_angle):
-    """``values`` moved by multiples of 2 pi next to ``centre`` (angles only)."""
-    if not is_angle:
-        return values
-    return values + 2 * np.pi * np.round((centre - values) / (2 * np.pi))
-
-
 def score(results: dict, q_true, velocity_true, model, design: str, sim: int) -> list[dict]:
-    """One row per method, coordinate and quantity: the sums the table averages."""
+    """One row per method, coordinate and quantity: the sums the table averages (a
+    pose's angle is scored on the branch of the estimate)."""
+    from bayesik.kinematics import branch_shift
+
     rows = []
     mask = np.asarray(model.angle_mask)
     for method, (q, q_lo, q_hi, v, v_lo, v_hi) in results.items():
@@ -248,12 +244,9 @@ def score(results: dict, q_true, velocity_true, model, design: str, sim: int) ->
         ):
             for j, name in enumerate(model.param_names):
                 scale = np.degrees(1.0) if mask[j] else 1e3
-                shift = (
-                    _branch(truth[:, j], centre[:, j], mask[j]) - truth[:, j]
-                    if quantity == "pose"
-                    else 0.0
-                )
-                target = truth[:, j] + np.nan_to_num(shift)
+                target = truth[:, j]
+                if quantity == "pose" and mask[j]:
+                    target = target + np.nan_to_num(branch_shift(target, centre[:, j]))
                 finite = np.isfinite(centre[:, j])
                 error = (centre[finite, j] - target[finite]) * scale
                 has_interval = finite & np.isfinite(lo[:, j]) & np.isfinite(hi[:, j])
