@@ -15,6 +15,20 @@ def _display(column: np.ndarray, is_angle: bool) -> np.ndarray:
     return np.degrees(column) if is_angle else column * 1e3
 
 
+def _tick_frames(ax, x, where, label: str) -> None:
+    """A red tick under every frame ``where`` holds, visible even where estimates are NaN."""
+    if where.any():
+        ax.plot(
+            x[where],
+            np.zeros(where.sum()),
+            "|",
+            color="tab:red",
+            ms=8,
+            transform=ax.get_xaxis_transform(),
+            label=label,
+        )
+
+
 def plot_estimates(table: pd.DataFrame, param_names, angle_mask, axes=None):
     """Parameters vs frame: LS, posterior mean and its 95% credible band (mm, deg).
 
@@ -63,17 +77,7 @@ def plot_estimates(table: pd.DataFrame, param_names, angle_mask, axes=None):
         if bayes:
             ax.plot(x, centre, color="tab:blue", lw=1.0, label="posterior mean")
         ax.plot(x, _display(ls_values, is_angle), color="k", lw=0.6, ls="--", label="LS")
-        if flagged.any():
-            # a red tick under every flagged frame, visible even where estimates are NaN
-            ax.plot(
-                x[flagged],
-                np.zeros(flagged.sum()),
-                "|",
-                color="tab:red",
-                ms=8,
-                transform=ax.get_xaxis_transform(),
-                label="flagged (see status)",
-            )
+        _tick_frames(ax, x, flagged, "flagged (see status)")
         unit = "deg" if is_angle else "mm"
         ax.set_ylabel(f"{name} ({unit})")
         widths = high - low
@@ -124,16 +128,7 @@ def plot_velocities(table: pd.DataFrame, param_names, angle_mask, axes=None):
         )
         ax.fill_between(x, low, high, color="tab:purple", alpha=0.3, lw=0, label="95% credible")
         ax.plot(x, centre, color="tab:purple", lw=1.0, label="posterior mean")
-        if bridged.any():
-            ax.plot(
-                x[bridged],
-                np.zeros(bridged.sum()),
-                "|",
-                color="tab:red",
-                ms=8,
-                transform=ax.get_xaxis_transform(),
-                label="bridged by the prior",
-            )
+        _tick_frames(ax, x, bridged, "bridged by the prior")
         ax.set_ylabel(f"d{name}/dt ({'deg/s' if is_angle else 'mm/s'})")
     axes[-1].set_xlabel("time" if "time" in table else "frame")
     axes[0].legend(loc="upper right", fontsize=7, ncol=3)
