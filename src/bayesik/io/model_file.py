@@ -123,6 +123,17 @@ class NamedCoordinate:
         low, high = self.of(low), self.of(high)
         return np.fmin(low, high), np.fmax(low, high)
 
+    def rate(self, values: np.ndarray) -> np.ndarray:
+        """The coordinate's rate of change (deg/s or m/s) of the parameter's (rad/s or
+        m/s): ``sign`` times it, the zero dropping out."""
+        value = self.sign * np.asarray(values, dtype=float)
+        return np.degrees(value) if self.is_angle else value
+
+    def rate_interval(self, low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The interval of the parameter's rate ``[low, high]`` as the coordinate's, in order."""
+        low, high = self.rate(low), self.rate(high)
+        return np.fmin(low, high), np.fmax(low, high)
+
 
 @dataclass(frozen=True, eq=False)
 class ModelFile:

@@ -119,17 +119,14 @@ def write_lab_outputs(
     if velocities:
         columns = {"time": time}
         for c in coordinates:
-            scale = c.sign * (np.degrees(1.0) if c.is_angle else 1.0)
             raw = {
                 end: table[f"{c.parameter}_vel_{end}"].to_numpy(dtype=float)
                 for end in ("mean", "sd", "ci_low", "ci_high")
             }
-            low, high = scale * raw["ci_low"], scale * raw["ci_high"]
-            columns[c.name] = scale * raw["mean"]
-            columns[f"{c.name}_sd"] = abs(scale) * raw["sd"]
-            columns[f"{c.name}_ci_low"], columns[f"{c.name}_ci_high"] = (
-                np.fmin(low, high),
-                np.fmax(low, high),
+            columns[c.name] = c.rate(raw["mean"])
+            columns[f"{c.name}_sd"] = np.abs(c.rate(raw["sd"]))
+            columns[f"{c.name}_ci_low"], columns[f"{c.name}_ci_high"] = c.rate_interval(
+                raw["ci_low"], raw["ci_high"]
             )
         write_storage(folder / "ik_velocity.sto", columns, name="ik_velocity", in_degrees=True)
         written.append("ik_velocity.sto")
