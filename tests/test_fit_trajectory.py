@@ -45,7 +45,8 @@ def example_csv(folder: pathlib.Path, with_time: bool = True) -> pathlib.Path:
 def fitted(tmp_path_factory):
     folder = tmp_path_factory.mktemp("trajectory")
     out = folder / "fit"
-    argv = fit_argv(example_csv(folder), out, "--units", "mm", "--quiet", "--trajectory")
+    # not --quiet: the summary printed after the files are written is run too
+    argv = fit_argv(example_csv(folder), out, "--units", "mm", "--trajectory")
     code = main(argv + ["--sampler", "imh", "--draws", "300"])
     assert code == 0
     return out, pd.read_csv(out / "estimates.csv"), json.loads((out / "config.json").read_text())
@@ -212,6 +213,17 @@ def test_a_csv_without_time_or_rate_is_refused(tmp_path, capsys):
     argv = fit_argv(example_csv(tmp_path, with_time=False), out, "--units", "mm", "--trajectory")
     assert main(argv) == 2
     assert "--rate-hz" in capsys.readouterr().err and not out.exists()
+
+
+def test_a_named_coordinate_s_rate_drops_its_zero_and_keeps_its_sign():
+    from bayesik.io.model_file import NamedCoordinate
+
+    knee = NamedCoordinate("knee_flexion", "phi2", -1, 0.3, True)
+    assert knee.rate(np.array([1.0])).tolist() == [pytest.approx(-np.degrees(1.0))]
+    low, high = knee.rate_interval(np.array([0.5]), np.array([2.0]))
+    assert low[0] == pytest.approx(-np.degrees(2.0)) and high[0] == pytest.approx(-np.degrees(0.5))
+    hip = NamedCoordinate("hip_x", "rx", 1, 0.5, False)
+    assert hip.rate(np.array([0.25])).tolist() == [0.25]
 
 
 def test_trajectory_options_are_checked():

@@ -191,10 +191,6 @@ def run(args) -> int:
             print("note: B-IK could sample no frame (see each frame's status): no posterior.nc")
         if result.independence.get("independent") is False:
             print(f"note: {result.independence['note']}")
-        if args.trajectory:
-            import json
-
-            config = json.loads((args.out / "config.json").read_text())
-            for warning in config["trajectory"]["warnings"]:
-                print(f"warning: {warning}")
+        for warning in result.warnings:
+            print(f"warning: {warning}")
     return 0

@@ -66,6 +66,9 @@ class FitResult:
         Every marker's LS residual (m), NaN where missing or not fitted.
     independence : dict
         :func:`residual_independence` of those residuals.
+    warnings : list of str
+        What the fit warned of (a trajectory fit's: a fit that did not converge,
+        a noise sd of zero, ...).
     """
 
     table: pd.DataFrame
@@ -73,6 +76,7 @@ class FitResult:
     timings_s: dict = field(default_factory=dict)
     residual_m: np.ndarray | None = None
     independence: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
 
 
 def _subset_ls(result: LSResult, index) -> LSResult:

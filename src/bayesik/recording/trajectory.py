@@ -148,15 +148,12 @@ class TrajectoryResult:
     """:func:`fit_recording_trajectory`'s result: the table and files of
     :class:`~bayesik.recording.FitResult` (``result``), and the trajectory's fit
     (``fit``, a :class:`~bayesik.trajectory.fit.TrajectoryFit`) and draws
-    (``posterior``, a :class:`~bayesik.trajectory.sample.TrajectoryPosterior`), and
-    its ``warnings``."""
+    (``posterior``, a :class:`~bayesik.trajectory.sample.TrajectoryPosterior`); what
+    the fit warned of is in ``result.warnings``."""
 
     result: FitResult
     fit: object
     posterior: object
-    warnings: list = dataclasses.field(default_factory=list)
-    """What the trajectory fit warned of (a fit that did not converge, a noise sd
-    of zero, too few frames that fix a pose, orders that could not be compared)."""
 
 
 def fit_recording_trajectory(
@@ -247,8 +244,9 @@ def fit_recording_trajectory(
         table=_with_named_velocities(joined.table, recording.model_file),
         posterior_path=path,
         independence=_independence_with(joined.independence, fit),
+        warnings=said,
     )
-    return TrajectoryResult(result, fit, posterior, said)
+    return TrajectoryResult(result, fit, posterior)
 
 
 def _independence_with(independence: dict, fit) -> dict:
@@ -349,13 +347,12 @@ def _with_named_velocities(table, model_file):
     position), after the raw velocity columns."""
     columns = {}
     for c in model_file.coordinates:
-        unit = "deg" if c.is_angle else "m"
-        scale = c.sign * (np.degrees(1.0) if c.is_angle else 1.0)
+        name = f"{c.name}_{'deg' if c.is_angle else 'm'}_per_s"
         raw = {s: table[f"{c.parameter}_vel_{s}"].to_numpy(dtype=float) for s in _SUMMARIES}
-        low, high = scale * raw["ci_low"], scale * raw["ci_high"]
-        columns[f"{c.name}_{unit}_per_s_mean"] = scale * raw["mean"]
-        columns[f"{c.name}_{unit}_per_s_ci_low"] = np.fmin(low, high)
-        columns[f"{c.name}_{unit}_per_s_ci_high"] = np.fmax(low, high)
+        columns[f"{name}_mean"] = c.rate(raw["mean"])
+        columns[f"{name}_ci_low"], columns[f"{name}_ci_high"] = c.rate_interval(
+            raw["ci_low"], raw["ci_high"]
+        )
     if not columns:
         return table
     import pandas as pd

@@ -231,7 +231,7 @@ def _trajectory_record(trajectory) -> dict:
         "divergences": int(posterior.divergences),
         "hyperparameters": "type-II maximum likelihood (point estimates; their uncertainty "
         "is not propagated)",
-        "warnings": list(trajectory.warnings),
+        "warnings": list(trajectory.result.warnings),
     }
     return _finite_or_none(record)
 
