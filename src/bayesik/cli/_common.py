@@ -78,38 +78,34 @@ def count_up_to(high: int):
     return count
 
 
-def length_mm(text: str) -> float:
-    """A length in mm: more than 0, at most :data:`LENGTH_MAX_MM` (finite)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 0 < value <= LENGTH_MAX_MM:  # NaN fails too
-        raise argparse.ArgumentTypeError(f"must be more than 0, at most {LENGTH_MAX_MM:.0f}")
-    return value
+def positive_up_to(high: float):
+    """An argument type: a number more than 0 and at most ``high`` (NaN and infinities
+    refused), its limits stated as ``limits``."""
+    limits = f"more than 0, at most {high:.0f}"
+
+    def number(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not 0 < value <= high:  # NaN fails too
+            raise argparse.ArgumentTypeError(f"must be {limits}")
+        return value
+
+    number.limits = limits
+    return number
 
 
 LENGTH_MAX_MM = 1e6
 """The longest length in mm an argument takes (a kilometre)."""
 
-length_mm.limits = f"more than 0, at most {LENGTH_MAX_MM:.0f}"
-
 RATE_MAX_HZ = 1e5
 """The highest frame rate an argument takes (motion capture runs to a few kHz)."""
 
-
-def rate_hz(text: str) -> float:
-    """A frame rate in Hz: more than 0, at most :data:`RATE_MAX_HZ` (finite)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 0 < value <= RATE_MAX_HZ:  # NaN fails too
-        raise argparse.ArgumentTypeError(f"must be more than 0, at most {RATE_MAX_HZ:.0f}")
-    return value
-
-
-rate_hz.limits = f"more than 0, at most {RATE_MAX_HZ:.0f}"
+length_mm = positive_up_to(LENGTH_MAX_MM)
+"""A length in mm."""
+rate_hz = positive_up_to(RATE_MAX_HZ)
+"""A frame rate in Hz."""
 
 
 def state_limits(parser: argparse.ArgumentParser) -> None:
