@@ -346,3 +346,87 @@ def marker_noise_scale(model) -> float:
     reports: ``1 / sqrt(model.noise_frames)`` (1 for a chain, ``1 / sqrt(2)`` for a
     rotation, whose residuals carry the noise of both frames)."""
     return 1.0 / np.sqrt(getattr(model, "noise_frames", 1))
+
+
+def lower_limb():
+    """A right lower limb of 12 degrees of freedom, in ISB axes (X forward, Y up, Z right).
+
+    Pelvis free (translations ``XYZ``, rotations ``ZXY``: tilt, obliquity,
+    rotation), hip ball (``ZXY``: flexion, adduction, internal rotation;
+    Wu et al. 2002), knee hinge (flexion about Z), ankle universal (``ZX``:
+    dorsiflexion, inversion); a cluster of 3-4 markers on each segment (m, in
+    the segment's frame). Segment lengths are an adult's: thigh and shank 0.40
+    m. Signs follow the axes (a knee flexion is a negative ``knee_flexion``
+    about Z).
+
+    Examples
+    --------
+    >>> limb = lower_limb()
+    >>> limb.n_params, limb.n_markers, limb.param_names[6:9]
+    (12, 14, ('hip_flexion', 'hip_adduction', 'hip_rotation'))
+    """
+    from bayesik.kinematics.tree import Segment, TreeModel
+
+    pelvis = (
+        ("RASI", (0.0, 0.0, 0.12)),
+        ("LASI", (0.0, 0.0, -0.12)),
+        ("RPSI", (-0.16, 0.03, 0.05)),
+        ("LPSI", (-0.16, 0.03, -0.05)),
+    )
+    thigh = (
+        ("THI1", (0.03, -0.12, 0.07)),
+        ("THI2", (-0.03, -0.18, 0.075)),
+        ("THI3", (0.02, -0.26, 0.07)),
+        ("THI4", (-0.01, -0.32, 0.06)),
+    )
+    shank = (
+        ("SHK1", (0.03, -0.10, 0.06)),
+        ("SHK2", (-0.03, -0.16, 0.065)),
+        ("SHK3", (0.02, -0.24, 0.055)),
+    )
+    foot = (
+        ("HEEL", (-0.05, -0.05, 0.0)),
+        ("TOE", (0.15, -0.06, 0.0)),
+        ("MT5", (0.12, -0.06, 0.04)),
+    )
+    pelvis_names = (
+        "pelvis_tx",
+        "pelvis_ty",
+        "pelvis_tz",
+        "pelvis_tilt",
+        "pelvis_list",
+        "pelvis_rotation",
+    )
+    return TreeModel(
+        (
+            Segment("pelvis", None, "free", "ZXY", "XYZ", markers=pelvis, coordinates=pelvis_names),
+            Segment(
+                "thigh",
+                "pelvis",
+                "ball",
+                "ZXY",
+                offset_m=(-0.03, -0.08, 0.08),
+                markers=thigh,
+                coordinates=("hip_flexion", "hip_adduction", "hip_rotation"),
+            ),
+            Segment(
+                "shank",
+                "thigh",
+                "hinge",
+                "Z",
+                offset_m=(0.0, -0.40, 0.0),
+                markers=shank,
+                coordinates=("knee_flexion",),
+            ),
+            Segment(
+                "foot",
+                "shank",
+                "universal",
+                "ZX",
+                offset_m=(0.0, -0.40, 0.0),
+                markers=foot,
+                coordinates=("ankle_dorsiflexion", "ankle_inversion"),
+            ),
+        ),
+        name="lower_limb",
+    )

@@ -1,0 +1,335 @@
+"""3D kinematic trees: the model, its kinematics, the .bioMod files, and LS IK."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.optimize import least_squares
+
+from bayesik.io.biomod import BioModError, biomod_text, parse_biomod
+from bayesik.kinematics import so3
+from bayesik.kinematics.tree import (
+    Segment,
+    TreeModel,
+    canonical,
+    tree_jacobian,
+    tree_markers,
+)
+from bayesik.ls.tree import _cholesky_solve, fit_tree_ls
+from bayesik.models import lower_limb
+
+pytestmark = pytest.mark.jax_programs("tree-ls")
+
+LIMB = lower_limb()
+
+
+def random_poses(n, seed, spread=0.3):
+    rng = np.random.default_rng(seed)
+    q = rng.normal(0.0, spread, (n, LIMB.n_params))
+    q[:, :3] = rng.normal(0.0, 0.5, (n, 3))
+    return canonical(q, LIMB), rng
+
+
+def angle_error(a, b, model=LIMB):
+    d = np.abs(a - b)
+    return np.where(model.angle_mask, np.minimum(d, 2 * np.pi - d), d)
+
+
+# -- the model ----------------------------------------------------------------
+
+
+def test_segment_refuses_what_its_joint_cannot_have():
+    with pytest.raises(ValueError, match="unknown joint"):
+        Segment("a", None, "socket")
+    with pytest.raises(ValueError, match="1 rotation"):
+        Segment("a", None, "hinge", "ZX")
+    with pytest.raises(ValueError, match="two equal axes"):
+        Segment("a", None, "ball", "ZZX")
+    with pytest.raises(ValueError, match="not a rotation"):
+        Segment("a", None, "weld", offset_rotation=np.diag([1.0, 1.0, -1.0]))
+    with pytest.raises(ValueError, match="declared before"):
+        TreeModel((Segment("b", "a", "hinge"), Segment("a", None, "free")))
+    with pytest.raises(ValueError, match="low < high"):
+        Segment("a", None, "hinge", ranges=((1.0, -1.0),))
+
+
+def test_coordinates_in_biorbd_order():
+    assert LIMB.n_params == 12 and LIMB.n_markers == 14
+    assert LIMB.param_names[:3] == ("pelvis_tx", "pelvis_ty", "pelvis_tz")
+    assert LIMB.angle_mask.tolist() == [False] * 3 + [True] * 9
+    # a pelvis coordinate moves every marker, the knee only the shank's and foot's
+    assert LIMB.moves[:, 0].all()
+    knee = LIMB.param_names.index("knee_flexion")
+    moved = {LIMB.marker_names[k] for k in np.flatnonzero(LIMB.moves[:, knee])}
+    assert moved == {"SHK1", "SHK2", "SHK3", "HEEL", "TOE", "MT5"}
+
+
+def test_hinge_and_ball_kinematics_by_hand():
+    tree = TreeModel(
+        (
+            Segment("a", None, "ball", "ZXY", markers=(("p", (0.0, -0.4, 0.0)),)),
+            Segment(
+                "b", "a", "hinge", "Z", offset_m=(0.0, -0.4, 0.0), markers=(("t", (0.3, 0.0, 0.0)),)
+            ),
+        )
+    )
+    q = np.array([0.3, -0.2, 0.5, 0.7])
+    turn = so3.matrix_from_euler(q[:3], "ZXY")
+    expected_p = turn @ [0.0, -0.4, 0.0]
+    knee = turn @ [0.0, -0.4, 0.0]
+    expected_t = knee + turn @ so3.axis_rotation(2, 0.7) @ [0.3, 0.0, 0.0]
+    np.testing.assert_allclose(tree_markers(q, tree), [expected_p, expected_t], atol=1e-15)
+
+
+def test_jacobian_is_the_derivative():
+    q, _ = random_poses(4, 0, spread=1.0)
+    with jax.enable_x64(True):
+        numeric = jax.vmap(jax.jacfwd(lambda x: tree_markers(x, LIMB, xp=jnp)))(jnp.asarray(q))
+    np.testing.assert_allclose(tree_jacobian(q, LIMB), np.asarray(numeric), atol=1e-13)
+
+
+def test_canonical_keeps_the_markers():
+    q, _ = random_poses(50, 1, spread=2.0)
+    q[:, 6:9] += np.pi  # off the branch
+    c = canonical(q, LIMB)
+    np.testing.assert_allclose(tree_markers(c, LIMB), tree_markers(q, LIMB), atol=1e-13)
+    assert np.all(np.abs(c[:, 7]) <= np.pi / 2)
+    np.testing.assert_array_equal(canonical(c, LIMB)[:, 3:], c[:, 3:])
+
+
+# -- .bioMod ------------------------------------------------------------------
+
+
+def test_biomod_round_trip():
+    back = parse_biomod(biomod_text(LIMB))
+    assert back.param_names[3:] != LIMB.param_names[3:]  # names are biorbd's, not ours
+    assert back.marker_names == LIMB.marker_names and back.n_params == LIMB.n_params
+    q, _ = random_poses(5, 2)
+    np.testing.assert_allclose(tree_markers(q, back), tree_markers(q, LIMB), atol=1e-15)
+
+
+BIOMOD = """version 4
+// a thigh and a shank
+segment thigh
+    RT 0.1 0.2 0.3 xyz 0.05 -0.1 0.0
+    translations xyz
+    rotations zxy
+    mass 7.5
+endsegment
+segment shank
+    parent thigh
+    rotations z
+    rangesQ -2.5 0.1
+endsegment
+marker k1
+    parent shank
+    position 0.1 -0.2 0
+endmarker
+"""
+
+
+def test_biomod_reads_rt_angles_and_ranges():
+    tree = parse_biomod(BIOMOD, "leg.bioMod")
+    assert [s.joint for s in tree.segments] == ["free", "hinge"]
+    np.testing.assert_allclose(tree.ranges()[-1], [-2.5, 0.1])
+    np.testing.assert_allclose(
+        np.array(tree.segments[0].offset_rotation),
+        so3.matrix_from_euler(np.array([0.1, 0.2, 0.3]), "XYZ"),
+    )
+    assert tree.name == "leg"
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (("rotations zxy", "rotations zx"), "no bayesik joint"),
+        (("mass 7.5", "mass $m"), "variables"),
+        (("marker k1\n    parent shank", "marker k1\n    parent foot"), "unknown segment"),
+        (("endmarker\n", ""), "ends inside"),
+    ],
+)
+def test_biomod_errors_name_the_problem(change, message):
+    with pytest.raises(BioModError, match=message):
+        parse_biomod(BIOMOD.replace(*change), "leg.bioMod")
+
+
+# -- LS -----------------------------------------------------------------------
+
+
+def test_cholesky_solve_matches_numpy():
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(7, 40, 12))
+    a = np.einsum("bmi,bmj->bij", a, a) + 1e-3 * np.eye(12)
+    b = rng.normal(size=(7, 12))
+    with jax.enable_x64(True):
+        x = np.asarray(jax.jit(_cholesky_solve)(a, b))
+    np.testing.assert_allclose(x, np.linalg.solve(a, b[..., None])[..., 0], rtol=1e-10, atol=1e-12)
+
+
+def test_ls_recovers_noise_free_poses():
+    q, _ = random_poses(300, 4)
+    fit = fit_tree_ls(LIMB, tree_markers(q, LIMB))
+    assert fit.converged.all()
+    assert angle_error(fit.q, q).max() < 1e-9
+    assert fit.rss.max() < 1e-20
+
+
+def test_ls_is_the_least_squares_optimum_scipy_finds():
+    """Against SciPy's least_squares, tight tolerances, started at the truth."""
+    q, rng = random_poses(12, 5)
+    markers = tree_markers(q, LIMB) + rng.normal(0.0, 0.002, (12, LIMB.n_markers, 3))
+    fit = fit_tree_ls(LIMB, markers)
+    for i in range(12):
+        solution = least_squares(
+            lambda x, i=i: (tree_markers(x, LIMB) - markers[i]).ravel(),
+            q[i],
+            jac=lambda x: tree_jacobian(x, LIMB).reshape(-1, LIMB.n_params),
+            method="lm",
+            xtol=1e-15,
+            ftol=1e-15,
+            gtol=1e-15,
+        )
+        assert angle_error(canonical(solution.x, LIMB), fit.q[i]).max() < 1e-7
+        assert fit.rss[i] <= 2 * solution.cost * (1 + 1e-10)
+
+
+def test_sigma_hat_and_laplace_sd_are_calibrated():
+    """Over 400 noise draws of one pose: sigma-hat averages sigma, and the Laplace
+    sd is the spread of the estimates."""
+    q, rng = random_poses(1, 6)
+    sigma = 0.002
+    markers = tree_markers(q, LIMB) + rng.normal(0.0, sigma, (400, LIMB.n_markers, 3))
+    fit = fit_tree_ls(LIMB, markers)
+    assert abs(np.mean(fit.sigma_hat_m**2) / sigma**2 - 1) < 0.03  # sd of the mean: 0.9%
+    spread = np.std(fit.q, axis=0)
+    laplace = np.sqrt(np.median(np.diagonal(fit.cov, axis1=1, axis2=2), axis=0))
+    # the sd of a sample sd over 400 draws is 3.5%
+    np.testing.assert_allclose(spread / laplace, 1.0, atol=0.15)
+
+
+def test_a_frame_does_not_depend_on_its_batch():
+    q, rng = random_poses(700, 7)
+    markers = tree_markers(q, LIMB) + rng.normal(0.0, 0.002, (700, LIMB.n_markers, 3))
+    whole = fit_tree_ls(LIMB, markers)
+    part = fit_tree_ls(LIMB, markers[600:610])
+    np.testing.assert_array_equal(part.q, whole.q[600:610])
+    np.testing.assert_array_equal(part.cov, whole.cov[600:610])
+
+
+def test_missing_markers_and_weights():
+    q, rng = random_poses(20, 8)
+    markers = tree_markers(q, LIMB) + rng.normal(0.0, 0.002, (20, LIMB.n_markers, 3))
+    foot = [LIMB.marker_names.index(n) for n in ("HEEL", "TOE", "MT5")]
+    hidden = markers.copy()
+    hidden[:, foot] = np.nan
+    fit = fit_tree_ls(LIMB, hidden)
+    ankle = [LIMB.param_names.index(n) for n in ("ankle_dorsiflexion", "ankle_inversion")]
+    assert np.isnan(fit.cov).all()  # the foot is not fixed: no Laplace covariance
+    assert np.isfinite(fit.sigma_hat_m).all() and (fit.n_present == 11).all()
+    rest = [k for k in range(LIMB.n_params) if k not in ankle]
+    # a weight of zero is a missing marker
+    weights = np.ones(LIMB.n_markers)
+    weights[foot] = 0.0
+    weighted = fit_tree_ls(LIMB, markers, weights)
+    np.testing.assert_allclose(weighted.q[:, rest], fit.q[:, rest], atol=1e-9)
+    np.testing.assert_allclose(weighted.rss, fit.rss, rtol=1e-9)
+    # doubling every weight doubles the RSS and leaves the pose
+    double = fit_tree_ls(LIMB, markers, 2.0)
+    plain = fit_tree_ls(LIMB, markers)
+    np.testing.assert_allclose(double.q, plain.q, atol=1e-7)
+    np.testing.assert_allclose(double.rss, 2 * plain.rss, rtol=1e-9)
+    with pytest.raises(ValueError, match="non-negative"):
+        fit_tree_ls(LIMB, markers, -weights)
+
+
+def test_two_starts_find_the_better_minimum():
+    """The neutral start alone lands in worse local minima on wide poses; the
+    default keeps the better fit and says where the starts disagreed."""
+    q, rng = random_poses(300, 9, spread=1.2)
+    markers = tree_markers(q, LIMB) + rng.normal(0.0, 0.002, (300, LIMB.n_markers, 3))
+    both = fit_tree_ls(LIMB, markers)
+    neutral = fit_tree_ls(LIMB, markers, starts=("neutral",))
+    worse = neutral.rss > both.rss * (1 + 1e-6)
+    assert worse.sum() >= 5
+    assert both.minima[worse].all()
+    assert np.all(both.rss <= neutral.rss * (1 + 1e-9))
+    # (angles near gimbal lock are ill-defined: compare the markers)
+    error = np.linalg.norm(tree_markers(both.q, LIMB) - tree_markers(q, LIMB), axis=-1)
+    assert error[worse].max() < 0.01
+
+
+def test_bounded_fit_rests_on_the_range():
+    segments = list(LIMB.segments)
+    knee = segments[2]
+    segments[2] = Segment(
+        knee.name,
+        knee.parent,
+        knee.joint,
+        knee.rotations,
+        offset_m=knee.offset_m,
+        markers=knee.markers,
+        coordinates=knee.coordinates,
+        ranges=((-2.5, -0.2),),
+    )
+    bounded = TreeModel(tuple(segments))
+    q, rng = random_poses(6, 10)
+    q[:, 9] = np.array([-1.0, -0.5, 0.0, 0.1, -0.3, 0.05])  # three outside the range
+    markers = tree_markers(q, bounded) + rng.normal(0.0, 0.001, (6, bounded.n_markers, 3))
+    fit = fit_tree_ls(bounded, markers, bounded=True)
+    assert fit.on_bound[:, 9].tolist() == [False, False, True, True, False, True]
+    assert np.all(fit.q[:, 9] <= -0.2 + 1e-9)
+    assert np.all(fit.cov[fit.on_bound[:, 9], 9, 9] == 0.0)
+    free = fit_tree_ls(bounded, markers)
+    assert np.all(fit.rss >= free.rss * (1 - 1e-12))
+
+
+def test_markers_must_match_the_model():
+    with pytest.raises(ValueError, match="n_frames, 14, 3"):
+        fit_tree_ls(LIMB, np.zeros((3, 13, 3)))
+    with pytest.raises(ValueError, match="starts"):
+        fit_tree_ls(LIMB, np.zeros((3, 14, 3)), starts=("previous",))
+
+
+# -- biorbd -------------------------------------------------------------------
+
+
+def gait_like(n, seed):
+    """A smooth trajectory of the limb (frames close to each other, as biorbd's
+    warm-started IK expects)."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    amplitude = rng.uniform(0.1, 0.5, LIMB.n_params)
+    phase = rng.uniform(0, 2 * np.pi, LIMB.n_params)
+    q = amplitude * np.sin(2 * np.pi * t + phase)
+    q[:, 1] += 0.9
+    return q, rng
+
+
+def test_markers_and_ls_equal_biorbds(tmp_path):
+    biorbd = pytest.importorskip("biorbd")
+    path = tmp_path / "limb.bioMod"
+    path.write_text(biomod_text(LIMB))
+    model = biorbd.Model(str(path))
+    assert model.nbQ() == LIMB.n_params
+    q, rng = gait_like(30, 11)
+    theirs = np.array([[m.to_array() for m in model.markers(row)] for row in q])
+    np.testing.assert_allclose(tree_markers(q, LIMB), theirs, atol=1e-14)
+    markers = tree_markers(q, LIMB) + rng.normal(0.0, 0.002, q.shape[:1] + (LIMB.n_markers, 3))
+    ours = fit_tree_ls(LIMB, markers)
+    ik = biorbd.InverseKinematics(model, np.transpose(markers, (2, 1, 0)))
+    solution = canonical(ik.solve("only_lm").T, LIMB)
+    # biorbd stops at scipy's xtol=1e-6 (relative): within a few 1e-6 rad of the
+    # optimum; refined on biorbd's own markers and Jacobian, it is ours to 1e-7
+    assert angle_error(solution, ours.q).max() < 2e-5
+    for i in range(0, 30, 6):
+
+        def residual(x, i=i):
+            return (np.array([m.to_array() for m in model.markers(x)]) - markers[i]).ravel()
+
+        def jacobian(x):
+            return np.vstack([j.to_array() for j in model.markersJacobian(x)])
+
+        refined = least_squares(
+            residual, solution[i], jac=jacobian, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15
+        )
+        assert angle_error(canonical(refined.x, LIMB), ours.q[i]).max() < 1e-7
