@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
+from bayesik.bayes.tree import TreePrior, fit_tree_posterior, haar_log_density
 from bayesik.io.biomod import BioModError, biomod_text, parse_biomod
 from bayesik.kinematics import so3
 from bayesik.kinematics.tree import (
@@ -333,3 +334,52 @@ def test_markers_and_ls_equal_biorbds(tmp_path):
             residual, solution[i], jac=jacobian, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15
         )
         assert angle_error(canonical(refined.x, LIMB), ours.q[i]).max() < 1e-7
+
+
+# -- B-IK ---------------------------------------------------------------------
+
+
+def standing_poses(n, seed):
+    """Gait-like poses (joint angles within about 30 deg of standing)."""
+    rng = np.random.default_rng(seed)
+    q = rng.normal(0.0, 0.25, (n, LIMB.n_params))
+    q[:, 1] += 0.9
+    return canonical(q, LIMB), rng
+
+
+@pytest.mark.slow
+def test_posterior_covers_and_converges():
+    """64 frames at 2 mm: the default sampler's diagnostics pass in nearly every
+    frame and the 95% intervals cover the truth at the nominal rate, pooled over
+    coordinates (768 intervals: 95% +- 2.4% at 3 sd)."""
+    q, rng = standing_poses(64, 12)
+    markers = tree_markers(q, LIMB) + rng.normal(0.0, 0.002, (64, LIMB.n_markers, 3))
+    posterior = fit_tree_posterior(LIMB, markers)
+    assert posterior.draws.shape == (64, 4, 500, LIMB.n_params)
+    assert np.mean(posterior.rhat.max(axis=1) <= 1.01) >= 0.95
+    low, high = np.quantile(posterior.draws, [0.025, 0.975], axis=(1, 2))
+    inside = (q >= low) & (q <= high)
+    assert abs(inside.mean() - 0.95) < 0.025
+    # sigma: its posterior median near the truth
+    assert abs(np.median(posterior.sigma_draws) / 0.002 - 1) < 0.05
+    # a frame's draws do not depend on its batch
+    again = fit_tree_posterior(LIMB, markers[40:43], frame_ids=np.arange(40, 43))
+    np.testing.assert_array_equal(again.draws, posterior.draws[40:43])
+
+
+def test_haar_factor_and_the_middle_angle_box():
+    u = np.zeros((LIMB.n_params, 3))
+    u[4] = [0.0, 0.5, -1.2]  # pelvis_list, the middle of the pelvis's ZXY
+    u[7] = [0.3, 0.0, 1.0]  # hip_adduction
+    expected = np.log(np.cos(u[4])) + np.log(np.cos(u[7]))
+    with jax.enable_x64(True):
+        np.testing.assert_allclose(np.asarray(haar_log_density(jnp.asarray(u), LIMB)), expected)
+    q, rng = standing_poses(3, 13)
+    fit = fit_tree_ls(LIMB, tree_markers(q, LIMB) + rng.normal(0, 0.002, (3, LIMB.n_markers, 3)))
+    rows = TreePrior().arrays(LIMB, fit)
+    np.testing.assert_allclose(rows.a[:, [4, 7]], -np.pi / 2)
+    np.testing.assert_allclose(rows.b[:, [4, 7]], np.pi / 2)
+    knee = LIMB.param_names.index("knee_flexion")
+    np.testing.assert_allclose(rows.b[:, knee] - rows.a[:, knee], 2 * np.pi)
+    with pytest.raises(ValueError, match="unknown ball"):
+        TreePrior(ball="quaternion")

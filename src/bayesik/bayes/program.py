@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bayesik import kinematics
-from bayesik.bayes import likelihood, rigid3d
+from bayesik.bayes import likelihood, rigid3d, tree
 from bayesik.bayes._broadcast import along
 from bayesik.bayes.prior_density import PRIOR_PARTS, log_prior
 from bayesik.bayes.samplers import imh
@@ -81,7 +81,10 @@ class ProgramSpec(NamedTuple):
     (:mod:`bayesik.bayes.fallback`) without touching the draws kept;
     ``translation_measure``: with ``cor_params``, the prior's CoR box carries the
     weight ``|det(I - R)|`` (flat on the translation), which cancels the
-    Jacobian below.
+    Jacobian below; ``tree``: a 3D tree's
+    :class:`~bayesik.kinematics.tree.TreeModel` (``kind`` ``tree3d``), whose
+    kinematics the likelihood evaluates, and ``haar``: its three-angle joints
+    carry the Haar factor (:func:`bayesik.bayes.tree.haar_log_density`).
     """
 
     kind: str
@@ -96,6 +99,8 @@ class ProgramSpec(NamedTuple):
     noise_scale: float = 1.0
     pilot: int = 0
     translation_measure: bool = False
+    tree: object = None
+    haar: bool = False
 
 
 @functools.lru_cache(maxsize=32)
@@ -130,6 +135,11 @@ def build_program(spec: ProgramSpec):
             lp = lp + rigid3d.fisher_log_density(u[:3], stats_row.fisher)  # 0 under Haar
             lp = lp - stats_row.noise_rate * jnp.exp(-2 * log_sigma)  # a Gamma precision's rate
             return lp, rigid3d.rigid3d_rss(u, stats_row)
+        if kind == "tree3d":
+            lp = log_prior(u, log_sigma, prior_row, prior_terms)
+            if spec.haar:
+                lp = lp + tree.haar_log_density(u, spec.tree)
+            return lp, tree.tree_rss(u, stats_row, spec.tree)
         angle = u[2]
         image = u[:2] + jnp.moveaxis(kinematics.translation_from_cor(anchor, angle, xp=jnp), -1, 0)
         rss = likelihood.rotation_rss_translation(jnp.concatenate([image, u[2:]]), stats_row)
