@@ -383,3 +383,27 @@ def test_haar_factor_and_the_middle_angle_box():
     np.testing.assert_allclose(rows.b[:, knee] - rows.a[:, knee], 2 * np.pi)
     with pytest.raises(ValueError, match="unknown ball"):
         TreePrior(ball="quaternion")
+
+
+@pytest.mark.slow
+def test_the_limb_bench_times_ls_bayes_and_biorbd(tmp_path, capsys):
+    import pandas as pd
+
+    from bayesik.cli import main
+
+    argv = ["bench", "--model", "limb3d", "--n", "20", "--repeats", "1", "--subset", "10"]
+    assert main([*argv, "--out", str(tmp_path / "b"), "--quiet"]) == 0
+    table = pd.read_csv(tmp_path / "b" / "bench.csv")
+    methods = ["ls", "ls-cluster", "bayes"]
+    try:
+        import biorbd  # noqa: F401
+
+        methods.append("biorbd-ik")
+    except ImportError:
+        pass
+    assert table["method"].tolist() == methods
+    assert (table["per_frame_ms"] > 0).all() and table.loc[0, "ratio_to_ls"] == 1.0
+    assert 0.0 <= table.loc[2, "share_ok"] <= 1.0
+    if "biorbd-ik" in methods:
+        assert table.loc[3, "same_minimum"] > 0.5 and table.loc[3, "max_dq_rad"] < 1e-4
+    assert "12-DoF lower limb" in capsys.readouterr().out

@@ -151,3 +151,62 @@ def _draw_rotation(model: RotationModel, design: Design, rng: np.random.Generato
     noise = sigma * rng.standard_normal((2, model.n_markers, 2))
     q = np.array([cor[0], cor[1], dphi])
     return q, sigma, (before + noise[0], after + noise[1])
+
+
+LIMB_RANGES_DEG = {
+    "pelvis_tilt": (-10.0, 10.0),
+    "pelvis_list": (-8.0, 8.0),
+    "pelvis_rotation": (-15.0, 15.0),
+    "hip_flexion": (-20.0, 40.0),
+    "hip_adduction": (-12.0, 12.0),
+    "hip_rotation": (-15.0, 15.0),
+    "knee_flexion": (-70.0, 0.0),
+    "ankle_dorsiflexion": (-20.0, 20.0),
+    "ankle_inversion": (-12.0, 12.0),
+}
+"""Gait-like ranges of :func:`bayesik.models.lower_limb`'s angles (deg), each drawn
+uniformly (a knee flexes to negative angles about its Z)."""
+
+LIMB_PELVIS_M = ((-0.5, 0.5), (0.85, 0.95), (-0.1, 0.1))
+"""The pelvis origin's ranges (m): a metre of walkway, standing height."""
+
+LIMB_SIGMA_RANGE_M = (0.2 * MM, 2.0 * MM)
+"""The 3D study's marker noise sd, U[0.2, 2] mm per simulation (issue 17)."""
+
+
+def simulate_limb(model, sims, seed: int = 0, stream: int = 17, sigma_range_m=LIMB_SIGMA_RANGE_M):
+    """Gait-like postures of a :func:`~bayesik.models.lower_limb` tree and their
+    noisy markers: ``(Truth, markers (n, M, 3))``, one stream per simulation.
+
+    Angles uniform over :data:`LIMB_RANGES_DEG`, the pelvis over
+    :data:`LIMB_PELVIS_M`, sigma uniform over ``sigma_range_m``; noise
+    independent N(0, sigma^2) on every coordinate of every marker.
+
+    Examples
+    --------
+    >>> from bayesik.models import lower_limb
+    >>> truth, markers = simulate_limb(lower_limb(), 3)
+    >>> markers.shape, truth.q.shape
+    ((3, 14, 3), (3, 12))
+    """
+    from bayesik.kinematics.tree import tree_markers
+
+    sim_index = np.arange(sims) if np.isscalar(sims) else np.asarray(sims, dtype=int)
+    if sim_index.ndim != 1 or len(sim_index) == 0 or np.any(sim_index < 0):
+        raise ValueError("sims must be a positive count or a non-empty sequence of indices >= 0")
+    unknown = set(LIMB_RANGES_DEG) - set(model.param_names)
+    if unknown:
+        raise ValueError(f"simulate_limb needs a lower_limb model; it lacks {sorted(unknown)}")
+    q = np.zeros((len(sim_index), model.n_params))
+    sigma = np.zeros(len(sim_index))
+    noise = np.zeros((len(sim_index), model.n_markers, 3))
+    for row, i in enumerate(sim_index):
+        rng = simulation_rng(seed, stream, int(i))
+        for k, (low, high) in enumerate(LIMB_PELVIS_M):
+            q[row, k] = rng.uniform(low, high)
+        for name, (low, high) in LIMB_RANGES_DEG.items():
+            q[row, model.param_names.index(name)] = rng.uniform(low, high) * DEG
+        sigma[row] = rng.uniform(*sigma_range_m)
+        noise[row] = rng.normal(0.0, sigma[row], (model.n_markers, 3))
+    truth = Truth(q=q, sigma_m=sigma, param_names=model.param_names, sim=sim_index)
+    return truth, tree_markers(q, model) + noise

@@ -21,9 +21,13 @@ def add_command(subparsers) -> None:
         help="time every LS method and B-IK sampler on the same simulated poses",
         description="Time every method on the same simulated data. --model trajectory: "
         "one 3-link trajectory of --n frames (200 Hz, sigma 2 mm) by per-frame LS, LS + "
-        "Butterworth, the Kalman/RTS smoother and the trajectory posterior.",
+        "Butterworth, the Kalman/RTS smoother and the trajectory posterior. --model limb3d: "
+        "--n postures of the 12-DoF lower limb by LS and B-IK, and biorbd's IK where "
+        "installed (on --subset of them).",
     )
-    bench.add_argument("--model", choices=MODEL_NAMES + ("rotation3d", "trajectory"), required=True)
+    bench.add_argument(
+        "--model", choices=MODEL_NAMES + ("rotation3d", "trajectory", "limb3d"), required=True
+    )
     bench.add_argument(
         "--n",
         type=count_up_to(1_000_000),
@@ -38,7 +42,7 @@ def add_command(subparsers) -> None:
         default=100,
         help=(
             "poses for the slow references: ls-bfgs, ls-bfgs-from-truth, bayes-nuts, "
-            "bayes-metropolis-paper"
+            "bayes-metropolis-paper (limb3d: biorbd-ik)"
         ),
     )
     add_seed(bench)
@@ -56,6 +60,14 @@ def run(args) -> int:
     say = None if args.quiet else (lambda message: print(message, file=sys.stderr, flush=True))
     if args.model == "trajectory":
         return _run_trajectory(args, say)
+    if args.model == "limb3d":
+        from bayesik.bench_tree import format_bench_tree, run_bench_tree
+
+        return _write_table(
+            args,
+            lambda: run_bench_tree(args.n, args.repeats, args.seed, args.subset, progress=say),
+            format_bench_tree,
+        )
     with folder_lock(args.out, "bench"), staged_output(args.out, args.overwrite) as staging:
         table = run_bench(
             args.model,
@@ -72,17 +84,27 @@ def run(args) -> int:
 
 
 def _run_trajectory(args, say) -> int:
-    from pathlib import Path
-
     from bayesik.bench import format_bench_trajectory, run_bench_trajectory
     from bayesik.io import BadInput
-    from bayesik.io.output import folder_lock, staged_output
 
     if args.n < 20:
         raise BadInput(f"a trajectory bench needs at least 20 frames, got {args.n}", argument="n")
+    return _write_table(
+        args,
+        lambda: run_bench_trajectory(args.n, repeats=args.repeats, seed=args.seed, progress=say),
+        format_bench_trajectory,
+    )
+
+
+def _write_table(args, make_table, format_table) -> int:
+    """``make_table()`` written as ``bench.csv`` in ``--out``, and printed."""
+    from pathlib import Path
+
+    from bayesik.io.output import folder_lock, staged_output
+
     with folder_lock(args.out, "bench"), staged_output(args.out, args.overwrite) as staging:
-        table = run_bench_trajectory(args.n, repeats=args.repeats, seed=args.seed, progress=say)
+        table = make_table()
         (staging / "bench.csv").write_text(table.to_csv(index=False, float_format="%.6g"))
-    print(format_bench_trajectory(table))
+    print(format_table(table))
     print(f"wrote {Path(args.out).absolute() / 'bench.csv'}")
     return 0

@@ -1,0 +1,169 @@
+"""Timing the 3D lower limb (issue 17): bayesik's LS and B-IK against biorbd's IK, one run.
+
+:func:`run_bench_tree` simulates ``n`` gait-like postures of
+:func:`bayesik.models.lower_limb` (12 degrees of freedom, 14 markers; sigma
+U[0.2, 2] mm) and times, on the same markers:
+
+- ``ls``: :func:`bayesik.ls.tree.fit_tree_ls`, both starts (cluster and neutral);
+- ``ls-cluster``: the same from the cluster start alone;
+- ``bayes``: :func:`bayesik.bayes.tree.fit_tree_posterior`, the default sampler
+  (4 chains), with the share of frames whose every coordinate reaches R-hat <=
+  1.01 and bulk ESS >= 1000 (``share_ok``);
+- ``biorbd-ik``: ``biorbd.InverseKinematics`` (SciPy's Levenberg-Marquardt on
+  biorbd's kinematics, each frame warm-started from the previous one), on the
+  first ``biorbd_frames`` frames, where biorbd is installed; ``max_dq_rad`` is
+  the largest difference from bayesik's LS over the frames where both found
+  the same minimum (RSS within 1e-9), ``same_minimum`` their share.
+
+Times are medians of ``repeats`` runs after a first, compiling one
+(``first_run_s``); ``ratio_to_ls`` divides each per-frame time by bayesik's LS.
+OpenSim's IK needs an ``.osim`` model of the same tree, which bayesik does not
+write yet: it is not in the table.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pandas as pd
+
+TREE_COLUMNS = [
+    "method",
+    "frames",
+    "per_frame_ms",
+    "ratio_to_ls",
+    "first_run_s",
+    "share_ok",
+    "rhat_max",
+    "ess_bulk_min",
+    "max_dq_rad",
+    "same_minimum",
+]
+
+
+def _median_time(function, repeats: int):
+    start = time.perf_counter()
+    result = function()
+    first = time.perf_counter() - start
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = function()
+        times.append(time.perf_counter() - start)
+    return result, first, float(np.median(times))
+
+
+def _biorbd_ik(model, markers):
+    """biorbd's IK of ``markers`` (n, M, 3) on ``model`` written as a .bioMod."""
+    import contextlib
+    import io
+    import pathlib
+    import tempfile
+
+    import biorbd
+
+    from bayesik.io.biomod import write_biomod
+
+    with tempfile.TemporaryDirectory() as folder:
+        path = write_biomod(model, pathlib.Path(folder) / f"{model.name}.bioMod")
+        biorbd_model = biorbd.Model(str(path))
+    ik = biorbd.InverseKinematics(biorbd_model, np.transpose(markers, (2, 1, 0)))
+    with contextlib.redirect_stdout(io.StringIO()):  # it prints every 100th frame
+        q = ik.solve("only_lm").T
+    rss = np.array([2 * solution.cost for solution in ik.list_sol])
+    return q, rss
+
+
+def run_bench_tree(
+    n: int = 1000,
+    repeats: int = 3,
+    seed: int = 0,
+    biorbd_frames: int = 200,
+    bayes: bool = True,
+    progress=None,
+) -> pd.DataFrame:
+    """The table described in the module doc, one row per method."""
+    from bayesik.bayes.tree import fit_tree_posterior
+    from bayesik.kinematics.tree import canonical
+    from bayesik.ls.tree import fit_tree_ls
+    from bayesik.models import lower_limb
+    from bayesik.simulate import simulate_limb
+
+    if n < 1 or repeats < 1:
+        raise ValueError("n and repeats must be positive")
+    say = progress or (lambda message: None)
+    model = lower_limb()
+    _, markers = simulate_limb(model, n, seed=seed)
+    rows = []
+    say(f"limb3d: LS on {n} frames")
+    fit, first, median = _median_time(lambda: fit_tree_ls(model, markers), repeats)
+    rows.append(
+        {"method": "ls", "frames": n, "per_frame_ms": 1e3 * median / n, "first_run_s": first}
+    )
+    _, first, median = _median_time(
+        lambda: fit_tree_ls(model, markers, starts=("cluster",)), repeats
+    )
+    rows.append(
+        {
+            "method": "ls-cluster",
+            "frames": n,
+            "per_frame_ms": 1e3 * median / n,
+            "first_run_s": first,
+        }
+    )
+    if bayes:
+        say(f"limb3d: B-IK on {n} frames")
+        posterior, first, median = _median_time(
+            lambda: fit_tree_posterior(model, markers, fit=fit, seed=seed), max(1, repeats - 2)
+        )
+        rhat, ess = posterior.rhat[:, :-1], posterior.ess_bulk[:, :-1]
+        ok = (rhat.max(axis=1) <= 1.01) & (ess.min(axis=1) >= 1000)
+        rows.append(
+            {
+                "method": "bayes",
+                "frames": n,
+                "per_frame_ms": 1e3 * median / n,
+                "first_run_s": first,
+                "share_ok": float(np.mean(ok)),
+                "rhat_max": float(np.nanmax(rhat)),
+                "ess_bulk_min": float(np.nanmin(ess)),
+            }
+        )
+    try:
+        import biorbd  # noqa: F401
+    except ImportError:
+        say("limb3d: biorbd is not installed; its row is left out")
+    else:
+        k = min(n, biorbd_frames)
+        say(f"limb3d: biorbd's IK on {k} frames")
+        (q_biorbd, rss_biorbd), first, median = _median_time(
+            lambda: _biorbd_ik(model, markers[:k]), 1
+        )
+        same = rss_biorbd <= fit.rss[:k] * (1 + 1e-9)
+        dq = np.abs(canonical(q_biorbd, model) - fit.q[:k])
+        dq = np.where(model.angle_mask, np.minimum(dq, 2 * np.pi - dq), dq)
+        rows.append(
+            {
+                "method": "biorbd-ik",
+                "frames": k,
+                "per_frame_ms": 1e3 * median / k,
+                "first_run_s": first,
+                "max_dq_rad": float(dq[same].max()) if same.any() else np.nan,
+                "same_minimum": float(np.mean(same)),
+            }
+        )
+    table = pd.DataFrame(rows)
+    table["ratio_to_ls"] = table["per_frame_ms"] / table.loc[0, "per_frame_ms"]
+    return table.reindex(columns=TREE_COLUMNS)
+
+
+def format_bench_tree(table: pd.DataFrame) -> str:
+    """The table as text, with the issue's targets beside it."""
+    lines = [
+        "12-DoF lower limb, 14 markers, sigma U[0.2, 2] mm (issue 17 targets: LS <= 0.1 ms "
+        "per frame; full posterior <= 10 ms per frame with R-hat <= 1.01 and bulk ESS >= "
+        "1000 on every coordinate in >= 99% of frames)",
+        table.to_string(index=False, float_format=lambda v: f"{v:.4g}"),
+    ]
+    return "\n".join(lines)
