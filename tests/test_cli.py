@@ -105,6 +105,7 @@ def test_reproduce_end_to_end_writes_every_file(tmp_path, capsys, monkeypatch):
     assert code == 0, err
     contract = "estimates.csv table1.csv table1.md table2.csv table2.md fig5.png fig6.png"
     in_3d = " errors3d.csv table3d.csv table3d.md fig3d.png config3d.json"
+    in_3d += " limb3d_estimates.csv limb3d_table.csv limb3d_table.md"
     for name in (contract + " figE1.png figE2.png report.md config.json" + in_3d).split():
         assert (out / name).stat().st_size > 0, name
     errors3d = read_csv(out / "errors3d.csv")
@@ -122,6 +123,7 @@ def test_reproduce_end_to_end_writes_every_file(tmp_path, capsys, monkeypatch):
     assert tuple(table2.columns[:5]) == TABLE2_COLUMNS
     report = (out / "report.md").read_text()
     assert "## 3D rotations" in report and "(fig3d.png)" in report
+    assert "## A 3D lower limb" in report and "| knee_flexion | deg |" in report
     for image in re.findall(r"!\[[^]]*\]\(([^)]+)\)", report):
         assert (out / image).exists(), image
     assert "%|" not in err

@@ -21,6 +21,8 @@ ROTATION3D_ONLY = ("serrien-2020",)
 
 TRAJECTORY = "trajectory"
 """The trajectory study (:mod:`bayesik.study.trajectory`): one real stride."""
+LIMB3D = "limb3d"
+"""The 3D lower-limb study (:mod:`bayesik.study.limb3d`)."""
 TRAJECTORY_N = 100
 
 
@@ -46,7 +48,9 @@ def _add_study_options(parser, config_help: str, config_default) -> None:
 
 def add_commands(subparsers) -> None:
     study = subparsers.add_parser("study", help="Monte Carlo study of one model: LS-IK vs B-IK")
-    study.add_argument("--model", choices=MODEL_NAMES + (ROTATION3D, TRAJECTORY), required=True)
+    study.add_argument(
+        "--model", choices=MODEL_NAMES + (ROTATION3D, TRAJECTORY, LIMB3D), required=True
+    )
     _add_study_options(study, "what the estimators may take from the truth", "truth-blind")
     study.set_defaults(run=run_study)
     reproduce = subparsers.add_parser(
@@ -83,6 +87,8 @@ def _run_study(args) -> int:
     args.n = 1000 if args.n is None else args.n
     if args.model == ROTATION3D:
         return _run_rotation3d(args)
+    if args.model == LIMB3D:
+        return _run_limb3d(args)
     if args.config in ROTATION3D_ONLY:
         raise UsageError(f"bayesik study: --config {args.config} is for --model {ROTATION3D}")
     written = study(
@@ -117,6 +123,25 @@ def _run_rotation3d(args) -> int:
         args.out, configs=(args.config,), n=args.n, seed=args.seed,
         progress=not args.quiet, overwrite=args.overwrite,
     )  # fmt: skip
+    print(written["markdown"].read_text(), end="")
+    print(f"wrote {', '.join(path.name for path in written.values())} in {args.out}")
+    return 0
+
+
+def _run_limb3d(args) -> int:
+    from pathlib import Path
+
+    from bayesik.study.limb3d import run_limb3d_study
+
+    if args.config != "truth-blind":
+        raise UsageError(f"bayesik study: --model {LIMB3D} is truth-blind only")
+    if args.resume:
+        raise UsageError(f"bayesik study: --model {LIMB3D} does not resume: run it again")
+    if (Path(args.out) / "limb3d_estimates.csv").exists() and not args.overwrite:
+        raise UsageError(
+            f"bayesik study: {args.out} holds a limb3d study: pass --overwrite to replace it"
+        )
+    written = run_limb3d_study(args.out, n=args.n, seed=args.seed, progress=not args.quiet)
     print(written["markdown"].read_text(), end="")
     print(f"wrote {', '.join(path.name for path in written.values())} in {args.out}")
     return 0
@@ -170,6 +195,7 @@ def _run_reproduce(args) -> int:
         seed=args.seed,
         configs=(args.config,) if args.config else CONFIG_NAMES,
         rotation3d_configs=() if args.config else rotation3d.CONFIGS,
+        limb3d=not args.config,
         resume=args.resume,
         progress=not args.quiet,
         workers=args.workers,

@@ -128,6 +128,8 @@ def write_report(out_dir: Path | str) -> dict[str, Path]:
     if (out / "table3d.md").exists():  # the 3D study, when reproduce ran it
         text += rotation3d_section((out / "table3d.md").read_text())
         written["fig3d"] = out / "fig3d.png"
+    if (out / "limb3d_table.md").exists():  # the 3D lower limb, when reproduce ran it
+        text += limb3d_section((out / "limb3d_table.md").read_text())
     written["report"] = write_text_atomic(out / "report.md", text)
     return written
 
@@ -150,6 +152,22 @@ def rotation3d_section(table_markdown: str) -> str:
             table_markdown.rstrip("\n"),
             "",
             "![3D rotation errors and B-IK coverage](fig3d.png)",
+            "",
+        ]
+    )
+
+
+def limb3d_section(table_markdown: str) -> str:
+    """The report's section on the 3D lower-limb study (:mod:`bayesik.study.limb3d`)."""
+    body = table_markdown.split("\n", 2)[2]  # its own title goes: the section has one
+    return "\n".join(
+        [
+            "",
+            "## A 3D lower limb: LS and B-IK of a 12-degree-of-freedom tree",
+            "",
+            "Truth-blind: each posture estimated from its markers alone (`limb3d_estimates.csv`, "
+            "`limb3d_table.csv`).",
+            body.rstrip("\n"),
             "",
         ]
     )

@@ -36,13 +36,15 @@ def run_reproduction(
     workers: int | None = None,
     overwrite: bool = False,
     rotation3d_configs: tuple[str, ...] = (),
+    limb3d: bool = False,
 ) -> dict[str, Path]:
     """Run every (config, model) study and join their tidy tables in ``out_dir``.
 
     ``rotation3d_configs``: the configurations of the 3D study
     (:mod:`bayesik.study.rotation3d`) to run after the planar ones, its files
     written beside theirs (``errors3d.csv``, ``table3d.csv``, ...), ``n``
-    simulations per noise level.
+    simulations per noise level. ``limb3d``: the 3D lower-limb study
+    (:mod:`bayesik.study.limb3d`) too, ``n`` simulations (``limb3d_table.csv``, ...).
 
     Each study writes its own files in ``out_dir/studies/<config>/<model>/``
     (see :func:`~bayesik.study.runner.run_study`); ``out_dir`` gets the joined
@@ -121,6 +123,12 @@ def run_reproduction(
                 )
             )
             record["rotation3d_configs"] = list(rotation3d_configs)
+        if limb3d:
+            from bayesik.study.limb3d import run_limb3d_study
+
+            limb = run_limb3d_study(out, n=n, seed=seed, progress=progress)
+            written.update({f"limb3d_{name}": path for name, path in limb.items()})
+            record["limb3d"] = {"n": n, "seed": seed}
         written["config"] = write_json_atomic(record, out / "config.json")
         return written
 
