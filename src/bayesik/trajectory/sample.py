@@ -147,7 +147,9 @@ class TrajectoryPosterior:
 @functools.partial(jax.jit, static_argnums=(0,))
 def _propose(spec: Spec, keys, mean, operators, log_det, hyper, markers, mask):
     """Proposals from ``keys`` (n,): states (n, T, D), their log importance ratios and
-    the acceptance uniforms (n,), all from each draw's own key."""
+    the acceptance uniforms (n,), all from each draw's own key; then the states again
+    as (T, D, n), the layout the diagnostics read (transposed here in cache-sized
+    tiles, where on the host it cost more than the proposals' density)."""
     shape = mean.shape
     split = jax.vmap(jax.random.split)(keys)
     # single-precision normals, then widened (twice as fast; the density below is
@@ -159,19 +161,28 @@ def _propose(spec: Spec, keys, mean, operators, log_det, hyper, markers, mask):
     size = shape[0] * shape[1]
     log_proposal = -0.5 * jnp.sum(z**2, axis=(1, 2)) + 0.5 * log_det - 0.5 * size * LOG_2PI
     log_target = -jax.vmap(lambda s: neg_log_posterior(spec, s, hyper, markers, mask))(states)
-    return states, log_target - log_proposal, uniform
+    return states, log_target - log_proposal, uniform, jnp.moveaxis(states, 0, -1)
 
 
-def _draw_keys(key, chain: int, first: int, count: int):
+@functools.partial(jax.jit, static_argnums=(3,))
+def _draw_keys(key, chain, first, count: int):
+    """The keys of draws ``first .. first + count - 1`` of ``chain`` (compiled: op by op
+    the two folds cost some 8 ms a block)."""
     chain_key = jax.random.fold_in(key, chain)
-    return jax.vmap(lambda i: jax.random.fold_in(chain_key, i))(jnp.arange(first, first + count))
+    return jax.vmap(lambda i: jax.random.fold_in(chain_key, i))(first + jnp.arange(count))
 
 
-def _diagnostics(q, velocity) -> tuple[float, float, float, dict]:
+def _diagnostics(q, velocity, rows=None) -> tuple[float, float, float, dict]:
     """The worst R-hat, bulk and tail ESS over every coordinate and velocity at every
-    frame, and each of them per frame, (T, 2 d)."""
+    frame, and each of them per frame, (T, 2 d).
+
+    ``rows``, if given, holds ``q`` and ``velocity`` already as the diagnostics read
+    them, (T, 2 d, C, N) C-contiguous (:func:`_imh` fills it as it draws): the two
+    copies that make it here (a concatenation and a transposition of the
+    draws) cost more than the proposals' density."""
     n_chains, n_draws, n_frames = q.shape[:3]
-    rows = np.concatenate([q, velocity], axis=-1).transpose(2, 3, 0, 1)  # (T, 2d, C, N)
+    if rows is None:
+        rows = np.concatenate([q, velocity], axis=-1).transpose(2, 3, 0, 1)  # (T, 2d, C, N)
     rhat, ess_bulk, ess_tail = summary(rows.reshape(-1, n_chains, n_draws))
     per_frame = {
         name: np.asarray(value).reshape(n_frames, -1)
@@ -193,8 +204,28 @@ def _laplace_arrays(laplace):
     )
 
 
+def _held(log_uniforms, ratios, current_ratio: float | None) -> tuple[np.ndarray, float]:
+    """The independence chain over one block of proposals: for each step, the index of
+    the proposal it holds after that step (-1: the state it held before the block),
+    and the log ratio held at the end. A step accepts where ``log u < r - r_held``;
+    a chain's first step (``current_ratio`` None) accepts always."""
+    held = np.empty(len(ratios), dtype=np.int64)
+    index = -1
+    for i, (log_u, ratio) in enumerate(zip(log_uniforms.tolist(), ratios.tolist(), strict=True)):
+        if current_ratio is None or log_u < ratio - current_ratio:
+            index, current_ratio = i, ratio
+        held[i] = index
+    return held, current_ratio
+
+
 def _imh(laplace, key, n_chains: int, n_draws: int, thin: int = 1):
-    """Independence chains of ``n_draws * thin`` steps, every ``thin``-th state kept."""
+    """Independence chains of ``n_draws * thin`` steps, every ``thin``-th state kept.
+
+    Returns ``q``, ``velocity`` (C, N, T, d), the acceptance rates, the Pareto
+    k-hat and ``rows``: the same draws as :func:`_diagnostics` reads them,
+    (T, 2 d, C, N). The next block's proposals are computed while this one's
+    are accepted and copied out.
+    """
     spec = laplace.spec
     d = spec.n_coords
     dt = spec.dt_s
@@ -202,30 +233,52 @@ def _imh(laplace, key, n_chains: int, n_draws: int, thin: int = 1):
     n_steps = n_draws * thin
     q = np.empty((n_chains, n_draws, n_frames, d))
     velocity = np.empty_like(q)
+    rows = np.empty((n_frames, 2 * d, n_chains, n_draws))
     accepted = np.zeros(n_chains)
     all_log_ratios = np.empty((n_chains, n_steps))
     mean, factors, unders, *data = _laplace_arrays(laplace)
     operators = banded.draw_operators(factors, unders)
     arrays = (mean, operators, banded.log_det(factors), *data)
-    for chain in range(n_chains):
-        current, current_ratio = None, -np.inf
-        for first in range(0, n_steps, BLOCK_DRAWS):
-            count = min(BLOCK_DRAWS, n_steps - first)
-            keys = _draw_keys(key, chain, first, BLOCK_DRAWS)
-            states, ratios, uniforms = (
-                np.asarray(a)[:count] for a in _propose(spec, keys, *arrays)
-            )
-            all_log_ratios[chain, first : first + count] = ratios
-            for i in range(count):
-                step = first + i
-                if current is None or np.log(uniforms[i]) < ratios[i] - current_ratio:
-                    accepted[chain] += current is not None
-                    current, current_ratio = states[i], ratios[i]
-                if (step + 1) % thin == 0:
-                    q[chain, step // thin] = current[:, :d]
-                    velocity[chain, step // thin] = current[:, d : 2 * d] / dt
+    blocks = [(c, first) for c in range(n_chains) for first in range(0, n_steps, BLOCK_DRAWS)]
+
+    def dispatch(block):  # asynchronous: JAX computes while the host works on the last
+        chain, first = block
+        return _propose(spec, _draw_keys(key, chain, first, BLOCK_DRAWS), *arrays)
+
+    pending = dispatch(blocks[0])
+    current, current_ratio = None, None
+    for n, (chain, first) in enumerate(blocks):
+        result, pending = pending, dispatch(blocks[n + 1]) if n + 1 < len(blocks) else None
+        if first == 0:
+            current, current_ratio = None, None
+        count = min(BLOCK_DRAWS, n_steps - first)
+        states, ratios, uniforms = (np.asarray(a)[:count] for a in result[:3])
+        columns = np.asarray(result[3])[..., :count]  # (T, D, count)
+        all_log_ratios[chain, first : first + count] = ratios
+        held, current_ratio = _held(np.log(uniforms), ratios, current_ratio)
+        # acceptances: the steps that hold their own proposal (a chain's first is its start)
+        accepted[chain] += np.count_nonzero(held == np.arange(count)) - (current is None)
+        # the kept steps, and the draws they fill
+        steps = np.arange(first, first + count)
+        kept = (steps + 1) % thin == 0
+        if kept.any():
+            index = held[kept]
+            carried = index < 0  # steps still holding the state from before the block
+            low = steps[kept][0] // thin
+            high = low + len(index)
+            source = states[np.maximum(index, 0)]
+            source_columns = columns[:, :, np.maximum(index, 0)]
+            if carried.any():
+                source[carried] = current
+                source_columns[:, :, carried] = current[:, :, None]
+            q[chain, low:high] = source[:, :, :d]
+            velocity[chain, low:high] = source[:, :, d : 2 * d] / dt
+            rows[:, :d, chain, low:high] = source_columns[:, :d]
+            rows[:, d:, chain, low:high] = source_columns[:, d : 2 * d] / dt
+        if held[-1] >= 0:
+            current = states[held[-1]].copy()
     k_hat = float(pareto_k_hat(jnp.asarray(all_log_ratios), all_log_ratios.size))
-    return q, velocity, accepted / max(n_steps - 1, 1), k_hat
+    return q, velocity, accepted / max(n_steps - 1, 1), k_hat, rows
 
 
 @functools.partial(jax.jit, static_argnums=(0, 2, 3))
@@ -351,8 +404,9 @@ def sample_trajectory(
 
 
 def _imh_posterior(fit, key, n_chains, n_draws, thin) -> TrajectoryPosterior:
-    q, velocity, acceptance, k_hat = _imh(fit.laplace, key, n_chains, n_draws, thin)
-    rhat, ess_bulk, ess_tail, per_frame = _diagnostics(q, velocity)
+    q, velocity, acceptance, k_hat, rows = _imh(fit.laplace, key, n_chains, n_draws, thin)
+    rhat, ess_bulk, ess_tail, per_frame = _diagnostics(q, velocity, rows)
+    del rows
     name = "imh" if thin == 1 else "imh-extended"
     return TrajectoryPosterior(
         q, velocity, name, acceptance, k_hat, 0, rhat, ess_bulk, ess_tail, None, fit, 0.0, per_frame
