@@ -103,7 +103,7 @@ def test_canonical_keeps_the_markers():
 
 def test_biomod_round_trip():
     back = parse_biomod(biomod_text(LIMB))
-    assert back.param_names[3:] != LIMB.param_names[3:]  # names are biorbd's, not ours
+    assert back.param_names == LIMB.param_names  # from the names comment
     assert back.marker_names == LIMB.marker_names and back.n_params == LIMB.n_params
     q, _ = random_poses(5, 2)
     np.testing.assert_allclose(tree_markers(q, back), tree_markers(q, LIMB), atol=1e-15)
@@ -407,3 +407,47 @@ def test_the_limb_bench_times_ls_bayes_and_biorbd(tmp_path, capsys):
     if "biorbd-ik" in methods:
         assert table.loc[3, "same_minimum"] > 0.5 and table.loc[3, "max_dq_rad"] < 1e-4
     assert "12-DoF lower limb" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_fit_a_biomod_to_a_trc_end_to_end(tmp_path, capsys):
+    """bayesik fit on a .bioMod and a TRC: every file, the .mot in the model's order
+    (deg), a hidden foot flagged and its coordinates left undetermined."""
+    import json
+
+    import pandas as pd
+
+    from bayesik.cli import main
+    from bayesik.io.biomod import write_biomod
+    from bayesik.io.opensim import read_storage
+    from bayesik.io.trc import write_trc
+
+    q, rng = gait_like(40, 14)
+    markers = tree_markers(q, LIMB) + rng.normal(0.0, 0.001, (40, LIMB.n_markers, 3))
+    foot = [LIMB.marker_names.index(n) for n in ("HEEL", "TOE", "MT5")]
+    markers[10:14, foot] = np.nan
+    write_biomod(LIMB, tmp_path / "limb.bioMod")
+    write_trc(tmp_path / "walk.trc", LIMB.marker_names, markers, 100.0)
+    argv = ["fit", "--model", str(tmp_path / "limb.bioMod"), "--markers"]
+    argv += [str(tmp_path / "walk.trc"), "--out", str(tmp_path / "out")]
+    assert main(argv) == 0
+    out = tmp_path / "out"
+    expected = "config.json estimates.csv estimates.png ik.mot ik_ls.mot ik_marker_errors.sto"
+    expected += " ik_sd.sto marker_residuals.csv posterior.nc"
+    assert sorted(p.name for p in out.iterdir()) == expected.split()
+    header, motion = read_storage(out / "ik.mot")
+    assert header["inDegrees"] == "yes"
+    assert list(motion.columns) == ["time", *LIMB.param_names]
+    knee = LIMB.param_names.index("knee_flexion")
+    ok = ~np.isin(np.arange(40), np.arange(10, 14))
+    np.testing.assert_allclose(motion["knee_flexion"][ok], np.degrees(q[ok, knee]), atol=2.0)
+    table = pd.read_csv(out / "estimates.csv")
+    assert table["status"][10].startswith("missing(HEEL, TOE, MT5); unidentifiable(")
+    assert np.isnan(table["ankle_inversion_ls"][10:14]).all()
+    assert np.isfinite(table["knee_flexion_ls"][10:14]).all()
+    assert np.isfinite(table["knee_flexion_mean"][ok]).all()
+    config = json.loads((out / "config.json").read_text())
+    assert config["model_kind"] == "tree3d" and config["param_names"] == list(LIMB.param_names)
+    assert "40 frames" in capsys.readouterr().out
+    assert main([*argv[:-1], str(tmp_path / "again"), "--trajectory"]) == 2
+    assert "does not apply to a 3D tree" in capsys.readouterr().err

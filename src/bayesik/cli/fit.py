@@ -136,6 +136,8 @@ def run(args) -> int:
     from bayesik.io import BadInput, load_recording
     from bayesik.recording import CHUNK_FRAMES, FitOptions, prior_for, write_fit
 
+    if str(args.model).lower().endswith(".biomod"):
+        return _run_tree(args)
     recording = load_recording(args.model, args.markers, args.units, args.reference_frame)
     bayes = args.bayes_every > 0 and not args.ls_only
     if bayes:
@@ -193,4 +195,53 @@ def run(args) -> int:
             print(f"note: {result.independence['note']}")
         for warning in result.warnings:
             print(f"warning: {warning}")
+    return 0
+
+
+def _run_tree(args) -> int:
+    """``bayesik fit`` of a ``.bioMod`` tree (:mod:`bayesik.recording.tree`)."""
+    from pathlib import Path
+
+    from bayesik.io import BadInput
+    from bayesik.io.output import folder_lock
+    from bayesik.recording import CHUNK_FRAMES, FitOptions
+    from bayesik.recording.tree import write_tree_fit
+
+    refused = {
+        "--trajectory": args.trajectory,
+        "--reference-frame": args.reference_frame is not None,
+        "--units": args.units is not None,
+        "--prior ls-normal": args.prior == "ls-normal",
+    }
+    for option, given in refused.items():
+        if given:
+            raise BadInput(
+                f"{option} does not apply to a 3D tree (a .bioMod model, fitted frame by frame "
+                "to a .trc or .c3d file, which states its units)"
+            )
+    if Path(args.markers).suffix.lower() not in (".trc", ".c3d"):
+        raise BadInput(
+            f"{args.markers}: a 3D tree is fitted to a .trc or .c3d file", argument="markers"
+        )
+    bayes = args.bayes_every > 0 and not args.ls_only
+    options = FitOptions(
+        prior=args.prior,
+        sampler=args.sampler,
+        seed=args.seed,
+        bayes_every=args.bayes_every if bayes else 0,
+        chunk_frames=args.chunk_frames or CHUNK_FRAMES,
+        progress=not args.quiet,
+        misfit_sigma_m=args.misfit_mm * 1e-3,
+    )
+    config = {"command": "bayesik fit", "model": str(args.model), "markers": str(args.markers)}
+    with folder_lock(args.out, "fit"):
+        document = write_tree_fit(
+            args.model, args.markers, args.out, options, config, overwrite=args.overwrite
+        )
+    if not args.quiet:
+        ok = document["status_counts"].get("ok", 0)
+        print(
+            f"{document['n_frames']} frames ({ok} ok); wrote {', '.join(document['files'])} "
+            f"to {args.out}"
+        )
     return 0

@@ -11,6 +11,11 @@ freedom (3 + 3 free, 3 ball, 2 universal, 1 rotation hinge, 1 translation
 slider, none weld); other combinations are refused, as bayesik has no joint of
 that kind.
 
+A comment ``// bayesik coordinates: hip_flexion hip_adduction hip_rotation``
+inside a segment block names its degrees of freedom (biorbd skips it;
+without it they are ``<segment>_t<x>``, ``<segment>_r<z>``);
+:func:`biomod_text` writes it.
+
 biorbd's rotations are body-fixed, in the order written (``rotations zxy`` is
 ``Rz Rx Ry``), and its generalised coordinates are the segments' translations,
 then rotations, in file order: the order of
@@ -34,8 +39,17 @@ class BioModError(ValueError):
     """A ``.bioMod`` bayesik cannot read, with the file and line."""
 
 
+NAMES_COMMENT = "// bayesik coordinates:"
+"""A comment line inside a segment block that names its degrees of freedom (biorbd
+skips it; bayesik reads it, and writes it)."""
+
+
 def _tokens(text: str):
     for number, line in enumerate(text.splitlines(), start=1):
+        if line.strip().startswith(NAMES_COMMENT):
+            names = line.strip()[len(NAMES_COMMENT) :].split()
+            yield from ((number, word) for word in ["\x00names", *names, "\x00end"])
+            continue
         line = line.split("//")[0].strip()
         if line:
             for word in line.split():
@@ -76,7 +90,7 @@ def parse_biomod(text: str, source: str = "<bioMod>", name: str | None = None) -
         elif keyword == "segment":
             (segment_name,) = take()
             segment = {"name": segment_name, "parent": None, "rt": np.eye(4), "matrix": False}
-            segment.update(translations="", rotations="", ranges=None)
+            segment.update(translations="", rotations="", ranges=None, names=())
             while True:
                 (word,) = take()
                 word = word.lower()
@@ -105,6 +119,11 @@ def parse_biomod(text: str, source: str = "<bioMod>", name: str | None = None) -
                     n = len(segment["translations"]) + len(segment["rotations"])
                     values = numbers(2 * n, "rangesQ")
                     segment["ranges"] = tuple(zip(values[::2], values[1::2], strict=True))
+                elif word == "\x00names":
+                    names = []
+                    while (word := take()[0]) != "\x00end":
+                        names.append(word)
+                    segment["names"] = tuple(names)
                 elif word.startswith("$") or word == "variables":
                     fail("variables are not supported; write the numbers out")
                 # other keywords (mass, inertia, com, mesh, ...) take values we skip
@@ -157,6 +176,7 @@ def parse_biomod(text: str, source: str = "<bioMod>", name: str | None = None) -
                 offset_m=tuple(rt[:3, 3]),
                 offset_rotation=tuple(map(tuple, so3.nearest_rotation(rt[:3, :3]))),
                 markers=tuple(by_segment[s["name"]]),
+                coordinates=s["names"],
                 ranges=s["ranges"],
             )
         )
@@ -182,6 +202,8 @@ def biomod_text(model: TreeModel) -> str:
         lines.append("    RTinMatrix 1")
         lines.append("    RT")
         lines += ["        " + " ".join(f"{v:.17g}" for v in row) for row in rt]
+        if s.n_dof:
+            lines.append(f"    {NAMES_COMMENT} {' '.join(s.coordinates)}")
         if s.translations:
             lines.append(f"    translations {s.translations.lower()}")
         if s.rotations:

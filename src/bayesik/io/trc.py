@@ -237,3 +237,45 @@ def read_trc(path, block_rows: int = 10_000) -> MarkerTable:
         first_frame=first_frame,
         dropped_labels=tuple(labels[with_columns:]),
     )
+
+
+def write_trc(path, labels, positions_m, rate_hz: float, units: str = "mm"):
+    """Write markers as a TRC file (``read_trc`` and OpenSim read it), atomically.
+
+    ``positions_m`` (n_frames, n_markers, 3) in metres, NaN missing (an empty
+    cell); written in ``units`` (``mm`` or ``m``) with 17 significant digits;
+    frames numbered from 1, times ``frame / rate_hz``. Returns the path.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "two.trc"
+    >>> _ = write_trc(path, ["a", "b"], np.zeros((3, 2, 3)), 100.0)
+    >>> read_trc(path).positions_m.shape
+    (3, 2, 3)
+    """
+    from bayesik.io.output import write_text_atomic
+
+    positions = np.asarray(positions_m, dtype=float)
+    labels = [str(label) for label in labels]
+    if positions.ndim != 3 or positions.shape[1:] != (len(labels), 3):
+        raise ValueError(f"positions_m must be (n_frames, {len(labels)}, 3), not {positions.shape}")
+    if units not in ("mm", "m") or not rate_hz > 0:
+        raise ValueError(f"units 'mm' or 'm' and a positive rate, not {units!r} and {rate_hz!r}")
+    if any(not label or "\t" in label for label in labels):
+        raise ValueError(f"marker labels must be non-empty and hold no tab: {labels}")
+    n, k = positions.shape[:2]
+    scale = 1e3 if units == "mm" else 1.0
+    lines = [
+        f"PathFileType\t4\t(X/Y/Z)\t{getattr(path, 'name', path)}",
+        "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame"
+        "\tOrigNumFrames",
+        f"{rate_hz:g}\t{rate_hz:g}\t{n}\t{k}\t{units}\t{rate_hz:g}\t1\t{n}",
+        "Frame#\tTime\t" + "\t".join(f"{label}\t\t" for label in labels),
+        "\t\t" + "\t".join(f"X{i}\tY{i}\tZ{i}" for i in range(1, k + 1)),
+        "",
+    ]
+    for f in range(n):
+        cells = ["" if not np.isfinite(v) else f"{v * scale:.17g}" for v in positions[f].ravel()]
+        lines.append(f"{f + 1}\t{f / rate_hz:.17g}\t" + "\t".join(cells))
+    return write_text_atomic(path, "\n".join(lines) + "\n")

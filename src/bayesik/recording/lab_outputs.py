@@ -93,9 +93,25 @@ def write_lab_outputs(
     list of str
         The names of the files written.
     """
+    return write_storage_files(
+        folder,
+        frame_times(recording),
+        coordinates_of(recording.model_file),
+        recording.model.marker_names,
+        table,
+        residual_m,
+        bayes,
+        velocities,
+    )
+
+
+def write_storage_files(
+    folder, time, coordinates, marker_names, table, residual_m, bayes: bool, velocities=False
+):
+    """:func:`write_lab_outputs` given the frames' ``time``, the ``coordinates``
+    (:class:`~bayesik.io.model_file.NamedCoordinate`, in file order) and the
+    markers' names, for any model (a 3D tree's too)."""
     folder = pathlib.Path(folder)
-    time = frame_times(recording)
-    coordinates = coordinates_of(recording.model_file)
     written = []
 
     def motion(name: str, suffix: str) -> None:
@@ -131,7 +147,7 @@ def write_lab_outputs(
         write_storage(folder / "ik_velocity.sto", columns, name="ik_velocity", in_degrees=True)
         written.append("ik_velocity.sto")
 
-    markers = recording.model.marker_names
+    markers = marker_names
     error = np.linalg.norm(residual_m, axis=-1)  # (n_frames, n_markers), NaN where missing
     seen = np.isfinite(error)
     with warnings.catch_warnings(), np.errstate(invalid="ignore"):
