@@ -1,5 +1,7 @@
 """3D kinematic trees: the model, its kinematics, the .bioMod files, and LS IK."""
 
+import pathlib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -451,3 +453,56 @@ def test_fit_a_biomod_to_a_trc_end_to_end(tmp_path, capsys):
     assert "40 frames" in capsys.readouterr().out
     assert main([*argv[:-1], str(tmp_path / "again"), "--trajectory"]) == 2
     assert "does not apply to a 3D tree" in capsys.readouterr().err
+
+
+# -- calibration from a static trial ------------------------------------------
+
+OPENSIM = pathlib.Path(__file__).parent / "data" / "opensim-core"
+TEMPLATE = pathlib.Path(__file__).parents[1] / "examples" / "lab" / "lower_limb_template.toml"
+
+
+def test_anatomical_frames_are_right_handed_rotations():
+    from bayesik.calibration_tree import anatomical_frame
+
+    rng = np.random.default_rng(15)
+    primary, secondary = rng.normal(size=(2, 50, 3))
+    for a, b in [("y", "z"), ("z", "x"), ("x", "z"), ("z", "y")]:
+        frame = anatomical_frame(None, primary, secondary, a, b)
+        np.testing.assert_allclose(
+            frame @ np.swapaxes(frame, -1, -2), np.broadcast_to(np.eye(3), frame.shape), atol=1e-12
+        )
+        np.testing.assert_allclose(np.linalg.det(frame), 1.0)
+        column = frame[..., "xyz".index(a)]
+        np.testing.assert_allclose(
+            column, primary / np.linalg.norm(primary, axis=-1, keepdims=True)
+        )
+
+
+def test_calibrate_a_tree_on_the_real_static_trial(tmp_path, capsys):
+    """subject01's static trial: a .bioMod whose LS fit of the static frames has a
+    residual sd near the markers' spread, the hip (a ball) with no misfit."""
+    from bayesik.cli import main
+    from bayesik.io.biomod import read_biomod
+    from bayesik.io.mapping import lab_data
+    from bayesik.io.marker_table import read_marker_table
+
+    out = tmp_path / "limb.bioMod"
+    static = OPENSIM / "subject01_static.trc"
+    argv = ["calibrate", "--template", str(TEMPLATE), "--static", str(static), "--out", str(out)]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "12 degrees of freedom, from 300 static frames" in text
+    assert "thigh: the joint leaves 0.0 deg" in text
+    model = read_biomod(out)
+    assert model.param_names[6:] == (
+        "hip_flexion", "hip_adduction", "hip_rotation", "knee_flexion",
+        "ankle_dorsiflexion", "ankle_inversion",
+    )  # fmt: skip
+    np.testing.assert_allclose(model.ranges()[9], np.radians([-150.0, 10.0]))
+    markers = lab_data(read_marker_table(static), model).markers_m[::30]
+    fit = fit_tree_ls(model, markers)
+    # a hinge knee and a universal ankle cannot place every marker exactly
+    assert np.all(fit.sigma_hat_m < 0.004)
+    knee = model.param_names.index("knee_flexion")
+    assert np.all(np.abs(np.degrees(fit.q[:, knee])) < 10.0)  # standing
+    assert main(argv) == 2  # exists

@@ -91,30 +91,8 @@ class Template:
         return list(dict.fromkeys(found))
 
 
-def read_template(path) -> Template:
-    """Read and check a calibration template.
-
-    Raises
-    ------
-    InputFileError, ModelFileError
-    """
-    document, reader = read_toml(path)
-    allowed = (
-        "kind",
-        "name",
-        "description",
-        "plane",
-        "joints",
-        "segments",
-        "coordinates",
-        "priors",
-    )
-    reader.no_unknown_keys(document, allowed, (), "the template")
-    if document.get("kind", "chain") != "chain":
-        reader.fail(("kind",), 'calibrate builds chains: kind must be "chain"')
-    if "plane" not in document:
-        reader.fail((), 'a template needs the model\'s plane, e.g. plane = ["X", "Y"]')
-    plane = read_plane(document["plane"], reader)
+def read_joint_rules(document: dict, reader) -> dict:
+    """The ``[joints]`` table of a template: name -> ``(rule, value)``, checked."""
     joints = {}
     for name, spec in reader.table(document.get("joints", {}), ("joints",), "[joints]").items():
         path = ("joints", name)
@@ -149,6 +127,34 @@ def read_template(path) -> Template:
                     "rpsis and lpsis)",
                 )
         joints[name] = (rule, value)
+    return joints
+
+
+def read_template(path) -> Template:
+    """Read and check a calibration template.
+
+    Raises
+    ------
+    InputFileError, ModelFileError
+    """
+    document, reader = read_toml(path)
+    allowed = (
+        "kind",
+        "name",
+        "description",
+        "plane",
+        "joints",
+        "segments",
+        "coordinates",
+        "priors",
+    )
+    reader.no_unknown_keys(document, allowed, (), "the template")
+    if document.get("kind", "chain") != "chain":
+        reader.fail(("kind",), 'calibrate builds chains: kind must be "chain"')
+    if "plane" not in document:
+        reader.fail((), 'a template needs the model\'s plane, e.g. plane = ["X", "Y"]')
+    plane = read_plane(document["plane"], reader)
+    joints = read_joint_rules(document, reader)
     segments = []
     entries = document.get("segments")
     if not isinstance(entries, list) or not entries:
@@ -212,6 +218,22 @@ def _harrington(value: dict, point) -> np.ndarray:
     return origin + local[..., :1] * x + local[..., 1:2] * y + local[..., 2:] * z
 
 
+def joint_centres(joints: dict, point, n_frames: int) -> dict:
+    """Every joint centre of ``joints`` (:func:`read_joint_rules`) in every static
+    frame, (n_frames, 3) (lab, m); ``point(label)`` gives a marker's."""
+    centres = {}
+    for name, (rule, value) in joints.items():
+        if rule == "midpoint":
+            centres[name] = 0.5 * (point(value[0]) + point(value[1]))
+        elif rule == "marker":
+            centres[name] = point(value)
+        elif rule == "point":
+            centres[name] = np.broadcast_to(np.asarray(value, dtype=float), (n_frames, 3))
+        else:
+            centres[name] = _harrington(value, point)
+    return centres
+
+
 @dataclass(frozen=True, eq=False)
 class Calibration:
     """What :func:`calibrate` found (SI units): the model, and its spread over the frames.
@@ -247,16 +269,7 @@ def calibrate(template: Template, static: MarkerTable) -> Calibration:
     def point(label):
         return lab[label]
 
-    centres = {}
-    for name, (rule, value) in template.joints.items():
-        if rule == "midpoint":
-            centres[name] = 0.5 * (point(value[0]) + point(value[1]))
-        elif rule == "marker":
-            centres[name] = point(value)
-        elif rule == "point":
-            centres[name] = np.broadcast_to(np.asarray(value, dtype=float), (static.n_frames, 3))
-        else:
-            centres[name] = _harrington(value, point)
+    centres = joint_centres(template.joints, point, static.n_frames)
     plane = template.plane
     lengths, lengths_sd, plates, spreads, names, markers = [], [], [], [], [], []
     used = np.ones(static.n_frames, dtype=bool)
