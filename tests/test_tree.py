@@ -397,17 +397,17 @@ def test_the_limb_bench_times_ls_bayes_and_biorbd(tmp_path, capsys):
     assert main([*argv, "--out", str(tmp_path / "b"), "--quiet"]) == 0
     table = pd.read_csv(tmp_path / "b" / "bench.csv")
     methods = ["ls", "ls-cluster", "bayes"]
-    try:
-        import biorbd  # noqa: F401
-
-        methods.append("biorbd-ik")
-    except ImportError:
-        pass
+    for package in ("biorbd", "opensim"):
+        try:
+            __import__(package)
+            methods.append(f"{package}-ik")
+        except ImportError:
+            pass
     assert table["method"].tolist() == methods
     assert (table["per_frame_ms"] > 0).all() and table.loc[0, "ratio_to_ls"] == 1.0
     assert 0.0 <= table.loc[2, "share_ok"] <= 1.0
-    if "biorbd-ik" in methods:
-        assert table.loc[3, "same_minimum"] > 0.5 and table.loc[3, "max_dq_rad"] < 1e-4
+    peers = table[table["method"].str.endswith("-ik")]
+    assert (peers["same_minimum"] > 0.5).all() and (peers["max_dq_rad"] < 1e-3).all()
     assert "12-DoF lower limb" in capsys.readouterr().out
 
 
@@ -506,3 +506,23 @@ def test_calibrate_a_tree_on_the_real_static_trial(tmp_path, capsys):
     knee = model.param_names.index("knee_flexion")
     assert np.all(np.abs(np.degrees(fit.q[:, knee])) < 10.0)  # standing
     assert main(argv) == 2  # exists
+
+
+# -- OpenSim ------------------------------------------------------------------
+
+
+def test_opensim_markers_and_ik_equal_ours(tmp_path):
+    pytest.importorskip("opensim")
+    from bayesik.io.osim import opensim_ik, opensim_markers, write_osim
+
+    # a turned joint frame (RT angles) and a slider too
+    tree = parse_biomod(BIOMOD, "leg.bioMod")
+    q = np.array([[0.1, 0.8, -0.2, 0.3, -0.2, 0.4, -0.7]])
+    np.testing.assert_allclose(opensim_markers(tree, q), tree_markers(q, tree), atol=1e-14)
+    q, rng = gait_like(25, 16)
+    np.testing.assert_allclose(opensim_markers(LIMB, q[:3]), tree_markers(q[:3], LIMB), atol=1e-14)
+    markers = tree_markers(q, LIMB) + rng.normal(0.0, 0.002, q.shape[:1] + (LIMB.n_markers, 3))
+    theirs = canonical(opensim_ik(LIMB, markers, accuracy=1e-10), LIMB)
+    ours = fit_tree_ls(LIMB, markers)
+    assert angle_error(theirs, ours.q).max() < 1e-7
+    assert write_osim(LIMB, tmp_path / "limb.osim").stat().st_size > 0

@@ -10,15 +10,18 @@ U[0.2, 2] mm) and times, on the same markers:
   (4 chains), with the share of frames whose every coordinate reaches R-hat <=
   1.01 and bulk ESS >= 1000 (``share_ok``);
 - ``biorbd-ik``: ``biorbd.InverseKinematics`` (SciPy's Levenberg-Marquardt on
-  biorbd's kinematics, each frame warm-started from the previous one), on the
-  first ``biorbd_frames`` frames, where biorbd is installed; ``max_dq_rad`` is
+  biorbd's kinematics, each frame warm-started from the previous one), and
+  ``opensim-ik``: OpenSim's ``InverseKinematicsSolver`` at its default
+  accuracy 1e-5 on the same tree (:mod:`bayesik.io.osim`), each on the first
+  ``biorbd_frames`` frames, where the package is installed; ``max_dq_rad`` is
   the largest difference from bayesik's LS over the frames where both found
-  the same minimum (RSS within 1e-9), ``same_minimum`` their share.
+  the same minimum (RSS within 1e-6), ``same_minimum`` their share.
 
 Times are medians of ``repeats`` runs after a first, compiling one
 (``first_run_s``); ``ratio_to_ls`` divides each per-frame time by bayesik's LS.
-OpenSim's IK needs an ``.osim`` model of the same tree, which bayesik does not
-write yet: it is not in the table.
+The simulated postures are independent draws, not a trajectory: the peers'
+warm start from the previous frame is then far, which is why they miss
+bayesik's minimum in some frames (``same_minimum``).
 """
 
 from __future__ import annotations
@@ -54,7 +57,7 @@ def _median_time(function, repeats: int):
     return result, first, float(np.median(times))
 
 
-def _biorbd_ik(model, markers):
+def _biorbd_ik(model, markers):  # -> (q, rss)
     """biorbd's IK of ``markers`` (n, M, 3) on ``model`` written as a .bioMod."""
     import contextlib
     import io
@@ -75,6 +78,27 @@ def _biorbd_ik(model, markers):
     return q, rss
 
 
+def _opensim_ik(model, markers):
+    from bayesik.io.osim import opensim_ik
+
+    return opensim_ik(model, markers)
+
+
+def _agreement(model, q_peer, markers, q_ours, rss_ours) -> dict:
+    """The largest coordinate difference where a peer's IK found bayesik's minimum
+    (RSS within 1e-6 of it), and the share of frames where it did."""
+    from bayesik.kinematics.tree import canonical, tree_markers
+
+    rss_peer = np.sum(np.nan_to_num(tree_markers(q_peer, model) - markers) ** 2, axis=(1, 2))
+    same = rss_peer <= rss_ours * (1 + 1e-6)
+    dq = np.abs(canonical(q_peer, model) - q_ours)
+    dq = np.where(model.angle_mask, np.minimum(dq, 2 * np.pi - dq), dq)
+    return {
+        "max_dq_rad": float(dq[same].max()) if same.any() else np.nan,
+        "same_minimum": float(np.mean(same)),
+    }
+
+
 def run_bench_tree(
     n: int = 1000,
     repeats: int = 3,
@@ -85,7 +109,6 @@ def run_bench_tree(
 ) -> pd.DataFrame:
     """The table described in the module doc, one row per method."""
     from bayesik.bayes.tree import fit_tree_posterior
-    from bayesik.kinematics.tree import canonical
     from bayesik.ls.tree import fit_tree_ls
     from bayesik.models import lower_limb
     from bayesik.simulate import simulate_limb
@@ -130,28 +153,21 @@ def run_bench_tree(
                 "ess_bulk_min": float(np.nanmin(ess)),
             }
         )
-    try:
-        import biorbd  # noqa: F401
-    except ImportError:
-        say("limb3d: biorbd is not installed; its row is left out")
-    else:
-        k = min(n, biorbd_frames)
-        say(f"limb3d: biorbd's IK on {k} frames")
-        (q_biorbd, rss_biorbd), first, median = _median_time(
-            lambda: _biorbd_ik(model, markers[:k]), 1
-        )
-        same = rss_biorbd <= fit.rss[:k] * (1 + 1e-9)
-        dq = np.abs(canonical(q_biorbd, model) - fit.q[:k])
-        dq = np.where(model.angle_mask, np.minimum(dq, 2 * np.pi - dq), dq)
+    k = min(n, biorbd_frames)
+    for method, package, solve in (
+        ("biorbd-ik", "biorbd", lambda: _biorbd_ik(model, markers[:k])[0]),
+        ("opensim-ik", "opensim", lambda: _opensim_ik(model, markers[:k])),
+    ):
+        try:
+            __import__(package)
+        except ImportError:
+            say(f"limb3d: {package} is not installed; its row is left out")
+            continue
+        say(f"limb3d: {package}'s IK on {k} frames")
+        q_peer, first, median = _median_time(solve, 1)
         rows.append(
-            {
-                "method": "biorbd-ik",
-                "frames": k,
-                "per_frame_ms": 1e3 * median / k,
-                "first_run_s": first,
-                "max_dq_rad": float(dq[same].max()) if same.any() else np.nan,
-                "same_minimum": float(np.mean(same)),
-            }
+            {"method": method, "frames": k, "per_frame_ms": 1e3 * median / k, "first_run_s": first}
+            | _agreement(model, q_peer, markers[:k], fit.q[:k], fit.rss[:k])
         )
     table = pd.DataFrame(rows)
     table["ratio_to_ls"] = table["per_frame_ms"] / table.loc[0, "per_frame_ms"]
