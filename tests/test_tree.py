@@ -526,3 +526,36 @@ def test_opensim_markers_and_ik_equal_ours(tmp_path):
     ours = fit_tree_ls(LIMB, markers)
     assert angle_error(theirs, ours.q).max() < 1e-7
     assert write_osim(LIMB, tmp_path / "limb.osim").stat().st_size > 0
+
+
+def test_peers_agree_on_the_real_walk(tmp_path):
+    """subject01's walk (30 frames) on its calibrated tree: biorbd's IK and OpenSim's
+    (accuracy 1e-10) reach bayesik's LS minimum, to their tolerances."""
+    if not any(_installed(p) for p in ("biorbd", "opensim")):
+        pytest.skip("neither biorbd nor opensim is installed")
+    from bayesik.bench_tree import _agreement, _biorbd_ik
+    from bayesik.calibration_tree import write_calibrated_tree
+    from bayesik.io.biomod import read_biomod
+    from bayesik.io.mapping import lab_data
+    from bayesik.io.marker_table import read_marker_table
+
+    path = tmp_path / "limb.bioMod"
+    write_calibrated_tree(TEMPLATE, OPENSIM / "subject01_static.trc", path)
+    model = read_biomod(path)
+    markers = lab_data(read_marker_table(OPENSIM / "subject01_walk1.trc"), model).markers_m[:30]
+    ours = fit_tree_ls(model, markers)
+    if _installed("biorbd"):
+        found = _agreement(model, _biorbd_ik(model, markers)[0], markers, ours.q, ours.rss)
+        assert found["same_minimum"] == 1.0 and found["max_dq_rad"] < 2e-5
+    if _installed("opensim"):
+        from bayesik.io.osim import opensim_ik
+
+        theirs = opensim_ik(model, markers, 60.0, accuracy=1e-10)
+        found = _agreement(model, theirs, markers, ours.q, ours.rss)
+        assert found["same_minimum"] == 1.0 and found["max_dq_rad"] < 1e-7
+
+
+def _installed(package: str) -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec(package) is not None
