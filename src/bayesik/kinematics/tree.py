@@ -258,6 +258,44 @@ def _unit(axis: int, xp):
     return xp.asarray(np.eye(3)[axis])
 
 
+def _frames(q, model: TreeModel, xp):
+    """Every segment's frame as its three axes (columns) and origin, and every
+    coordinate's axis and pivot, as lists of (..., 3) arrays.
+
+    A rotation about axis ``a`` turns the frame's other two columns into each
+    other (``R Rot_a``: ``c_i cos + c_j sin``, ``-c_i sin + c_j cos``), so no
+    3 x 3 product is formed: several times faster than batched matmuls in XLA.
+    """
+    batch = q.shape[:-1]
+    columns, origins, axes, pivots = [], [], [], []
+    unit = [xp.broadcast_to(xp.asarray(np.eye(3)[k]), batch + (3,)) for k in range(3)]
+    d = 0
+    for s, parent in zip(model.segments, model.parent_index, strict=True):
+        turn, shift = np.array(s.offset_rotation), np.array(s.offset_m)
+        base = unit if parent < 0 else columns[parent]
+        origin = xp.zeros(batch + (3,)) if parent < 0 else origins[parent]
+        if not np.array_equal(turn, np.eye(3)):
+            base = [sum(turn[i, j] * base[i] for i in range(3) if turn[i, j]) for j in range(3)]
+        c = list(base)
+        parent_axes = unit if parent < 0 else columns[parent]
+        p = origin + sum(shift[i] * parent_axes[i] for i in range(3) if shift[i])
+        for a in _axes(s.translations, "translations"):
+            axes.append(c[a])
+            pivots.append(p)
+            p = p + c[a] * q[..., d, None]
+            d += 1
+        for a in _axes(s.rotations, "rotations"):
+            axes.append(c[a])
+            pivots.append(p)
+            cos, sin = xp.cos(q[..., d, None]), xp.sin(q[..., d, None])
+            i, j = (a + 1) % 3, (a + 2) % 3
+            c[i], c[j] = c[i] * cos + c[j] * sin, c[j] * cos - c[i] * sin
+            d += 1
+        columns.append(c)
+        origins.append(p)
+    return columns, origins, axes, pivots
+
+
 def segment_frames(q, model: TreeModel, xp=np):
     """Every segment's frame in the lab, and every coordinate's axis and origin.
 
@@ -265,63 +303,49 @@ def segment_frames(q, model: TreeModel, xp=np):
     (..., n_q, 3) (unit, in the lab) and ``pivots`` (..., n_q, 3) (the joint
     origin a coordinate turns about; for a translation, where it starts).
     """
-    batch = q.shape[:-1]
-    rotations, origins, axes, pivots = [], [], [], []
-    d = 0
-    for s, parent in zip(model.segments, model.parent_index, strict=True):
-        offset_r = xp.asarray(np.array(s.offset_rotation))
-        offset_p = xp.asarray(np.array(s.offset_m))
-        if parent < 0:
-            r = xp.broadcast_to(offset_r, batch + (3, 3))
-            p = xp.broadcast_to(offset_p, batch + (3,))
-        else:
-            r_parent, p_parent = rotations[parent], origins[parent]
-            r = r_parent @ offset_r
-            p = p_parent + xp.einsum("...ij,j->...i", r_parent, offset_p)
-        for a in _axes(s.translations, "translations"):
-            axis = r[..., :, a]
-            axes.append(axis)
-            pivots.append(p)
-            p = p + axis * q[..., d, None]
-            d += 1
-        for a in _axes(s.rotations, "rotations"):
-            axes.append(r[..., :, a])
-            pivots.append(p)
-            r = r @ so3.axis_rotation(a, q[..., d], xp=xp)
-            d += 1
-        rotations.append(r)
-        origins.append(p)
-    stack = xp.stack
-    empty = xp.zeros(batch + (0, 3))
+    columns, origins, axes, pivots = _frames(q, model, xp)
+    empty = xp.zeros(q.shape[:-1] + (0, 3))
     return (
-        stack(rotations, axis=-3),
-        stack(origins, axis=-2),
-        stack(axes, axis=-2) if axes else empty,
-        stack(pivots, axis=-2) if pivots else empty,
+        xp.stack([xp.stack(c, axis=-1) for c in columns], axis=-3),
+        xp.stack(origins, axis=-2),
+        xp.stack(axes, axis=-2) if axes else empty,
+        xp.stack(pivots, axis=-2) if pivots else empty,
     )
+
+
+def _markers(columns, origins, model: TreeModel, xp):
+    """The markers (..., M, 3) from the frames of :func:`_frames`, in model order."""
+    parts = []
+    for k, s in enumerate(model.segments):
+        if not s.markers:
+            continue
+        local = np.array([position for _, position in s.markers])  # (m, 3)
+        c = columns[k]
+        moved = origins[k][..., None, :] + sum(
+            xp.asarray(local[:, j])[:, None] * c[j][..., None, :] for j in range(3)
+        )
+        parts.append(moved)
+    return xp.concatenate(parts, axis=-2)
 
 
 def tree_markers(q, model: TreeModel, xp=np):
     """Marker positions in the lab, shape (..., n_markers, 3) (m)."""
-    rotations, origins, _, _ = segment_frames(q, model, xp=xp)
-    seg = model.marker_segment
-    local = xp.asarray(model.local_m)
-    return xp.einsum("...mij,mj->...mi", rotations[..., seg, :, :], local) + origins[..., seg, :]
+    columns, origins, _, _ = _frames(q, model, xp)
+    return _markers(columns, origins, model, xp)
 
 
 def tree_markers_and_jacobian(q, model: TreeModel, xp=np):
     """Markers (..., M, 3) and their Jacobian d markers / d q, (..., M, 3, n_q)."""
-    rotations, origins, axes, pivots = segment_frames(q, model, xp=xp)
-    seg = model.marker_segment
-    local = xp.asarray(model.local_m)
-    markers = xp.einsum("...mij,mj->...mi", rotations[..., seg, :, :], local) + origins[..., seg, :]
+    columns, origins, axes, pivots = _frames(q, model, xp)
+    markers = _markers(columns, origins, model, xp)
+    axes, pivots = xp.stack(axes, axis=-2), xp.stack(pivots, axis=-2)
     angle = xp.asarray(model.angle_mask)
     lever = markers[..., :, None, :] - pivots[..., None, :, :]  # (..., M, n_q, 3)
     axis = xp.broadcast_to(axes[..., None, :, :], lever.shape)
     turning = xp.cross(axis, lever)
-    columns = xp.where(angle[:, None], turning, axis)
-    columns = columns * xp.asarray(model.moves)[..., None]
-    return markers, xp.swapaxes(columns, -1, -2)
+    columns_j = xp.where(angle[:, None], turning, axis)
+    columns_j = columns_j * xp.asarray(model.moves)[..., None]
+    return markers, xp.swapaxes(columns_j, -1, -2)
 
 
 def tree_jacobian(q, model: TreeModel, xp=np):
