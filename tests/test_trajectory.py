@@ -16,7 +16,13 @@ from bayesik.models import paper_chain
 from bayesik.observation import ChainObservation
 from bayesik.trajectory import banded
 from bayesik.trajectory.baselines import kalman_smoother, lowpass_ls
-from bayesik.trajectory.fit import fit_trajectory, start_from_ls, usable_frames
+from bayesik.trajectory.fit import (
+    ChainObserve,
+    SegmentwiseObserve,
+    fit_trajectory,
+    start_from_ls,
+    usable_frames,
+)
 from bayesik.trajectory.laplace import (
     Problem,
     Spec,
@@ -27,6 +33,7 @@ from bayesik.trajectory.laplace import (
 )
 from bayesik.trajectory.prior import SmoothnessPrior, initial_sd, scaled_density, transition
 from bayesik.trajectory.sample import sample_trajectory
+from bayesik.trajectory.threads import THREADS_VARIABLE
 
 # Tests marked with the same programs run together; the conftest releases each
 # group's compiled programs before the next group's (together they passed 2 GB)
@@ -458,6 +465,33 @@ def test_a_longer_run_begins_with_the_draws_of_a_shorter_one(chain_fit):
     np.testing.assert_array_equal(short.velocity, long.velocity[:, :40])
     other = sample_trajectory(fit, seed=5, n_chains=2, n_draws=40, sampler="imh")
     assert not np.array_equal(short.q, other.q)
+
+
+@CHAIN
+def test_the_draws_do_not_depend_on_how_many_threads_run_the_chains(chain_fit, monkeypatch):
+    _, _, fit = chain_fit
+    monkeypatch.setenv(THREADS_VARIABLE, "1")
+    alone = sample_trajectory(fit, seed=4, n_chains=3, n_draws=60, sampler="imh")
+    monkeypatch.setenv(THREADS_VARIABLE, "3")
+    side_by_side = sample_trajectory(fit, seed=4, n_chains=3, n_draws=60, sampler="imh")
+    for name in ("q", "velocity", "acceptance"):
+        np.testing.assert_array_equal(getattr(alone, name), getattr(side_by_side, name))
+    assert alone.pareto_k == side_by_side.pareto_k
+    for name, value in alone.per_frame.items():
+        np.testing.assert_array_equal(value, side_by_side.per_frame[name])
+
+
+@pytest.mark.parametrize("n_links", [1, 2, 3])
+def test_the_segmentwise_observe_gives_the_chain_s_markers_to_the_bit(n_links, x64):
+    model = paper_chain(n_links)
+    q = np.random.default_rng(n_links).normal(size=(40, 6, n_links + 2)) * 2.0
+    whole, segmentwise = ChainObserve(model), SegmentwiseObserve(model)
+    assert segmentwise != whole and segmentwise == SegmentwiseObserve(model)
+    # the likelihood's form (one pose at a time, vectorised) and many poses at once
+    for form in (lambda f: jnp.vectorize(f, signature="(d)->(m,k)"), lambda f: f):
+        expected = jax.jit(form(whole))(jnp.asarray(q))
+        np.testing.assert_array_equal(jax.jit(form(segmentwise))(jnp.asarray(q)), expected)
+    np.testing.assert_allclose(expected, chain_markers(q, model), rtol=0, atol=1e-14)
 
 
 @CHAIN

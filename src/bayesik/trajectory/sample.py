@@ -39,8 +39,9 @@ from bayesik.bayes.diagnostics import summary
 from bayesik.bayes.posterior import ESS_MIN, RHAT_MAX
 from bayesik.bayes.samplers.imh import pareto_k_hat
 from bayesik.trajectory import banded
-from bayesik.trajectory.fit import TrajectoryFit
+from bayesik.trajectory.fit import ChainObserve, SegmentwiseObserve, TrajectoryFit
 from bayesik.trajectory.laplace import LOG_2PI, Spec, neg_log_posterior
+from bayesik.trajectory.threads import map_x64
 
 BLOCK_DRAWS = 50
 """Proposals drawn and weighed at once (the last block padded): memory per
@@ -223,8 +224,9 @@ def _imh(laplace, key, n_chains: int, n_draws: int, thin: int = 1):
 
     Returns ``q``, ``velocity`` (C, N, T, d), the acceptance rates, the Pareto
     k-hat and ``rows``: the same draws as :func:`_diagnostics` reads them,
-    (T, 2 d, C, N). The next block's proposals are computed while this one's
-    are accepted and copied out.
+    (T, 2 d, C, N). The chains run side by side (:func:`.threads.map_x64`), and
+    in each the next block's proposals are computed while this one's are
+    accepted and copied out.
     """
     spec = laplace.spec
     d = spec.n_coords
@@ -239,44 +241,48 @@ def _imh(laplace, key, n_chains: int, n_draws: int, thin: int = 1):
     mean, factors, unders, *data = _laplace_arrays(laplace)
     operators = banded.draw_operators(factors, unders)
     arrays = (mean, operators, banded.log_det(factors), *data)
-    blocks = [(c, first) for c in range(n_chains) for first in range(0, n_steps, BLOCK_DRAWS)]
+    if isinstance(spec.observe, ChainObserve):  # the same markers, faster over many poses
+        spec = dataclasses.replace(spec, observe=SegmentwiseObserve(spec.observe.model))
+    firsts = range(0, n_steps, BLOCK_DRAWS)
 
-    def dispatch(block):  # asynchronous: JAX computes while the host works on the last
-        chain, first = block
+    def dispatch(chain, first):  # asynchronous: JAX computes while the host works
         return _propose(spec, _draw_keys(key, chain, first, BLOCK_DRAWS), *arrays)
 
-    pending = dispatch(blocks[0])
-    current, current_ratio = None, None
-    for n, (chain, first) in enumerate(blocks):
-        result, pending = pending, dispatch(blocks[n + 1]) if n + 1 < len(blocks) else None
-        if first == 0:
-            current, current_ratio = None, None
-        count = min(BLOCK_DRAWS, n_steps - first)
-        states, ratios, uniforms = (np.asarray(a)[:count] for a in result[:3])
-        columns = np.asarray(result[3])[..., :count]  # (T, D, count)
-        all_log_ratios[chain, first : first + count] = ratios
-        held, current_ratio = _held(np.log(uniforms), ratios, current_ratio)
-        # acceptances: the steps that hold their own proposal (a chain's first is its start)
-        accepted[chain] += np.count_nonzero(held == np.arange(count)) - (current is None)
-        # the kept steps, and the draws they fill
-        steps = np.arange(first, first + count)
-        kept = (steps + 1) % thin == 0
-        if kept.any():
-            index = held[kept]
-            carried = index < 0  # steps still holding the state from before the block
-            low = steps[kept][0] // thin
-            high = low + len(index)
-            source = states[np.maximum(index, 0)]
-            source_columns = columns[:, :, np.maximum(index, 0)]
-            if carried.any():
-                source[carried] = current
-                source_columns[:, :, carried] = current[:, :, None]
-            q[chain, low:high] = source[:, :, :d]
-            velocity[chain, low:high] = source[:, :, d : 2 * d] / dt
-            rows[:, :d, chain, low:high] = source_columns[:, :d]
-            rows[:, d:, chain, low:high] = source_columns[:, d : 2 * d] / dt
-        if held[-1] >= 0:
-            current = states[held[-1]].copy()
+    def run_chain(chain):
+        pending = dispatch(chain, 0)
+        current, current_ratio = None, None
+        for first in firsts:
+            result = pending
+            if first + BLOCK_DRAWS < n_steps:
+                pending = dispatch(chain, first + BLOCK_DRAWS)
+            count = min(BLOCK_DRAWS, n_steps - first)
+            states, ratios, uniforms = (np.asarray(a)[:count] for a in result[:3])
+            columns = np.asarray(result[3])[..., :count]  # (T, D, count)
+            all_log_ratios[chain, first : first + count] = ratios
+            held, current_ratio = _held(np.log(uniforms), ratios, current_ratio)
+            # acceptances: the steps holding their own proposal (the first is the start)
+            accepted[chain] += np.count_nonzero(held == np.arange(count)) - (current is None)
+            # the kept steps, and the draws they fill
+            steps = np.arange(first, first + count)
+            kept = (steps + 1) % thin == 0
+            if kept.any():
+                index = held[kept]
+                carried = index < 0  # steps still holding the state from before the block
+                low = steps[kept][0] // thin
+                high = low + len(index)
+                source = states[np.maximum(index, 0)]
+                source_columns = columns[:, :, np.maximum(index, 0)]
+                if carried.any():
+                    source[carried] = current
+                    source_columns[:, :, carried] = current[:, :, None]
+                q[chain, low:high] = source[:, :, :d]
+                velocity[chain, low:high] = source[:, :, d : 2 * d] / dt
+                rows[:, :d, chain, low:high] = source_columns[:, :d]
+                rows[:, d:, chain, low:high] = source_columns[:, d : 2 * d] / dt
+            if held[-1] >= 0:
+                current = states[held[-1]].copy()
+
+    map_x64(run_chain, range(n_chains))  # each chain fills its own slices
     k_hat = float(pareto_k_hat(jnp.asarray(all_log_ratios), all_log_ratios.size))
     return q, velocity, accepted / max(n_steps - 1, 1), k_hat, rows
 
