@@ -16,18 +16,29 @@ Quantiles carry the same information about spread and keep honest errors.
 
 A quantile's standard error is ``sqrt(p (1 - p) / ESS_p) dQ/dp``, with ArviZ's
 quantile ESS and the slope of the sample quantile function taken over
-``p +- 3 sqrt(p (1 - p) / ESS_p)`` (:func:`quantile_mcse`). ArviZ's own
+``p +- 3 sqrt(p (1 - p) / ESS_p)`` (:func:`quantile_mcse`), as a secant in the
+normal score ``z = Phi^-1(p)`` (``dQ/dp = (dQ/dz) / phi(z)``). In the tails
+``Q`` is convex in ``p``, so a secant in ``p`` overstates the slope: at the 2.5
+and 97.5% quantiles of 4 x 500 independent draws (RMS over 2000 replicates,
+against the exact slope) by 5-6% for a normal and 8% for t5, and by 8% and 12%
+where the ESS is half the draws (a wider window); the same order statistics
+in ``z`` give 0-1% and 3-4%. On check 6a's rotation (60 poses x 32 seeds at 10
+mm) the MCSE over the spread across seeds went from 1.17/1.16 to 1.09/1.09 at
+the 2.5/97.5% quantiles; with the exact slope it is 1.02/1.01, so the quantile
+ESS is honest for the default sampler's draws and what is left is the slope.
+ArviZ's own
 ``mcse(method="quantile")`` takes that slope over +-1 such widths, about 21 of
 2400 draws at a 2.5% quantile. Its error is then noisy enough that, even for
 independent draws, ``|z| > 4`` happens 30-60 times as often as for a normal
 (measured: ``P(|z| > 4)`` 0.0015-0.004 over normal, t5, t3 and lognormal
 draws), and over the hundreds of comparisons here that alone fails a
 family-wise bound. The wider slope keeps ``P(|z| > 4)`` at or below 0.001,
-with an RMS z of 0.91-1.01, on the same draws (``tests/test_validate.py``
-checks it).
+with an RMS z of 0.91-1.01, on the same draws (``tests/test_validate_reference.py``
+checks it; on its t5 and lognormal draws the RMS z is 1.00 with 7 of 20 000
+beyond 4, where the secant in ``p`` gave 0.98 and 5).
 
 Even so, the tails of these z's are heavier than a normal's (for independent
-draws ``P(|z| > 4)`` is ~2e-4, about 4 times a normal's: an SE estimated from
+draws ``P(|z| > 4)`` is ~2-4e-4, 4-6 times a normal's: an SE estimated from
 the few draws near a tail quantile errs with the quantile itself), so a single
 run's largest |z| over hundreds of comparisons exceeds the normal family-wise
 bound more often than its nominal 1%: 2 of 40 seed-runs of the four models
@@ -47,6 +58,7 @@ import warnings
 
 import numpy as np
 import pandas as pd
+from scipy import special
 
 from bayesik.bayes import fit_posterior
 from bayesik.kinematics import branch_shift
@@ -122,19 +134,25 @@ def quantile_mcse(
     """Monte Carlo SE of the ``prob`` sample quantile: ``sqrt(p (1 - p) / ess) dQ/dp``.
 
     ``ordered`` (draws, ...) sorted along axis 0 (chains pooled), ``ess`` the
-    quantile ESS of each column. ``dQ/dp`` is the secant of the sample quantile
-    function over ``p +- width`` standard errors of ``p`` (clipped to the
+    quantile ESS of each column. ``dQ/dp`` is the slope of the sample quantile
+    function between ``p +- width`` standard errors of ``p`` (clipped to the
     sample), wide enough to be stable in the tails (see the module doc), and
     at most half of ``min(p, 1 - p)``: a secant reaching the sample's extremes
     (a 2.5% quantile at a tail ESS of ~100) overstates the slope of a convex
-    tail, by 27 times for a CoR with tails out to its 1 km box.
+    tail, by 27 times for a CoR with tails out to its 1 km box. The secant is
+    taken in the normal score ``z = Phi^-1(p)`` and scaled by ``1 / phi(z_p)``:
+    exact for a normal, and far less biased than a secant in ``p`` for any
+    tail close to one (the module doc has the numbers).
     """
     ess = np.asarray(ess, dtype=float)
     half = np.minimum(width * np.sqrt(prob * (1 - prob) / ess), 0.5 * min(prob, 1 - prob))
     n = len(ordered)
     low = np.maximum(prob - half, 0.5 / n)
     high = np.minimum(prob + half, 1 - 0.5 / n)
-    slope = (_sorted_quantile(ordered, high) - _sorted_quantile(ordered, low)) / (high - low)
+    rise = _sorted_quantile(ordered, high) - _sorted_quantile(ordered, low)
+    score = special.ndtri(prob)
+    density = np.exp(-0.5 * score**2) / np.sqrt(2 * np.pi)  # phi(z_p) = dp/dz
+    slope = rise / (special.ndtri(high) - special.ndtri(low)) / density
     return np.sqrt(prob * (1 - prob) / ess) * slope
 
 
