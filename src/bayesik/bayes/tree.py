@@ -61,7 +61,12 @@ class TreeStats(NamedTuple):
 
 
 def tree_rss(u, stats_row: TreeStats, model: TreeModel):
-    """The weighted RSS of every point ``u`` (n_q, ...) (components first), one frame."""
+    """The weighted RSS of every point ``u`` (n_q, ...) (components first), one frame.
+
+    Through the batch-first markers: in the sampler's program (frames and
+    chains vmapped) that measured 9.5 ms a frame for the 12-DoF limb, against
+    13-14 ms summing marker by marker over components taken from ``u``.
+    """
     q = jnp.moveaxis(u, 0, -1)
     residual = (stats_row.observed - tree_markers(q, model, xp=jnp)) * stats_row.root_w[:, None]
     return jnp.sum(residual**2, axis=(-2, -1))
@@ -194,6 +199,7 @@ def fit_tree_posterior(
 
     Examples
     --------
+    >>> from bayesik.kinematics.tree import tree_markers
     >>> from bayesik.models import lower_limb
     >>> limb = lower_limb()
     >>> rng = np.random.default_rng(0)

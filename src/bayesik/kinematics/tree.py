@@ -258,27 +258,34 @@ def _unit(axis: int, xp):
     return xp.asarray(np.eye(3)[axis])
 
 
-def _frames(q, model: TreeModel, xp):
-    """Every segment's frame as its three axes (columns) and origin, and every
-    coordinate's axis and pivot, as lists of (..., 3) arrays.
+# The kinematics batch first: a vector is a (..., 3) array. A rotation about
+# axis ``a`` turns the frame's other two axes into each other (``R Rot_a``:
+# ``c_i cos + c_j sin``, ``c_j cos - c_i sin``), and a segment's markers are
+# placed by one broadcast product per axis: no 3 x 3 product, which XLA runs
+# slowly on small batched matrices (measured interleaved, 2000 poses of the
+# 12-DoF limb under jit: markers 1.35 ms against 3.8 ms with 3 x 3 products,
+# markers and Jacobian 8.1 ms against 10.8 ms). Components first (a tuple of
+# three scalars per vector) measured faster alone (0.3 against 3.8 us a pose
+# for the RSS) but slower inside the sampler's vmapped program (13-14 against
+# 9.5 ms a frame), and is not used.
 
-    A rotation about axis ``a`` turns the frame's other two columns into each
-    other (``R Rot_a``: ``c_i cos + c_j sin``, ``-c_i sin + c_j cos``), so no
-    3 x 3 product is formed: several times faster than batched matmuls in XLA.
-    """
-    batch = q.shape[:-1]
-    columns, origins, axes, pivots = [], [], [], []
-    unit = [xp.broadcast_to(xp.asarray(np.eye(3)[k]), batch + (3,)) for k in range(3)]
+
+def _frames(q, model: TreeModel, xp):
+    """Every segment's axes (three (..., 3) vectors) and origin, every coordinate's
+    axis and pivot, and each segment's markers as one (..., m, 3) block."""
+    shape = q.shape[:-1]
+    unit = [xp.broadcast_to(xp.asarray(np.eye(3)[k]), shape + (3,)) for k in range(3)]
+    columns, origins, axes, pivots, markers = [], [], [], [], []
     d = 0
     for s, parent in zip(model.segments, model.parent_index, strict=True):
         turn, shift = np.array(s.offset_rotation), np.array(s.offset_m)
         base = unit if parent < 0 else columns[parent]
-        origin = xp.zeros(batch + (3,)) if parent < 0 else origins[parent]
-        if not np.array_equal(turn, np.eye(3)):
-            base = [sum(turn[i, j] * base[i] for i in range(3) if turn[i, j]) for j in range(3)]
+        p = xp.zeros(shape + (3,)) if parent < 0 else origins[parent]
+        for i in np.flatnonzero(shift):
+            p = p + base[i] * shift[i]
         c = list(base)
-        parent_axes = unit if parent < 0 else columns[parent]
-        p = origin + sum(shift[i] * parent_axes[i] for i in range(3) if shift[i])
+        if not np.array_equal(turn, np.eye(3)):
+            c = [sum(base[i] * turn[i, j] for i in range(3)) for j in range(3)]
         for a in _axes(s.translations, "translations"):
             axes.append(c[a])
             pivots.append(p)
@@ -293,7 +300,13 @@ def _frames(q, model: TreeModel, xp):
             d += 1
         columns.append(c)
         origins.append(p)
-    return columns, origins, axes, pivots
+        if s.markers:
+            local = np.array([position for _, position in s.markers])
+            block = p[..., None, :]
+            for j in np.flatnonzero(np.any(local, axis=0)):
+                block = block + xp.asarray(local[:, j])[:, None] * c[j][..., None, :]
+            markers.append(xp.broadcast_to(block, shape + local.shape))
+    return columns, origins, axes, pivots, markers
 
 
 def segment_frames(q, model: TreeModel, xp=np):
@@ -303,7 +316,7 @@ def segment_frames(q, model: TreeModel, xp=np):
     (..., n_q, 3) (unit, in the lab) and ``pivots`` (..., n_q, 3) (the joint
     origin a coordinate turns about; for a translation, where it starts).
     """
-    columns, origins, axes, pivots = _frames(q, model, xp)
+    columns, origins, axes, pivots, _ = _frames(q, model, xp)
     empty = xp.zeros(q.shape[:-1] + (0, 3))
     return (
         xp.stack([xp.stack(c, axis=-1) for c in columns], axis=-3),
@@ -313,39 +326,23 @@ def segment_frames(q, model: TreeModel, xp=np):
     )
 
 
-def _markers(columns, origins, model: TreeModel, xp):
-    """The markers (..., M, 3) from the frames of :func:`_frames`, in model order."""
-    parts = []
-    for k, s in enumerate(model.segments):
-        if not s.markers:
-            continue
-        local = np.array([position for _, position in s.markers])  # (m, 3)
-        c = columns[k]
-        moved = origins[k][..., None, :] + sum(
-            xp.asarray(local[:, j])[:, None] * c[j][..., None, :] for j in range(3)
-        )
-        parts.append(moved)
-    return xp.concatenate(parts, axis=-2)
-
-
 def tree_markers(q, model: TreeModel, xp=np):
     """Marker positions in the lab, shape (..., n_markers, 3) (m)."""
-    columns, origins, _, _ = _frames(q, model, xp)
-    return _markers(columns, origins, model, xp)
+    return xp.concatenate(_frames(q, model, xp)[4], axis=-2)
 
 
 def tree_markers_and_jacobian(q, model: TreeModel, xp=np):
-    """Markers (..., M, 3) and their Jacobian d markers / d q, (..., M, 3, n_q)."""
-    columns, origins, axes, pivots = _frames(q, model, xp)
-    markers = _markers(columns, origins, model, xp)
+    """Markers (..., M, 3) and their Jacobian d markers / d q, (..., M, 3, n_q):
+    a rotation's column is ``axis x (marker - pivot)``, a translation's its axis,
+    zero for a marker the coordinate does not move."""
+    _, _, axes, pivots, markers = _frames(q, model, xp)
+    markers = xp.concatenate(markers, axis=-2)
     axes, pivots = xp.stack(axes, axis=-2), xp.stack(pivots, axis=-2)
-    angle = xp.asarray(model.angle_mask)
     lever = markers[..., :, None, :] - pivots[..., None, :, :]  # (..., M, n_q, 3)
     axis = xp.broadcast_to(axes[..., None, :, :], lever.shape)
-    turning = xp.cross(axis, lever)
-    columns_j = xp.where(angle[:, None], turning, axis)
-    columns_j = columns_j * xp.asarray(model.moves)[..., None]
-    return markers, xp.swapaxes(columns_j, -1, -2)
+    columns = xp.where(xp.asarray(model.angle_mask)[:, None], xp.cross(axis, lever), axis)
+    columns = columns * xp.asarray(model.moves)[..., None]
+    return markers, xp.swapaxes(columns, -1, -2)
 
 
 def tree_jacobian(q, model: TreeModel, xp=np):
