@@ -186,7 +186,7 @@ def parse_biomod(text: str, source: str = "<bioMod>", name: str | None = None) -
 def read_biomod(path) -> TreeModel:
     """The tree of a ``.bioMod`` file."""
     path = pathlib.Path(path)
-    return parse_biomod(path.read_text(), str(path), name=path.stem)
+    return parse_biomod(path.read_text(encoding="utf-8"), str(path), name=path.stem)
 
 
 def biomod_text(model: TreeModel) -> str:
@@ -223,5 +223,5 @@ def biomod_text(model: TreeModel) -> str:
 def write_biomod(model: TreeModel, path) -> pathlib.Path:
     """Write ``model`` as a ``.bioMod`` file; returns its path."""
     path = pathlib.Path(path)
-    path.write_text(biomod_text(model))
+    path.write_text(biomod_text(model), encoding="utf-8")
     return path

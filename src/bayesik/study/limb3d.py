@@ -123,6 +123,7 @@ def limb3d_table(estimates: pd.DataFrame) -> pd.DataFrame:
 
 def run_limb3d_study(out_dir, n: int = 1000, seed: int = 0, progress: bool = True) -> dict:
     """Run the study; returns ``{name: path}`` of the files it wrote."""
+    from bayesik.io.output import write_text_atomic
     from bayesik.io.tables import write_csv_atomic
     from bayesik.models import lower_limb
     from bayesik.simulate import simulate_limb
@@ -149,8 +150,7 @@ def run_limb3d_study(out_dir, n: int = 1000, seed: int = 0, progress: bool = Tru
             )
     table = limb3d_table(pd.read_csv(path))
     write_csv_atomic(table, out / "limb3d_table.csv")
-    markdown = out / "limb3d_table.md"
-    markdown.write_text(format_table(table, n, seed))
+    markdown = write_text_atomic(out / "limb3d_table.md", format_table(table, n, seed))
     return {"estimates": path, "table": out / "limb3d_table.csv", "markdown": markdown}
 
 
@@ -164,7 +164,7 @@ def format_table(table: pd.DataFrame, n: int, seed: int) -> str:
         "(pelvis position); `B-IK better`: share of simulations where the posterior mean "
         "is nearer the truth than LS; coverage of the 95% intervals (B-IK: central "
         "posterior; LS: Laplace, +-1.96 sd); `LS err / CRB`: mean squared LS error over the "
-        "Cramér-Rao bound at the truth (1: efficient); `converged`: R-hat <= 1.01 and bulk "
+        "Cramer-Rao bound at the truth (1: efficient); `converged`: R-hat <= 1.01 and bulk "
         "ESS >= 1000.",
         "",
         "| coordinate | unit | LS RMSE | B-IK RMSE | B-IK better | B-IK coverage | "
