@@ -246,12 +246,16 @@ def test_missing_markers_and_weights():
 
 
 def test_two_starts_find_the_better_minimum():
-    """The neutral start alone lands in worse local minima on wide poses; the
-    default keeps the better fit and says where the starts disagreed."""
+    """The neutral start alone lands in worse local minima on wide poses; both
+    starts keep the better fit and say where they disagreed; the cluster start
+    alone (the default on complete clusters) never did worse than both."""
     q, rng = random_poses(300, 9, spread=1.2)
     markers = tree_markers(q, LIMB) + rng.normal(0.0, 0.002, (300, LIMB.n_markers, 3))
-    both = fit_tree_ls(LIMB, markers)
+    both = fit_tree_ls(LIMB, markers, starts=("cluster", "neutral"))
     neutral = fit_tree_ls(LIMB, markers, starts=("neutral",))
+    default = fit_tree_ls(LIMB, markers)
+    np.testing.assert_allclose(default.rss, both.rss, rtol=1e-9)
+    assert (default.start == 0).all() and not default.minima.any()
     worse = neutral.rss > both.rss * (1 + 1e-6)
     assert worse.sum() >= 5
     assert both.minima[worse].all()
@@ -291,6 +295,19 @@ def test_markers_must_match_the_model():
         fit_tree_ls(LIMB, np.zeros((3, 13, 3)))
     with pytest.raises(ValueError, match="starts"):
         fit_tree_ls(LIMB, np.zeros((3, 14, 3)), starts=("previous",))
+
+
+def test_a_segment_without_its_cluster_gets_the_neutral_start_too():
+    q, rng = random_poses(8, 18)
+    markers = tree_markers(q, LIMB) + rng.normal(0.0, 0.002, (8, LIMB.n_markers, 3))
+    thigh = [LIMB.marker_names.index(n) for n in ("THI1", "THI2")]
+    markers[:4, thigh] = np.nan  # two of four left: the thigh's cluster fixes nothing
+    fit = fit_tree_ls(LIMB, markers)
+    both = fit_tree_ls(LIMB, markers, starts=("cluster", "neutral"))
+    np.testing.assert_array_equal(fit.q[:4], both.q[:4])
+    np.testing.assert_array_equal(fit.n_iter[:4], both.n_iter[:4])
+    assert (fit.n_iter[4:] < both.n_iter[4:]).all()  # one start there
+    assert (angle_error(fit.q, q) < 5 * fit.sd).all()
 
 
 # -- biorbd -------------------------------------------------------------------

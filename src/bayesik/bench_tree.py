@@ -4,8 +4,10 @@
 :func:`bayesik.models.lower_limb` (12 degrees of freedom, 14 markers; sigma
 U[0.2, 2] mm) and times, on the same markers:
 
-- ``ls``: :func:`bayesik.ls.tree.fit_tree_ls`, both starts (cluster and neutral);
-- ``ls-cluster``: the same from the cluster start alone;
+- ``ls``: :func:`bayesik.ls.tree.fit_tree_ls` as ``fit`` runs it (the cluster
+  start, and the neutral start where a segment's cluster fixes nothing: never,
+  here);
+- ``ls-both-starts``: both starts on every frame;
 - ``bayes``: :func:`bayesik.bayes.tree.fit_tree_posterior`, the default sampler
   (4 chains), with the share of frames whose every coordinate reaches R-hat <=
   1.01 and bulk ESS >= 1000 (``share_ok``);

@@ -6,22 +6,26 @@ OpenSim's ``IKMarkerTask`` weights: damped Gauss-Newton (Levenberg-Marquardt)
 on the analytic Jacobian of :mod:`bayesik.kinematics.tree`, every frame and
 start in one jitted JAX batch (:func:`solve_batch`).
 
-Multi-start, against the segment flips users of frame-by-frame IK report
-(opensim-core #3360): every frame is fitted from
+Starts, against the segment flips users of frame-by-frame IK report
+(opensim-core #3360), which come from starting a frame at the last one's
+solution; no start here uses another frame's, so a frame's estimate does not
+depend on its neighbours or on the batch:
 
 1. the **cluster start**: each segment's pose fitted alone from its own
    markers (Soderkvist & Wedin's SVD, :func:`bayesik.ls.rigid3d.svd_fit`, where
    three or more are present), each joint's coordinates read off the relative
    pose of a segment and its parent (a segment without three markers starts at
-   its joint's zero);
-2. the **neutral start**: the root from its cluster, every other joint at zero;
+   its joint's zero): each segment starts at the global optimum of its own
+   markers;
+2. the **neutral start**: the root from its cluster, every other joint at zero.
 
-and keeps the fit of lower RSS. Where the two converge to minima whose RSS
-differ by more than :data:`MINIMA_RTOL` the frame has two local minima in
-reach, and :attr:`TreeLSResult.minima` says so (``fit`` flags it). The best
-fit is the global one unless both starts miss it; no start uses another
-frame's solution, so a frame's estimate does not depend on its neighbours or
-on the batch.
+By default (``starts="auto"``) every frame is fitted from the cluster start,
+and a frame where some segment's cluster fixed nothing from the neutral start
+too; the fit of lower RSS is kept. Where two starts converge to minima whose
+RSS differ by more than :data:`MINIMA_RTOL`, :attr:`TreeLSResult.minima` says
+so (``fit`` flags it). On frames whose clusters are complete the neutral start
+found no better minimum in any of 300 wide poses (tested), and running it
+there costs a third of the time.
 
 ``sigma_hat = sqrt(RSS / (3 n_present - n_q))`` (of unit weight) and the
 Laplace covariance ``sigma_hat^2 (J^T W J)^-1``, NaN where ``J^T W J`` is
@@ -166,14 +170,15 @@ def _cluster_frames(model: TreeModel, markers: np.ndarray):
     return rotations, origins, known
 
 
-def tree_starts(model: TreeModel, markers: np.ndarray) -> np.ndarray:
-    """The starts of :data:`STARTS` for every frame, (n_starts, n, n_q)."""
+def tree_starts(model: TreeModel, markers: np.ndarray):
+    """The starts of :data:`STARTS` for every frame, (n_starts, n, n_q), and whether
+    every segment's own cluster fixed its start (n,)."""
     rotations, origins, known = _cluster_frames(model, markers)
     cluster = _joint_coordinates(model, rotations, origins, known)
     neutral = np.zeros_like(cluster)
     root = model.dof_segment == 0
     neutral[:, root] = cluster[:, root]
-    return np.stack([cluster, neutral])
+    return np.stack([cluster, neutral]), known.all(axis=-1)
 
 
 def _residual_function(model: TreeModel, observed: np.ndarray, root_w: np.ndarray):
@@ -199,12 +204,13 @@ def fit_tree_ls(
     *,
     bounded: bool = False,
     max_iter: int = 100,
-    starts: tuple[str, ...] = STARTS,
+    starts="auto",
 ) -> TreeLSResult:
     """LS IK of every frame of ``markers`` (n_frames, n_markers, 3) (m; NaN missing).
 
     ``weights`` (n_markers,) or (n_frames, n_markers): marker weights (default
-    1). ``starts``: a subset of :data:`STARTS`. See the module doc.
+    1). ``starts``: ``"auto"`` (the default: see the module doc) or a subset of
+    :data:`STARTS`, each run on every frame.
 
     Examples
     --------
@@ -228,36 +234,40 @@ def fit_tree_ls(
             f"markers: shape (n_frames, {model.n_markers}, 3) in the model's marker order "
             f"{model.marker_names}, got {observed.shape}"
         )
-    unknown = [s for s in starts if s not in STARTS]
-    if unknown or not starts:
-        raise ValueError(f"starts: a non-empty subset of {STARTS}, got {starts}")
+    if starts != "auto" and (not starts or any(s not in STARTS for s in starts)):
+        raise ValueError(f"starts: 'auto' or a non-empty subset of {STARTS}, got {starts}")
     n = observed.shape[0]
     w = _marker_weights(weights, model, n)
     present = np.all(np.isfinite(observed), axis=-1)
     w = np.where(present, w, 0.0)
     clean = np.where(present[..., None], observed, 0.0)
     f = _residual_function(model, clean, np.sqrt(w))
-    every = tree_starts(model, np.where(present[..., None], observed, np.nan))
-    chosen = [STARTS.index(s) for s in starts]
-    q0 = every[chosen].reshape(-1, model.n_params)
+    every, complete = tree_starts(model, np.where(present[..., None], observed, np.nan))
+    if starts == "auto":  # the neutral start where some segment's cluster fixed nothing
+        runs = [(0, np.arange(n)), (1, np.flatnonzero(~complete))]
+    else:
+        runs = [(STARTS.index(s), np.arange(n)) for s in starts]
+    frames = np.concatenate([rows for _, rows in runs])
+    q0 = np.concatenate([every[k][rows] for k, rows in runs])
     # every start of every frame is one problem of one batch
     q_all, rss_all, jtj_all, conv_all, it_all = solve_batch(
-        model,
-        q0,
-        np.tile(clean, (len(chosen), 1, 1)),
-        np.sqrt(np.tile(w, (len(chosen), 1))),
-        max_iter,
+        model, q0, clean[frames], np.sqrt(w[frames]), max_iter
     )
-    shape = (len(chosen), n)
-    rss_all = rss_all.reshape(shape)
-    best = np.argmin(np.where(np.isfinite(rss_all), rss_all, np.inf), axis=0)
-    take = best * n + np.arange(n)
+    rss_all = np.where(np.isfinite(rss_all), rss_all, np.inf)
+    # per frame: the run of lowest RSS (the first on ties), and the spread of its runs' RSS
+    order = np.lexsort((np.arange(len(frames)), rss_all, frames))
+    first = np.r_[True, frames[order][1:] != frames[order][:-1]]
+    take = order[first]  # frames in order 0..n-1
+    low = rss_all[take]
+    high = np.zeros(n)
+    np.maximum.at(high, frames, rss_all)
+    minima = high - low > MINIMA_RTOL * np.maximum(low, 1e-300)
+    n_iter = np.bincount(frames, weights=it_all, minlength=n).astype(int)
+    start = np.concatenate([np.full(rows.size, k) for k, rows in runs])[take]
     # the angles on the branch reported (the same markers), J^T W J there
     q = canonical(q_all[take], model)
     _, rss, jtj, _, _ = solve_batch(model, q, clean, np.sqrt(w), max_iter=0)
-    converged, n_iter = conv_all[take], it_all.reshape(shape).sum(axis=0)
-    spread = rss_all.max(axis=0) - rss_all.min(axis=0)
-    minima = spread > MINIMA_RTOL * np.maximum(rss_all.min(axis=0), 1e-300)
+    converged = conv_all[take]
     on_bound = np.zeros((n, model.n_params), dtype=bool)
     if bounded:
         q, rss, jtj, on_bound = _within_ranges(model, f, q, rss, jtj)
@@ -275,7 +285,7 @@ def fit_tree_ls(
         converged=converged,
         n_iter=n_iter,
         duration_s=time.perf_counter() - began,
-        start=np.asarray(chosen)[best],
+        start=start,
         minima=minima,
         on_bound=on_bound,
         n_present=n_present,
