@@ -576,3 +576,32 @@ def _installed(package: str) -> bool:
     import importlib.util
 
     return importlib.util.find_spec(package) is not None
+
+
+def test_a_branching_tree_two_legs_from_one_pelvis():
+    """Children share a parent: the Jacobian is still the derivative, and LS
+    recovers noise-free poses of both legs."""
+    pelvis, thigh, shank, foot = LIMB.segments
+    left = [
+        Segment(
+            f"{s.name}_l", f"{s.parent}_l" if s.parent != "pelvis" else "pelvis", s.joint,
+            s.rotations, offset_m=(s.offset_m[0], s.offset_m[1], -s.offset_m[2]),
+            markers=tuple((f"{n}_l", (x, y, -z)) for n, (x, y, z) in s.markers),
+        )
+        for s in (thigh, shank, foot)
+    ]  # fmt: skip
+    tree = TreeModel((pelvis, thigh, shank, foot, *left))
+    assert tree.n_params == 18 and tree.parent_index.tolist() == [-1, 0, 1, 2, 0, 4, 5]
+    rng = np.random.default_rng(19)
+    q = rng.normal(0.0, 0.3, (50, tree.n_params))
+    q[:, 1] += 0.9
+    q = canonical(q, tree)
+    with jax.enable_x64(True):
+        numeric = jax.vmap(jax.jacfwd(lambda x: tree_markers(x, tree, xp=jnp)))(jnp.asarray(q[:3]))
+    np.testing.assert_allclose(tree_jacobian(q[:3], tree), np.asarray(numeric), atol=1e-13)
+    # a right-leg coordinate moves no left-leg marker
+    knee = tree.param_names.index("knee_flexion")
+    left_markers = [k for k, n in enumerate(tree.marker_names) if n.endswith("_l")]
+    assert not tree.moves[left_markers, knee].any()
+    fit = fit_tree_ls(tree, tree_markers(q, tree))
+    assert angle_error(fit.q, q, tree).max() < 1e-9
