@@ -497,7 +497,10 @@ def test_anatomical_frames_are_right_handed_rotations():
 
 def test_calibrate_a_tree_on_the_real_static_trial(tmp_path, capsys):
     """subject01's static trial: a .bioMod whose LS fit of the static frames has a
-    residual sd near the markers' spread, the hip (a ball) with no misfit."""
+    residual sd near the markers' spread, the hip (a ball) with no misfit, and the
+    knee reported with its sign and static zero in the walk's fitted files."""
+    import pandas as pd
+
     from bayesik.cli import main
     from bayesik.io.biomod import read_biomod
     from bayesik.io.mapping import lab_data
@@ -523,6 +526,25 @@ def test_calibrate_a_tree_on_the_real_static_trial(tmp_path, capsys):
     knee = model.param_names.index("knee_flexion")
     assert np.all(np.abs(np.degrees(fit.q[:, knee])) < 10.0)  # standing
     assert main(argv) == 2  # exists
+    # the knee reported as flexion from the static posture, in the fit's outputs
+    from bayesik.io.biomod import reported_coordinates
+    from bayesik.io.opensim import read_storage
+
+    reported = reported_coordinates(out.read_text(), model)
+    knee_angle = reported[knee]
+    assert (knee_angle.name, knee_angle.sign) == ("knee_angle", -1)
+    assert abs(knee_angle.zero - np.mean(fit.q[:, knee])) < np.radians(1.0)
+    walk = OPENSIM / "subject01_walk1.trc"
+    fitted = tmp_path / "fit"
+    argv = ["fit", "--model", str(out), "--markers", str(walk), "--out", str(fitted), "--ls-only"]
+    assert main([*argv, "--quiet"]) == 0
+    _, motion = read_storage(fitted / "ik_ls.mot")
+    assert list(motion.columns)[10] == "knee_angle"
+    table = pd.read_csv(fitted / "estimates.csv")
+    expected = -np.degrees(table["knee_flexion_ls"] - knee_angle.zero)
+    np.testing.assert_allclose(motion["knee_angle"], expected, atol=1e-9)
+    np.testing.assert_allclose(table["knee_angle_deg_ls"], expected, atol=1e-9)
+    assert motion["knee_angle"].max() > 50.0  # swing: the knee bends
 
 
 # -- OpenSim ------------------------------------------------------------------

@@ -9,9 +9,12 @@ with a template of ``kind = "tree"``:
   (absent for the root), ``joint`` (a kind of
   :data:`bayesik.kinematics.tree.JOINTS`), ``rotations`` (its body-fixed axes,
   e.g. ``"ZXY"``), ``translations`` (a free joint's or slider's), optional
-  ``coordinates`` (names of its degrees of freedom) and ``ranges`` (one
+  ``coordinates`` (names of its degrees of freedom), ``ranges`` (one
   ``[low, high]`` per degree of freedom, in degrees for angles and metres for
-  translations), ``markers`` (the labels it carries), and its **anatomical
+  translations), how the outputs report them (``signs``: one 1 or -1 each;
+  ``zero = "static"``: zero in the static posture; ``reported``: their names
+  there, by default ``coordinates``; written as ``// bayesik reported:`` lines
+  of the ``.bioMod``), ``markers`` (the labels it carries), and its **anatomical
   frame**: ``origin`` (a joint or marker), ``primary = ["y", FROM, TO]`` (the
   axis that points from FROM to TO exactly) and ``secondary = ["z", FROM,
   TO]`` (an axis made perpendicular to the primary), the third axis
@@ -42,7 +45,7 @@ from bayesik.calibration import joint_centres, read_joint_rules
 from bayesik.io.errors import BadInput
 from bayesik.io.mapping import match_labels
 from bayesik.io.marker_table import MarkerTable, read_marker_table
-from bayesik.io.model_file import read_toml
+from bayesik.io.model_file import NamedCoordinate, read_toml
 from bayesik.kinematics import so3
 from bayesik.kinematics.tree import JOINTS, Segment, TreeModel
 
@@ -62,6 +65,9 @@ class SegmentSpec:
     origin: str
     primary: tuple
     secondary: tuple
+    signs: tuple = ()
+    zero_static: bool = False
+    reported: tuple | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,7 +106,7 @@ def read_tree_template(path) -> TreeTemplate:
     if not isinstance(entries, list) or not entries:
         reader.fail(("segments",), "a tree template needs [[segments]] tables, parents first")
     keys = ("name", "parent", "joint", "rotations", "translations", "coordinates", "ranges",
-            "markers", "origin", "primary", "secondary")  # fmt: skip
+            "markers", "origin", "primary", "secondary", "signs", "zero", "reported")  # fmt: skip
     segments, names = [], []
     for index, entry in enumerate(entries):
         path = ("segments", index)
@@ -135,6 +141,19 @@ def read_tree_template(path) -> TreeTemplate:
         if not isinstance(markers, list) or not all(isinstance(m, str) for m in markers):
             reader.fail(path + ("markers",), f"segment {name}: markers is a list of labels")
         ranges = entry.get("ranges")
+        n_dof = sum(JOINTS[entry["joint"]])
+        signs = entry.get("signs", [1] * n_dof)
+        if (
+            not isinstance(signs, list)
+            or len(signs) != n_dof
+            or any(v not in (1, -1) for v in signs)
+        ):
+            reader.fail(path + ("signs",), f"segment {name}: signs is {n_dof} of 1 or -1")
+        if entry.get("zero", "static") not in ("static", "none"):
+            reader.fail(path + ("zero",), f'segment {name}: zero is "static" or "none"')
+        reported = entry.get("reported", list(entry.get("coordinates", [])) or None)
+        if reported is not None and (not isinstance(reported, list) or len(reported) != n_dof):
+            reader.fail(path + ("reported",), f"segment {name}: reported names {n_dof} coordinates")
         segments.append(
             SegmentSpec(
                 name,
@@ -148,6 +167,9 @@ def read_tree_template(path) -> TreeTemplate:
                 entry["origin"],
                 tuple(entry["primary"]),
                 tuple(entry["secondary"]),
+                tuple(signs),
+                entry.get("zero") == "static",
+                None if reported is None else tuple(reported),
             )
         )
         names.append(name)
@@ -171,11 +193,16 @@ def anatomical_frame(origin, primary, secondary, primary_axis: str, secondary_ax
 
 @dataclass(frozen=True, eq=False)
 class TreeCalibration:
+    """The calibrated tree, the static trial's frames used, each marker's spread
+    and each joint's misfit of the static relative rotation, the static posture
+    (``static_q``, m and rad), and the coordinates as reported (sign, zero)."""
+
     model: TreeModel
     n_frames: int
     positions_sd_m: dict
     joint_misfit_deg: dict
     static_q: np.ndarray
+    reported: tuple = ()
 
 
 def calibrate_tree(template: TreeTemplate, static: MarkerTable) -> TreeCalibration:
@@ -267,7 +294,18 @@ def calibrate_tree(template: TreeTemplate, static: MarkerTable) -> TreeCalibrati
             )
         )
     model = TreeModel(tuple(segments), name=template.name)
-    return TreeCalibration(model, int(seen.sum()), spreads, misfits, np.array(static_q))
+    static_q = np.array(static_q)
+    reported, d = [], 0
+    for spec, segment in zip(template.segments, model.segments, strict=True):
+        for k, parameter in enumerate(segment.coordinates):
+            zero = static_q[d] if spec.zero_static else 0.0
+            name = spec.reported[k] if spec.reported else parameter
+            sign = spec.signs[k] if spec.signs else 1
+            if (name, sign, zero) != (parameter, 1, 0.0):
+                angle = bool(model.angle_mask[d])
+                reported.append(NamedCoordinate(name, parameter, sign, float(zero), angle))
+            d += 1
+    return TreeCalibration(model, int(seen.sum()), spreads, misfits, static_q, tuple(reported))
 
 
 def write_calibrated_tree(template_path, static_path, out_path, overwrite: bool = False):
@@ -296,7 +334,7 @@ def write_calibrated_tree(template_path, static_path, out_path, overwrite: bool 
         "// Joints' misfit of the static relative rotation (deg): "
         + (", ".join(f"{k} {v:.1f}" for k, v in calibration.joint_misfit_deg.items()) or "none"),
     ]
-    text = "\n".join(header) + "\n" + biomod_text(calibration.model)
+    text = "\n".join(header) + "\n" + biomod_text(calibration.model, calibration.reported)
     parse_biomod(text, str(out))
     write_text_atomic(out, text)
     return calibration

@@ -39,6 +39,11 @@ class BioModError(ValueError):
     """A ``.bioMod`` bayesik cannot read, with the file and line."""
 
 
+REPORTED_COMMENT = "// bayesik reported:"
+"""A top-level comment line ``// bayesik reported: NAME PARAMETER SIGN ZERO``: a
+coordinate as the outputs report it, ``SIGN * (PARAMETER - ZERO)`` (ZERO in rad
+or m; :class:`~bayesik.io.model_file.NamedCoordinate`)."""
+
 NAMES_COMMENT = "// bayesik coordinates:"
 """A comment line inside a segment block that names its degrees of freedom (biorbd
 skips it; bayesik reads it, and writes it)."""
@@ -183,15 +188,52 @@ def parse_biomod(text: str, source: str = "<bioMod>", name: str | None = None) -
     return TreeModel(tuple(tree), name=name or pathlib.Path(source).stem)
 
 
+def reported_coordinates(text: str, model: TreeModel, source: str = "<bioMod>") -> list:
+    """The coordinates the outputs report, from the text's ``// bayesik reported:``
+    lines: one :class:`~bayesik.io.model_file.NamedCoordinate` per degree of
+    freedom of ``model``, in its order (the raw coordinate, sign 1 and zero 0,
+    where no line names it)."""
+    from bayesik.io.model_file import NamedCoordinate
+
+    given = {}
+    for number, line in enumerate(text.splitlines(), start=1):
+        if not line.strip().startswith(REPORTED_COMMENT):
+            continue
+        words = line.strip()[len(REPORTED_COMMENT) :].split()
+        try:
+            name, parameter, sign, zero = words[0], words[1], int(words[2]), float(words[3])
+        except (IndexError, ValueError):
+            raise BioModError(
+                f"{source}, line {number}: {REPORTED_COMMENT} NAME PARAMETER SIGN ZERO"
+            ) from None
+        if parameter not in model.param_names or sign not in (-1, 1):
+            raise BioModError(
+                f"{source}, line {number}: {parameter!r} is not a coordinate of the model, "
+                f"or the sign {sign} is not 1 or -1"
+            )
+        given[parameter] = (name, sign, zero)
+    out = []
+    for parameter, angle in zip(model.param_names, model.angle_mask, strict=True):
+        name, sign, zero = given.get(parameter, (parameter, 1, 0.0))
+        out.append(NamedCoordinate(name, parameter, sign, zero, bool(angle)))
+    return out
+
+
 def read_biomod(path) -> TreeModel:
     """The tree of a ``.bioMod`` file."""
     path = pathlib.Path(path)
     return parse_biomod(path.read_text(encoding="utf-8"), str(path), name=path.stem)
 
 
-def biomod_text(model: TreeModel) -> str:
-    """A ``.bioMod`` biorbd reads as ``model`` (offsets written as 4 x 4 matrices)."""
+def biomod_text(model: TreeModel, reported=()) -> str:
+    """A ``.bioMod`` biorbd reads as ``model`` (offsets written as 4 x 4 matrices),
+    with a ``// bayesik reported:`` line for each of ``reported``
+    (:class:`~bayesik.io.model_file.NamedCoordinate`)."""
     lines = ["version 4", ""]
+    for c in reported:
+        lines.append(f"{REPORTED_COMMENT} {c.name} {c.parameter} {c.sign} {c.zero:.17g}")
+    if reported:
+        lines.append("")
     for s in model.segments:
         lines.append(f"segment {s.name}")
         if s.parent is not None:

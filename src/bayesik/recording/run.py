@@ -344,7 +344,7 @@ def join_parts(recording: Recording, parts, posterior_path=None) -> FitResult:
     (poor_fit,) = status.flags_of("after")
     table.flag(poor_fit, np.arange(recording.n_frames), table.values["sigma_ls"])
     return FitResult(
-        _with_named_coordinates(table.frame(recording.data.time), recording.model_file),
+        with_named_coordinates(table.frame(recording.data.time), recording.model_file.coordinates),
         path,
         timings,
         table.residual_m,
@@ -373,19 +373,20 @@ def fit_recording(
     return join_parts(recording, [part], posterior_path)
 
 
-def _with_named_coordinates(table: pd.DataFrame, model_file) -> pd.DataFrame:
-    """``table`` with each named coordinate (deg or m) as the model file defines it:
-    ``<name>_deg_ls``, ``_mean``, ``_ci_low``, ``_ci_high`` (a sign of -1 turns the
-    interval round), after the raw parameters, which stay."""
+def with_named_coordinates(table: pd.DataFrame, coordinates, before="ls_start") -> pd.DataFrame:
+    """``table`` with each named coordinate (deg or m) of ``coordinates``
+    (:class:`~bayesik.io.model_file.NamedCoordinate`): ``<name>_deg_ls``,
+    ``_mean``, ``_ci_low``, ``_ci_high`` (a sign of -1 turns the interval round),
+    after the raw parameters, which stay, and before the column ``before``."""
     columns = {}
-    for c in model_file.coordinates:
+    for c in coordinates:
         for suffix in ("ls", "mean"):
             columns[f"{c.column}_{suffix}"] = c.of(table[f"{c.parameter}_{suffix}"])
         low, high = c.interval(table[f"{c.parameter}_ci_low"], table[f"{c.parameter}_ci_high"])
         columns[f"{c.column}_ci_low"], columns[f"{c.column}_ci_high"] = low, high
     if not columns:
         return table
-    status = table.columns.get_loc("ls_start")
+    status = table.columns.get_loc(before)
     named = pd.DataFrame(columns, index=table.index)
     return pd.concat([table.iloc[:, :status], named, table.iloc[:, status:]], axis=1)
 

@@ -12,7 +12,10 @@ the output folder, all or nothing (as for the planar models):
   ``<c>_rhat``, ``<c>_ess_bulk`` (m, rad);
 - ``ik.mot`` (posterior mean), ``ik_ls.mot`` (LS): one column per degree of
   freedom in the ``.bioMod``'s order, rotations in degrees, translations in
-  metres; ``ik_sd.sto``; ``ik_marker_errors.sto`` and ``marker_residuals.csv``
+  metres, as the ``.bioMod``'s ``// bayesik reported:`` lines report them
+  (``sign * (q - zero)``, under their names; raw where none is given), and
+  those also as ``estimates.csv``'s ``<name>_deg_ls``, ``_mean``, ``_ci_low``,
+  ``_ci_high`` columns; ``ik_sd.sto``; ``ik_marker_errors.sto`` and ``marker_residuals.csv``
   (:func:`bayesik.recording.lab_outputs.write_storage_files`);
 - ``posterior.nc`` (ArviZ InferenceData: the draws, with ``observed_data``);
 - ``estimates.png`` and ``config.json``.
@@ -36,7 +39,6 @@ import warnings
 import numpy as np
 import pandas as pd
 
-from bayesik.io.model_file import NamedCoordinate
 from bayesik.kinematics import so3
 from bayesik.kinematics.tree import TreeModel, tree_markers
 from bayesik.recording.options import DEFAULT_OPTIONS, FitOptions
@@ -246,12 +248,13 @@ def write_tree_fit(
     into ``out_dir``, all or nothing; returns ``config.json``'s content."""
     from bayesik.bayes.tree import TreePrior
     from bayesik.io import OutputFolderError
-    from bayesik.io.biomod import read_biomod
+    from bayesik.io.biomod import read_biomod, reported_coordinates
     from bayesik.io.mapping import lab_data
     from bayesik.io.marker_table import read_marker_table
     from bayesik.io.output import save_figure, staged_output, write_json_atomic
     from bayesik.recording.figure import plot_estimates
     from bayesik.recording.lab_outputs import write_storage_files
+    from bayesik.recording.run import with_named_coordinates
     from bayesik.recording.write import status_counts
 
     start = time.perf_counter()
@@ -263,6 +266,9 @@ def write_tree_fit(
                 f"output folder {out} holds an input, {source}: write the results elsewhere"
             )
     model = read_biomod(model_path)
+    reported = reported_coordinates(
+        pathlib.Path(model_path).read_text(encoding="utf-8"), model, str(model_path)
+    )
     table_in = read_marker_table(markers_path)
     data = lab_data(table_in, model, str(model_path))
     markers = np.asarray(data.markers_m, dtype=float)
@@ -274,13 +280,11 @@ def write_tree_fit(
         table, residual, sampled = fit_tree_frames(model, markers, options, posterior_path)
         fit_s = time.perf_counter() - fit_start
         table.insert(1, "time", np.asarray(times, dtype=float))
+        named = [c for c in reported if (c.name, c.sign, c.zero) != (c.parameter, 1, 0.0)]
+        table = with_named_coordinates(table, named, before="markers_present")
         table.to_csv(staging / "estimates.csv", index=False, float_format="%.10g")
-        coordinates = [
-            NamedCoordinate(name, name, 1, 0.0, bool(angle))
-            for name, angle in zip(model.param_names, model.angle_mask, strict=True)
-        ]
         files = write_storage_files(
-            staging, table["time"].to_numpy(), coordinates, model.marker_names, table, residual,
+            staging, table["time"].to_numpy(), reported, model.marker_names, table, residual,
             bool(options.bayes_every) and sampled,
         )  # fmt: skip
         axes = plot_estimates(table, model.param_names, model.angle_mask)
@@ -297,6 +301,16 @@ def write_tree_fit(
                 "model_kind": "tree3d",
                 "model": str(model_path),
                 "param_names": list(model.param_names),
+                "coordinates": [
+                    {
+                        "column": c.name,
+                        "parameter": c.parameter,
+                        "sign": c.sign,
+                        "zero": c.zero,
+                        "is_angle": c.is_angle,
+                    }
+                    for c in reported
+                ],  # fmt: skip
                 "joints": [
                     {
                         "segment": s.name,
