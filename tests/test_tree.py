@@ -413,7 +413,7 @@ def test_the_limb_bench_times_ls_bayes_and_biorbd(tmp_path, capsys):
     argv = ["bench", "--model", "limb3d", "--n", "20", "--repeats", "1", "--subset", "10"]
     assert main([*argv, "--out", str(tmp_path / "b"), "--quiet"]) == 0
     table = pd.read_csv(tmp_path / "b" / "bench.csv")
-    methods = ["ls", "ls-cluster", "bayes"]
+    methods = ["ls", "ls-both-starts", "bayes"]
     for package in ("biorbd", "opensim"):
         try:
             __import__(package)

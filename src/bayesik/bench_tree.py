@@ -127,11 +127,11 @@ def run_bench_tree(
         {"method": "ls", "frames": n, "per_frame_ms": 1e3 * median / n, "first_run_s": first}
     )
     _, first, median = _median_time(
-        lambda: fit_tree_ls(model, markers, starts=("cluster",)), repeats
+        lambda: fit_tree_ls(model, markers, starts=("cluster", "neutral")), repeats
     )
     rows.append(
         {
-            "method": "ls-cluster",
+            "method": "ls-both-starts",
             "frames": n,
             "per_frame_ms": 1e3 * median / n,
             "first_run_s": first,
