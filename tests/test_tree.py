@@ -234,7 +234,9 @@ def test_missing_markers_and_weights():
     weights = np.ones(LIMB.n_markers)
     weights[foot] = 0.0
     weighted = fit_tree_ls(LIMB, markers, weights)
-    np.testing.assert_allclose(weighted.q[:, rest], fit.q[:, rest], atol=1e-9)
+    # (from other starts: the foot's cluster seen or not; equal to the solver's
+    # precision, RSS_DECREASE: about 1e-8 rad)
+    np.testing.assert_allclose(weighted.q[:, rest], fit.q[:, rest], atol=1e-7)
     np.testing.assert_allclose(weighted.rss, fit.rss, rtol=1e-9)
     # doubling every weight doubles the RSS and leaves the pose
     double = fit_tree_ls(LIMB, markers, 2.0)
