@@ -13,8 +13,6 @@ makes compiled programs persist across runs.
 from __future__ import annotations
 
 import functools
-import os
-import pathlib
 import time
 from collections import OrderedDict
 from typing import NamedTuple
@@ -30,30 +28,7 @@ from bayesik.bayes.prior_density import PRIOR_PARTS, log_prior
 from bayesik.bayes.samplers import imh
 from bayesik.bayes.samplers.base import ProposalShape
 from bayesik.bayes.settings import settings_for
-
-CACHE_VARIABLE = "BAYESIK_JAX_CACHE"
-"""Names the folder of the persistent compilation cache, or ``off``."""
-
-
-@functools.cache
-def configure_compilation_cache() -> str | None:
-    """Turn on JAX's persistent compilation cache in ``~/.cache/bayesik/jax``, once.
-
-    ``BAYESIK_JAX_CACHE`` names another folder, or ``off`` (also ``0``,
-    ``none``, empty); a cache JAX already has (``JAX_COMPILATION_CACHE_DIR``,
-    or set by the caller) is left as it is. Returns the folder in use, if any.
-    Called by :func:`bayesik.bayes.fit_posterior`, not at import: importing
-    bayesik changes no JAX setting.
-    """
-    folder = os.environ.get(CACHE_VARIABLE, str(pathlib.Path.home() / ".cache/bayesik/jax"))
-    if jax.config.jax_compilation_cache_dir:
-        return jax.config.jax_compilation_cache_dir
-    if folder.lower() in ("", "0", "off", "none"):
-        return None
-    jax.config.update("jax_compilation_cache_dir", folder)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-    return folder
-
+from bayesik.jax_cache import CACHE_VARIABLE, configure_compilation_cache  # noqa: F401
 
 PILOT_STREAM = 0x9170
 """What a pose's key is folded with for its pilot chains (apart from the chains'

@@ -350,7 +350,7 @@ BATCH_SIZES = (512,)
 """A compiled call takes a batch of one of these sizes (a larger batch is cut
 into calls of the largest, the last padded): the solver is compiled once per
 model (about 10 s, then kept in the persistent compilation cache,
-:func:`bayesik.bayes.program.configure_compilation_cache`), not once per batch
+:func:`bayesik.jax_cache.configure_compilation_cache`), not once per batch
 size; a step of 512 problems costs about 3 ms."""
 
 
@@ -455,7 +455,7 @@ def solve_batch(model: TreeModel, q0, observed, root_w, max_iter: int = 100):
     """
     q0 = np.asarray(q0, dtype=float)
     observed, root_w = np.asarray(observed, dtype=float), np.asarray(root_w, dtype=float)
-    from bayesik.bayes.program import configure_compilation_cache
+    from bayesik.jax_cache import configure_compilation_cache
 
     b, p = q0.shape
     configure_compilation_cache()
