@@ -329,9 +329,9 @@ def gait_like(n, seed):
 
 def test_markers_and_ls_equal_biorbds(tmp_path):
     biorbd = pytest.importorskip("biorbd")
-    path = tmp_path / "limb.bioMod"
-    path.write_text(biomod_text(LIMB))
-    model = biorbd.Model(str(path))
+    from bayesik.bench_tree import biorbd_model
+
+    model = biorbd_model(LIMB)
     assert model.nbQ() == LIMB.n_params
     q, rng = gait_like(30, 11)
     theirs = np.array([[m.to_array() for m in model.markers(row)] for row in q])

@@ -28,10 +28,13 @@ bayesik's minimum in some frames (``same_minimum``).
 
 from __future__ import annotations
 
-import time
+import contextlib
+import locale
 
 import numpy as np
 import pandas as pd
+
+from bayesik.bench import _timed
 
 TREE_COLUMNS = [
     "method",
@@ -47,22 +50,20 @@ TREE_COLUMNS = [
 ]
 
 
-def _median_time(function, repeats: int):
-    start = time.perf_counter()
-    result = function()
-    first = time.perf_counter() - start
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        result = function()
-        times.append(time.perf_counter() - start)
-    return result, first, float(np.median(times))
+@contextlib.contextmanager
+def kept_locale():
+    """The process's locale as it was, after the block: reading a model into biorbd
+    sets the C locale, which turns Python's default text encoding to ASCII for
+    every file opened afterwards."""
+    before = locale.setlocale(locale.LC_ALL)
+    try:
+        yield
+    finally:
+        locale.setlocale(locale.LC_ALL, before)
 
 
-def _biorbd_ik(model, markers):  # -> (q, rss)
-    """biorbd's IK of ``markers`` (n, M, 3) on ``model`` written as a .bioMod."""
-    import contextlib
-    import io
+def biorbd_model(model):
+    """``model`` as a ``biorbd.Model`` (through a ``.bioMod``), the locale kept."""
     import pathlib
     import tempfile
 
@@ -70,11 +71,19 @@ def _biorbd_ik(model, markers):  # -> (q, rss)
 
     from bayesik.io.biomod import write_biomod
 
-    with tempfile.TemporaryDirectory() as folder:
+    with tempfile.TemporaryDirectory() as folder, kept_locale():
         path = write_biomod(model, pathlib.Path(folder) / f"{model.name}.bioMod")
-        biorbd_model = biorbd.Model(str(path))
-    ik = biorbd.InverseKinematics(biorbd_model, np.transpose(markers, (2, 1, 0)))
-    with contextlib.redirect_stdout(io.StringIO()):  # it prints every 100th frame
+        return biorbd.Model(str(path))
+
+
+def _biorbd_ik(model, markers):  # -> (q, rss)
+    """biorbd's IK of ``markers`` (n, M, 3) on ``model`` written as a .bioMod."""
+    import io
+
+    import biorbd
+
+    ik = biorbd.InverseKinematics(biorbd_model(model), np.transpose(markers, (2, 1, 0)))
+    with contextlib.redirect_stdout(io.StringIO()), kept_locale():  # it prints every 100th frame
         q = ik.solve("only_lm").T
     rss = np.array([2 * solution.cost for solution in ik.list_sol])
     return q, rss
@@ -122,11 +131,11 @@ def run_bench_tree(
     _, markers = simulate_limb(model, n, seed=seed)
     rows = []
     say(f"limb3d: LS on {n} frames")
-    fit, first, median = _median_time(lambda: fit_tree_ls(model, markers), repeats)
+    fit, first, median = _timed(lambda: fit_tree_ls(model, markers), repeats)
     rows.append(
         {"method": "ls", "frames": n, "per_frame_ms": 1e3 * median / n, "first_run_s": first}
     )
-    _, first, median = _median_time(
+    _, first, median = _timed(
         lambda: fit_tree_ls(model, markers, starts=("cluster", "neutral")), repeats
     )
     rows.append(
@@ -139,7 +148,7 @@ def run_bench_tree(
     )
     if bayes:
         say(f"limb3d: B-IK on {n} frames")
-        posterior, first, median = _median_time(
+        posterior, first, median = _timed(
             lambda: fit_tree_posterior(model, markers, fit=fit, seed=seed), max(1, repeats - 2)
         )
         rhat, ess = posterior.rhat[:, :-1], posterior.ess_bulk[:, :-1]
@@ -166,7 +175,7 @@ def run_bench_tree(
             say(f"limb3d: {package} is not installed; its row is left out")
             continue
         say(f"limb3d: {package}'s IK on {k} frames")
-        q_peer, first, median = _median_time(solve, 1)
+        q_peer, first, median = _timed(solve, 1)
         rows.append(
             {"method": method, "frames": k, "per_frame_ms": 1e3 * median / k, "first_run_s": first}
             | _agreement(model, q_peer, markers[:k], fit.q[:k], fit.rss[:k])

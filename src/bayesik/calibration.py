@@ -76,19 +76,25 @@ class Template:
 
     def labels(self) -> list[str]:
         """Every file label the template reads, joints' and segments' markers."""
-        found = []
-        for rule, value in self.joints.values():
-            if rule == "midpoint":
-                found += list(value)
-            elif rule == "marker":
-                found.append(value)
-            elif rule == "harrington":
-                found += [
-                    value[k] for k in ("rasis", "lasis", "sacrum", "rpsis", "lpsis") if k in value
-                ]
+        found = rule_labels(self.joints)
         for segment in self.segments:
             found += list(segment.markers)
         return list(dict.fromkeys(found))
+
+
+def rule_labels(joints: dict) -> list[str]:
+    """The file labels the joint rules of :func:`read_joint_rules` read, in order."""
+    found = []
+    for rule, value in joints.values():
+        if rule == "midpoint":
+            found += list(value)
+        elif rule == "marker":
+            found.append(value)
+        elif rule == "harrington":
+            found += [
+                value[k] for k in ("rasis", "lasis", "sacrum", "rpsis", "lpsis") if k in value
+            ]
+    return found
 
 
 def read_joint_rules(document: dict, reader) -> dict:

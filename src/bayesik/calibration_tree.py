@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bayesik.calibration import joint_centres, read_joint_rules
+from bayesik.calibration import joint_centres, read_joint_rules, rule_labels
 from bayesik.io.errors import BadInput
 from bayesik.io.mapping import match_labels
 from bayesik.io.marker_table import MarkerTable, read_marker_table
@@ -79,16 +79,7 @@ class TreeTemplate:
 
     def labels(self) -> list[str]:
         """Every file label the template reads."""
-        found = []
-        for rule, value in self.joints.values():
-            if rule == "midpoint":
-                found += list(value)
-            elif rule == "marker":
-                found.append(value)
-            elif rule == "harrington":
-                found += [
-                    value[k] for k in ("rasis", "lasis", "sacrum", "rpsis", "lpsis") if k in value
-                ]
+        found = rule_labels(self.joints)
         for s in self.segments:
             found += list(s.markers)
             found += [

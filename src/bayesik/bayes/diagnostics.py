@@ -261,7 +261,8 @@ THREADS_VARIABLE = "BAYESIK_THREADS"
 """Caps the diagnostics' threads (``bayesik batch`` sets 1 in each worker process)."""
 
 
-def _default_threads() -> int:
+def usable_cores(limit: int) -> int:
+    """The cores this process may use, at most ``limit`` and :data:`THREADS_VARIABLE`."""
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
@@ -269,7 +270,11 @@ def _default_threads() -> int:
     cap = os.environ.get(THREADS_VARIABLE, "")
     if cap.strip().isdigit() and int(cap) > 0:
         cores = min(cores, int(cap))
-    return max(1, min(cores, MAX_THREADS))
+    return max(1, min(cores, limit))
+
+
+def _default_threads() -> int:
+    return usable_cores(MAX_THREADS)
 
 
 def summary(draws: np.ndarray, prob: tuple[float, float] = (0.05, 0.95)):

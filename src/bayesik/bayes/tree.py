@@ -40,7 +40,6 @@ import numpy as np
 
 from bayesik.bayes.posterior import Posterior
 from bayesik.bayes.priors import UNIFORM, Custom, PriorArrays, Vague
-from bayesik.kinematics import so3
 from bayesik.kinematics.tree import TreeModel, tree_markers
 
 BALLS = ("haar", "cardan")
@@ -236,14 +235,3 @@ def fit_tree_posterior(
         spec_fields, stats, rows, standard, model.param_names, model.angle_mask, prior.name, options
     )
     return TreePosterior(posterior, fit, prior)
-
-
-def cardan_lock_margin(draws: np.ndarray, model: TreeModel) -> np.ndarray:
-    """How far (rad) each frame's posterior median middle angle of every
-    three-rotation joint is from gimbal lock, (n_frames, n_joints)
-    (:func:`bayesik.kinematics.so3.lock_margin`)."""
-    margins = []
-    for middle, euler in three_angle_joints(model):
-        sequence = "ZXZ" if euler else "ZXY"
-        margins.append(so3.lock_margin(np.median(draws[..., middle], axis=(1, 2)), sequence))
-    return np.stack(margins, axis=-1) if margins else np.zeros(draws.shape[:1] + (0,))

@@ -112,6 +112,16 @@ class NamedCoordinate:
     def column(self) -> str:
         return f"{self.name}_{'deg' if self.is_angle else 'm'}"
 
+    def record(self) -> dict:
+        """The coordinate as ``config.json`` records it."""
+        return {
+            "column": self.name,
+            "parameter": self.parameter,
+            "sign": self.sign,
+            "zero": self.zero,
+            "is_angle": self.is_angle,
+        }
+
     def of(self, values: np.ndarray) -> np.ndarray:
         """The coordinate (deg or m) of parameter values (rad or m)."""
         value = self.sign * (np.asarray(values, dtype=float) - self.zero)

@@ -235,12 +235,6 @@ class TreeModel:
     def n_markers(self) -> int:
         return len(self.marker_names)
 
-    def segment_index(self, name: str) -> int:
-        for k, s in enumerate(self.segments):
-            if s.name == name:
-                return k
-        raise KeyError(f"no segment {name!r}; the model has {[s.name for s in self.segments]}")
-
     def ranges(self) -> np.ndarray:
         """Every coordinate's (low, high), shape (n_q, 2); +-inf where a segment gives none."""
         rows = []
@@ -307,23 +301,6 @@ def _frames(q, model: TreeModel, xp):
                 block = block + xp.asarray(local[:, j])[:, None] * c[j][..., None, :]
             markers.append(xp.broadcast_to(block, shape + local.shape))
     return columns, origins, axes, pivots, markers
-
-
-def segment_frames(q, model: TreeModel, xp=np):
-    """Every segment's frame in the lab, and every coordinate's axis and origin.
-
-    Returns ``rotations`` (..., S, 3, 3), ``origins`` (..., S, 3), ``axes``
-    (..., n_q, 3) (unit, in the lab) and ``pivots`` (..., n_q, 3) (the joint
-    origin a coordinate turns about; for a translation, where it starts).
-    """
-    columns, origins, axes, pivots, _ = _frames(q, model, xp)
-    empty = xp.zeros(q.shape[:-1] + (0, 3))
-    return (
-        xp.stack([xp.stack(c, axis=-1) for c in columns], axis=-3),
-        xp.stack(origins, axis=-2),
-        xp.stack(axes, axis=-2) if axes else empty,
-        xp.stack(pivots, axis=-2) if pivots else empty,
-    )
 
 
 def tree_markers(q, model: TreeModel, xp=np):

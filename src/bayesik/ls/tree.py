@@ -68,13 +68,16 @@ class TreeLSResult(LSResult):
     ``start`` (n_frames,): index into :data:`STARTS` of the start kept;
     ``minima`` (n_frames,): the starts converged to different minima;
     ``on_bound`` (n_frames, n_q): a coordinate rests on its range's bound
-    (all False unless ``bounded``); ``n_present`` (n_frames,): markers present.
+    (all False unless ``bounded``); ``n_present`` (n_frames,): markers present;
+    ``jtj`` (n_frames, n_q, n_q): ``J^T W J`` at ``q`` (what the Laplace
+    covariance inverts; singular where the markers leave coordinates undetermined).
     """
 
     start: np.ndarray = None
     minima: np.ndarray = None
     on_bound: np.ndarray = None
     n_present: np.ndarray = None
+    jtj: np.ndarray = None
 
 
 def _marker_weights(weights, model: TreeModel, n_frames: int) -> np.ndarray:
@@ -289,6 +292,7 @@ def fit_tree_ls(
         minima=minima,
         on_bound=on_bound,
         n_present=n_present,
+        jtj=jtj,
     )
 
 

@@ -194,7 +194,7 @@ class _NoBar:
         pass
 
 
-def _progress(total: int, enabled: bool):
+def progress_bar(total: int, enabled: bool):
     if not enabled:
         return _NoBar()
     from tqdm import tqdm
@@ -264,7 +264,7 @@ def fit_part(
     frames_all = frames_all[(frames_all >= first) & (frames_all < stop)]
     writer = None
     timings = {"ls_s": 0.0, "bayes_s": 0.0, "write_posterior_s": 0.0}
-    bar = _progress(len(frames_all), options.progress)
+    bar = progress_bar(len(frames_all), options.progress)
     try:
         for lo in range(0, len(frames_all), options.chunk_frames):
             frames = frames_all[lo : lo + options.chunk_frames]

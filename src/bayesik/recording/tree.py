@@ -72,6 +72,7 @@ def fit_tree_frames(
     from bayesik.ls.laplace import is_singular
     from bayesik.ls.tree import fit_tree_ls
     from bayesik.recording.posterior_file import PosteriorWriter
+    from bayesik.recording.run import progress_bar
 
     n = len(markers)
     p = model.n_params
@@ -86,14 +87,14 @@ def fit_tree_frames(
     residual = np.full(markers.shape, np.nan)
     prior = TreePrior(ranges=options.prior_name == "custom")
     writer = None
-    bar = _progress(n, options.progress)
+    bar = progress_bar(n, options.progress)
     try:
         for lo in range(0, n, options.chunk_frames):
             frames = np.arange(lo, min(n, lo + options.chunk_frames))
             chunk = markers[frames]
             present = np.all(np.isfinite(chunk), axis=-1)
             fit = fit_tree_ls(model, chunk)
-            singular = is_singular(fit_jtj(fit, model, chunk))
+            singular = is_singular(fit.jtj)
             dof = 3 * present.sum(axis=-1) - p
             q = fit.q.copy()
             sd = fit.sd
@@ -104,7 +105,7 @@ def fit_tree_frames(
                 if absent:
                     flags[frame].append(f"missing({_names(absent)})")
                 if singular[i]:
-                    left = undetermined_parameters(fit_jtj(fit, model, chunk[i : i + 1])[0], names)
+                    left = undetermined_parameters(fit.jtj[i], names)
                     flags[frame].append(f"unidentifiable(params not determined: {_names(left)})")
                     q[i, [names.index(x) for x in left]] = np.nan
                 elif dof[i] <= 0:
@@ -164,18 +165,6 @@ def fit_tree_frames(
     return table, residual, writer is not None
 
 
-def fit_jtj(fit, model: TreeModel, markers: np.ndarray) -> np.ndarray:
-    """``J^T W J`` at the LS fit of ``markers`` (unit weights), (n, n_q, n_q)."""
-    from bayesik.kinematics.tree import tree_jacobian
-
-    jacobian = tree_jacobian(fit.q, model)
-    seen = np.all(np.isfinite(markers), axis=-1)
-    jacobian = np.where(seen[..., None, None], jacobian, 0.0).reshape(
-        len(fit.q), -1, model.n_params
-    )
-    return np.einsum("nmi,nmj->nij", jacobian, jacobian)
-
-
 def _subset(fit, index):
     import dataclasses
 
@@ -220,24 +209,6 @@ def _record_posterior(columns, flags, frames, posterior, names) -> None:
         few = [n for n, e in zip(names, ess[i], strict=False) if e < LOW_ESS]
         if few:
             flags[frame].append(f"bayes-low-ess(bulk ESS < {LOW_ESS:g}: {_names(few)})")
-
-
-class _NoBar:
-    def update(self, n):
-        pass
-
-    def close(self):
-        pass
-
-
-def _progress(total: int, enabled: bool):
-    if not enabled:
-        return _NoBar()
-    import sys
-
-    from tqdm import tqdm
-
-    return tqdm(total=total, unit="frame", desc="bayesik fit", file=sys.stderr, smoothing=0.1)
 
 
 def write_tree_fit(
@@ -301,16 +272,7 @@ def write_tree_fit(
                 "model_kind": "tree3d",
                 "model": str(model_path),
                 "param_names": list(model.param_names),
-                "coordinates": [
-                    {
-                        "column": c.name,
-                        "parameter": c.parameter,
-                        "sign": c.sign,
-                        "zero": c.zero,
-                        "is_angle": c.is_angle,
-                    }
-                    for c in reported
-                ],  # fmt: skip
+                "coordinates": [c.record() for c in reported],  # fmt: skip
                 "joints": [
                     {
                         "segment": s.name,

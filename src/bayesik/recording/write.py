@@ -143,16 +143,7 @@ def write_fit(
                 "misfit_sigma_m": options.misfit_sigma_m,
                 "residual_independence": result.independence,
                 "markers_file": _markers_record(recording),
-                "coordinates": [
-                    {
-                        "column": c.name,
-                        "parameter": c.parameter,
-                        "sign": c.sign,
-                        "zero": c.zero,
-                        "is_angle": c.is_angle,
-                    }
-                    for c in coordinates_of(recording.model_file)
-                ],
+                "coordinates": [c.record() for c in coordinates_of(recording.model_file)],
                 "files": sorted(
                     ["estimates.csv", "estimates.png", "config.json", *files]
                     + (["posterior.nc"] if result.posterior_path else [])

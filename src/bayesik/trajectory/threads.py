@@ -9,27 +9,17 @@ inputs), so the numbers do not depend on how many there are.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
 
 import jax
 
-THREADS_VARIABLE = "BAYESIK_THREADS"
-"""Caps the threads, as it does the diagnostics' (``bayesik batch`` sets 1 in each
-worker process)."""
+from bayesik.bayes.diagnostics import THREADS_VARIABLE, usable_cores  # noqa: F401
 
 
 def n_threads(n_tasks: int) -> int:
     """The cores this process may use, at most ``n_tasks`` and :data:`THREADS_VARIABLE`."""
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        cores = os.cpu_count() or 1
-    cap = os.environ.get(THREADS_VARIABLE, "")
-    if cap.strip().isdigit() and int(cap) > 0:
-        cores = min(cores, int(cap))
-    return max(1, min(cores, n_tasks))
+    return usable_cores(n_tasks)
 
 
 def map_x64(function: Callable, items: Iterable) -> list:
