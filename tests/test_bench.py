@@ -41,7 +41,9 @@ def test_bench_writes_every_method_with_the_contract_columns(tmp_path, capsys):
         "bayes-nuts",
         "bayes-metropolis-paper",
     ]
-    assert table.set_index("method").loc["ls-bfgs", "n"] == 4
+    # the paper's LS, the ratios' references, on the default sampler's poses
+    assert table.set_index("method").loc["ls-bfgs", "n"] == 8
+    assert table.set_index("method").loc["bayes-nuts", "n"] == 4
     # every row's ratios are its per-pose time over the two references' (the same
     # run), to the 6 significant digits bench.csv keeps
     rows = table.set_index("method")
@@ -52,7 +54,7 @@ def test_bench_writes_every_method_with_the_contract_columns(tmp_path, capsys):
         np.testing.assert_allclose(
             rows[column], rows["per_pose_s"] / rows.loc[reference, "per_pose_s"], rtol=2e-5
         )
-    assert table.set_index("method").loc["ls-bfgs-from-truth", "n"] == 4
+    assert table.set_index("method").loc["ls-bfgs-from-truth", "n"] == 8
     assert table.loc[table.method.str.startswith("bayes"), "rhat_max"].notna().all()
     assert "ls-bfgs" in capsys.readouterr().out
 

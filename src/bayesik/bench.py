@@ -6,12 +6,18 @@ times on them, reporting the median per-pose time, the compile (JIT) time
 spent once, and, for B-IK, the worst R-hat and bulk ESS over all poses and
 parameters and the share of poses meeting R-hat <= 1.01 and bulk ESS >= 1000.
 
-Slow references run on the first ``subset`` poses (stated in the ``n``
-column): ``ls-bfgs`` (the paper's LS, its time is the baseline of the ratio),
+The references run on the same ``n`` poses as the default sampler:
+``ls-bfgs`` (the paper's LS, its time is the baseline of the ratio) and
 ``ls-bfgs-from-truth`` (the same, started at the true pose as the paper's
 was: a timing reference only, an oracle no estimate here uses; the column
-``ratio_to_ls_bfgs_from_truth`` divides by it), ``bayes-nuts`` and
-``bayes-metropolis-paper``.
+``ratio_to_ls_bfgs_from_truth`` divides by it). The slow samplers,
+``bayes-nuts`` and ``bayes-metropolis-paper``, run on the first ``subset``
+poses (stated in the ``n`` column).
+
+The repeats are interleaved: after one untimed call of every method (which
+compiles), each round times every method once, so that a spell of load on a
+noisy machine falls on all of them alike rather than on whichever ran then;
+each row reports its median over the rounds.
 """
 
 from __future__ import annotations
@@ -47,32 +53,56 @@ class BenchRow:
     repeats: int
 
 
-def _time_ls(method, obs, repeats, **options):
-    times = [ls.estimate(method, obs, **options).duration_per_pose_s for _ in range(repeats)]
-    return statistics.median(times)
+def _ls_timer(method, obs, **options):
+    """A timer of one LS call: per-pose seconds and no posterior."""
+    return lambda: (ls.estimate(method, obs, **options).duration_per_pose_s, None)
+
+
+def _bayes_timer(fit, n_poses):
+    """A timer of one ``fit()`` (a :class:`Posterior`): per-pose wall seconds and the posterior."""
+
+    def timed():
+        start = time.perf_counter()
+        posterior = fit()
+        return (time.perf_counter() - start) / n_poses, posterior
+
+    return timed
+
+
+def _interleaved(timers: dict, repeats: int, say) -> dict:
+    """Median per-pose time of every timer over ``repeats`` interleaved rounds,
+    after one untimed call of each (which compiles, or loads from the on-disk
+    cache). Returns name -> (median s, compile s, last posterior or None)."""
+    times = {name: [] for name in timers}
+    compile_s, posteriors = {}, {}
+    for name, timer in timers.items():
+        say(f"{name}: first (compiling) call")
+        _, posterior = timer()
+        compile_s[name] = posterior.compile_s if posterior is not None else 0.0
+    for round_ in range(repeats):
+        say(f"round {round_ + 1} of {repeats}")
+        for name, timer in timers.items():
+            per_pose, posteriors[name] = timer()
+            times[name].append(per_pose)
+    return {
+        name: (statistics.median(times[name]), compile_s[name], posteriors[name]) for name in timers
+    }
+
+
+def _bayes_quality(posterior) -> tuple[float, float, float]:
+    """Worst bulk ESS, worst R-hat, and the share of poses with R-hat <= 1.01 and
+    bulk ESS >= 1000."""
+    ok = (posterior.rhat.max(axis=1) <= 1.01) & (posterior.ess_bulk.min(axis=1) >= 1000)
+    return float(np.nanmin(posterior.ess_bulk)), float(np.nanmax(posterior.rhat)), float(ok.mean())
 
 
 def _time_bayes(fit, n_poses, repeats):
     """Median per-pose wall time of ``fit()`` (a :class:`Posterior`) over ``repeats``
     calls after a first one that compiles, with its diagnostics."""
-    times, compile_s, posterior = [], 0.0, None
-    for i in range(repeats + 1):
-        start = time.perf_counter()
-        posterior = fit()
-        wall = time.perf_counter() - start
-        if i == 0:
-            # the first call compiles (or loads from the on-disk cache)
-            compile_s = posterior.compile_s
-            continue
-        times.append(wall / n_poses)
-    ok = (posterior.rhat.max(axis=1) <= 1.01) & (posterior.ess_bulk.min(axis=1) >= 1000)
-    return (
-        statistics.median(times),
-        compile_s,
-        float(np.nanmin(posterior.ess_bulk)),
-        float(np.nanmax(posterior.rhat)),
-        float(ok.mean()),
-    )
+    ((per_pose, compile_s, posterior),) = _interleaved(
+        {"fit": _bayes_timer(fit, n_poses)}, repeats, lambda message: None
+    ).values()
+    return (per_pose, compile_s, *_bayes_quality(posterior))
 
 
 def run_bench(
@@ -91,23 +121,13 @@ def run_bench(
     model = model_by_name(model_name)
     truth, obs = simulate(model, "code-2021", n, seed=seed)
     small = obs.subset(slice(0, min(subset, n)))
-    truth_start = from_truth(truth.subset(slice(0, small.n_poses)), OracleStart)
     say = progress or (lambda message: None)
-    rows = []
-    # (row name, LS method, poses, options): ls-bfgs-from-truth follows ls-bfgs
-    ls_runs = []
+    timers, sizes = {}, {}
     for method in ls.METHODS[model.kind]:
-        ls_runs.append((method, method, small if method == "ls-bfgs" else obs, {}))
+        timers[method] = _ls_timer(method, obs)
         if method == "ls-bfgs":
-            ls_runs.append(("ls-bfgs-from-truth", method, small, {"init": truth_start}))
-    for name, method, target, options in ls_runs:
-        say(f"{model_name}: {name} on {target.n_poses} poses")
-        per_pose = _time_ls(method, target, repeats, **options)
-        rows.append(
-            BenchRow(
-                model_name, name, per_pose, 0.0, np.nan, np.nan, target.n_poses, np.nan, repeats
-            )
-        )
+            truth_start = from_truth(truth, OracleStart)
+            timers["ls-bfgs-from-truth"] = _ls_timer(method, obs, init=truth_start)
     from bayesik.bayes import fit_posterior
 
     for sampler, method, target in (
@@ -115,13 +135,25 @@ def run_bench(
         ("nuts", "bayes-nuts", small),
         ("metropolis-paper", "bayes-metropolis-paper", small),
     ):
-        say(f"{model_name}: {method} on {target.n_poses} poses")
         fit = functools.partial(fit_posterior, target, sampler=sampler, seed=seed)
-        per_pose, compile_s, ess, rhat, share = _time_bayes(fit, target.n_poses, repeats)
+        timers[method] = _bayes_timer(fit, target.n_poses)
+        sizes[method] = target.n_poses
+    timed = _interleaved(timers, repeats, lambda message: say(f"{model_name}: {message}"))
+    rows = []
+    for method, (per_pose, compile_s, posterior) in timed.items():
+        quality = (np.nan,) * 3 if posterior is None else _bayes_quality(posterior)
         rows.append(
             BenchRow(
-                model_name, method, per_pose, compile_s, ess, rhat, target.n_poses, share, repeats
-            )
+                model_name,
+                method,
+                per_pose,
+                compile_s,
+                quality[0],
+                quality[1],
+                sizes.get(method, n),
+                quality[2],
+                repeats,
+            )  # fmt: skip
         )
     table = pd.DataFrame([vars(row) for row in rows])
     baseline = table.loc[table.method == "ls-bfgs", "per_pose_s"].iloc[0]

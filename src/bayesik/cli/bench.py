@@ -41,8 +41,8 @@ def add_command(subparsers) -> None:
         type=positive_int,
         default=100,
         help=(
-            "poses for the slow references: ls-bfgs, ls-bfgs-from-truth, bayes-nuts, "
-            "bayes-metropolis-paper (limb3d: biorbd-ik)"
+            "poses for the slow samplers: bayes-nuts, bayes-metropolis-paper "
+            "(limb3d: biorbd-ik); ls-bfgs and ls-bfgs-from-truth run on all --n poses"
         ),
     )
     add_seed(bench)
