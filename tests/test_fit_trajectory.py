@@ -79,8 +79,22 @@ def test_a_trajectory_fit_writes_the_per_frame_outputs_and_the_velocities(fitted
     assert trajectory["smoothness_order"] in (1, 2) and trajectory["sampler"] == "imh"
     assert set(trajectory["log_evidence_by_order"]) == {"1", "2"}
     assert trajectory["n_draws"] == 300 and trajectory["n_chains"] == 4
+    # the noise sd, constant or varying, by evidence less Schwarz's term: every
+    # order with either
+    assert set(trajectory["score_by_model"]) == {
+        f"order {o}, independent{v}" for o in (1, 2) for v in ("", ", varying sd")
+    }
+    scores = trajectory["score_by_model"]
+    chosen = f"order {trajectory['smoothness_order']}, independent" + (
+        ", varying sd" if trajectory["noise"] == "varying" else ""
+    )
+    assert scores[chosen] == max(scores.values())
     # the fitted noise sd is the table's and agrees with the per-frame LS sigma-hat
-    assert table["sigma_mean"].dropna().unique().tolist() == [pytest.approx(trajectory["sigma_m"])]
+    sigma = table["sigma_mean"].dropna()
+    if trajectory["noise"] == "constant":
+        assert sigma.unique().tolist() == [pytest.approx(trajectory["sigma_m"])]
+    else:
+        assert np.sqrt(np.mean(sigma**2)) == pytest.approx(trajectory["sigma_m"], rel=0.05)
     assert 0.5 < trajectory["sigma_m"] / table["sigma_ls"].median() < 2
     assert config["prior"] == "trajectory smoothness" and "vague_prior" not in config
     assert trajectory["warnings"] == [] and trajectory["residual"] == "independent"
@@ -132,7 +146,7 @@ def test_the_posterior_file_holds_the_draws_the_table_summarises_and_their_predi
         f"{m}_{a}" for m in model.marker_names for a in "xy"
     )
     observed = data.observed_data["markers"]
-    sigma = table["sigma_mean"].iloc[0]
+    sigma = table["sigma_mean"].to_numpy()[SEEN]
     shank_x = predictive["shank1_x"]
     spread = shank_x.std(("chain", "draw")).values
     # an observed marker's prediction: its noise and the pose's uncertainty
@@ -166,6 +180,7 @@ def test_the_velocity_storage_file_is_the_table_s_velocities_in_degrees(fitted):
         (("--prior", "ls-normal"), "does not apply"),
         (("--sampler", "metropolis-paper"), "samples with"),
         (("--ls-only",), "do not apply"),
+        (("--residual", "ar1", "--noise", "varying"), "independent residuals only"),
     ],
 )
 def test_what_a_trajectory_cannot_do_is_refused_before_fitting(tmp_path, capsys, options, words):
@@ -231,3 +246,5 @@ def test_trajectory_options_are_checked():
         FitOptions(trajectory=True, smoothness=3)
     with pytest.raises(io.BadInput, match="n_draws"):
         FitOptions(trajectory=True, n_draws=2)
+    with pytest.raises(io.BadInput, match="noise must be"):
+        FitOptions(trajectory=True, noise="heteroscedastic")

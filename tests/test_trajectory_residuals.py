@@ -1,14 +1,24 @@
-"""Trajectory residuals that are not independent: AR(1) series per marker coordinate.
+"""Trajectory residuals beyond independent noise of one sd: AR(1) series per marker
+coordinate, and a noise sd varying over time (log sigma_t linear between knots).
 
 Checked against dense linear algebra on a linear-Gaussian model (where the
-Laplace fit is exact): the mode, the marginal covariances and the evidence.
+Laplace fit is exact): the mode, the marginal covariances and the evidence;
+and on a chain whose simulated noise sd swings over the recording: the fitted
+sd follows it, and the evidence (with Schwarz's term for the extra
+hyperparameters) prefers it there and not where the sd is constant.
 """
+
+import warnings
 
 import numpy as np
 import pytest
 from scipy import linalg
 
-from bayesik.trajectory.laplace import Problem, Spec, laplace_at, posterior_mode
+from bayesik.kinematics import chain_markers
+from bayesik.models import paper_chain
+from bayesik.observation import ChainObservation
+from bayesik.trajectory import fit_trajectory
+from bayesik.trajectory.laplace import Problem, Spec, laplace_at, noise_basis, posterior_mode
 from bayesik.trajectory.prior import initial_sd, scaled_density, transition
 
 
@@ -137,3 +147,141 @@ def test_ar1_residuals_with_zero_correlation_are_the_independent_model(x64):
     plain = laplace_at(independent, posterior_mode(independent, start, hyper[:-1])[0], hyper[:-1])
     np.testing.assert_allclose(ar1.state, plain.state, rtol=1e-10, atol=1e-12)
     assert ar1.log_evidence == pytest.approx(plain.log_evidence, rel=1e-12)
+
+
+# ---------------------------------------------------------------------------
+# A noise sd varying over time
+
+KNOT_FRAMES = 4
+
+
+def varying_problem(order=1, n_frames=15, seed=0):
+    rng = np.random.default_rng(seed)
+    matrix = rng.normal(size=(3, 2, 2))
+    t = np.arange(n_frames) * 0.01
+    q = np.stack([np.sin(3 * t), np.cos(2 * t)], axis=1)
+    spec = Spec(LinearObserve(matrix), 0.01, order, 2, "independent", KNOT_FRAMES)
+    knots = np.log([0.02, 0.08, 0.03, 0.05, 0.01])  # 5 knots: frames 0, 4, ..., 16
+    assert spec.n_noise(n_frames) == len(knots)
+    sigma_t = np.exp(noise_basis(n_frames, len(knots), KNOT_FRAMES) @ knots)
+    markers = np.einsum("mkd,td->tmk", matrix, q)
+    markers = markers + sigma_t[:, None, None] * rng.normal(size=markers.shape)
+    markers[4, 1] = np.nan
+    markers[7:10] = np.nan
+    density = np.array([3.0, 0.5]) / 0.01 ** (2 * (order - 1))
+    return Problem(spec, markers), np.concatenate([np.log(density), knots]), sigma_t
+
+
+def test_the_noise_basis_interpolates_its_knots_and_a_longer_one_extends_a_shorter():
+    basis = noise_basis(17, 5, 4)
+    np.testing.assert_allclose(basis.sum(axis=1), 1.0)  # equal knots: a constant sd
+    np.testing.assert_allclose(basis[::4], np.eye(5))
+    np.testing.assert_array_equal(noise_basis(9, 5, 4), basis[:9])
+    spec = Spec(None, 0.01, 1, 2, "independent", 4)
+    assert [spec.n_noise(n) for n in (2, 5, 6, 17, 18)] == [2, 2, 3, 5, 6]
+    with pytest.raises(ValueError, match="independent residuals only"):
+        Spec(None, 0.01, 1, 2, "ar1", 4)
+    with pytest.raises(ValueError, match="at least 2"):
+        Spec(None, 0.01, 1, 2, "independent", 1)
+
+
+def test_a_linear_model_with_a_varying_sd_is_fitted_to_its_exact_posterior(x64):
+    problem, hyper, sigma_t = varying_problem()
+    spec = problem.spec
+    cov, h, y, _ = dense_model(problem, np.append(hyper[:2], [0.0, 0.0]))  # its noise unused
+    seen_frames = np.nonzero(problem.mask)[0]  # each seen marker's frame, in y's order
+    noise = np.diag(np.repeat(sigma_t[seen_frames] ** 2, 2))
+    start = np.zeros((problem.n_frames, spec.state_size))
+    state, _, converged = posterior_mode(problem, start, hyper)
+    assert converged
+    fit = laplace_at(problem, state, hyper)
+    np.testing.assert_allclose(fit.sigma_t, sigma_t, rtol=1e-12)
+    gain = cov @ h.T @ np.linalg.inv(h @ cov @ h.T + noise)
+    keep = np.eye(len(cov)) - gain @ h
+    posterior_cov = keep @ cov @ keep.T + gain @ noise @ gain.T
+    size = spec.state_size
+    np.testing.assert_allclose(fit.state.ravel(), gain @ y, rtol=1e-7, atol=1e-9)
+    blocks = np.stack(
+        [posterior_cov[t * size : (t + 1) * size, t * size : (t + 1) * size] for t in range(15)]
+    )
+    np.testing.assert_allclose(fit.covariance, blocks, rtol=1e-6, atol=1e-12)
+    factor = linalg.cho_factor(h @ cov @ h.T + noise)
+    exact = -0.5 * (
+        y @ linalg.cho_solve(factor, y)
+        + 2 * np.sum(np.log(np.diag(factor[0])))
+        + len(y) * np.log(2 * np.pi)
+    )
+    assert fit.log_evidence == pytest.approx(exact, rel=1e-9)
+
+
+def test_equal_knots_are_the_constant_sd_model(x64):
+    problem, hyper, _ = varying_problem()
+    equal = np.append(hyper[:2], np.full(5, np.log(0.04)))
+    constant = Problem(Spec(problem.spec.observe, 0.01, 1, 2), problem.markers)
+    start = np.zeros((problem.n_frames, problem.spec.state_size))
+    varying = laplace_at(problem, posterior_mode(problem, start, equal)[0], equal)
+    plain_hyper = np.append(hyper[:2], np.log(0.04))
+    plain = laplace_at(constant, posterior_mode(constant, start, plain_hyper)[0], plain_hyper)
+    np.testing.assert_allclose(varying.state, plain.state, rtol=1e-10, atol=1e-12)
+    assert varying.log_evidence == pytest.approx(plain.log_evidence, rel=1e-12)
+    assert varying.conditional_log_evidence == pytest.approx(
+        plain.conditional_log_evidence, rel=1e-10
+    )
+
+
+def swinging_noise(sd_of_t, seed):
+    """A 2-link chain swinging for 200 frames at 100 Hz, its noise sd ``sd_of_t(t)``."""
+    model = paper_chain(2)
+    t = np.arange(200) / 100.0
+    q = np.stack(
+        [0.01 * np.sin(2 * np.pi * t), 0.02 * np.cos(2 * np.pi * t),
+         1.2 + 0.4 * np.sin(2 * np.pi * t), -0.8 + 0.5 * np.sin(2 * np.pi * t + 1)],
+        axis=1,
+    )  # fmt: skip
+    sd = sd_of_t(t)
+    rng = np.random.default_rng(seed)
+    markers = chain_markers(q, model) + sd[:, None, None] * rng.normal(size=(200, 8, 2))
+    return ChainObservation(model, markers), q, sd
+
+
+@pytest.mark.slow
+def test_a_swinging_noise_sd_is_followed_and_preferred_by_the_evidence():
+    obs, q, sd = swinging_noise(lambda t: 1e-3 * (2.2 + 1.8 * np.sin(np.pi * t)), seed=4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fit = fit_trajectory(obs, 100.0, noise="evidence")
+    assert fit.noise == "varying"
+    scores = fit.score_by_model
+    assert scores["order 1, independent, varying sd"] > scores["order 1, independent"] + 20
+    # 16 coordinates a frame, a knot every 25 frames: each knot's sd is known to
+    # about 1 / sqrt(2 * 16 * 25) = 3.5%; linear interpolation of the sine's log adds
+    # a little between knots
+    ratio = fit.sigma_t / sd
+    assert np.all(np.abs(np.log(ratio[10:-10])) < 0.2), ratio.round(2)
+    # the intervals follow: where the noise is 10x larger, the angles' sd is about
+    # 10^(3/4) = 5.6x (a cubic-spline smoother's sd grows as sigma^(3/4): its
+    # bandwidth widens as sigma^(1/2)); a constant sd would leave them alike
+    noisy, quiet = np.argmax(sd), np.argmin(sd)
+    assert 4 < fit.q_sd[noisy, 2] / fit.q_sd[quiet, 2] < 8
+    assert np.mean(np.abs(fit.q - q)[:, 2:] < 1.96 * fit.q_sd[:, 2:]) > 0.85
+
+
+@pytest.mark.slow
+def test_a_constant_noise_sd_is_kept_by_the_evidence():
+    obs, _, _ = swinging_noise(lambda t: np.full_like(t, 2e-3), seed=5)
+    fit = fit_trajectory(obs, 100.0, noise="evidence")
+    assert fit.noise == "constant"
+    assert fit.sigma_m == pytest.approx(2e-3, rel=0.05)
+    # the varying fit itself stays near the constant (its knots are free)
+    assert set(fit.score_by_model) == {
+        "order 1, independent",
+        "order 1, independent, varying sd",
+    }
+
+
+def test_a_varying_sd_goes_with_independent_residuals_only():
+    obs, _, _ = swinging_noise(lambda t: np.full_like(t, 2e-3), seed=5)
+    with pytest.raises(ValueError, match="independent residuals only"):
+        fit_trajectory(obs, 100.0, residual="ar1", noise="varying")
+    with pytest.raises(ValueError, match="noise must be one of"):
+        fit_trajectory(obs, 100.0, noise="heteroscedastic")

@@ -105,6 +105,14 @@ def add_command(subparsers) -> None:
         "evidence",
     )
     trajectory.add_argument(
+        "--noise",
+        choices=("evidence", "constant", "varying"),
+        default="evidence",
+        help="the trajectory's noise sd: one for the recording, varying smoothly over time "
+        "(log sd linear between knots 0.25 s apart; independent residuals only), or the "
+        "one of higher evidence (default)",
+    )
+    trajectory.add_argument(
         "--draws",
         type=positive_int,
         default=1000,
@@ -160,6 +168,7 @@ def run(args) -> int:
         smoothness=args.smoothness if args.smoothness == "evidence" else int(args.smoothness),
         n_draws=args.draws,
         residual=args.residual,
+        noise=args.noise,
     )
     if args.trajectory:
         from bayesik.recording.trajectory import check_trajectory_options, frame_rate

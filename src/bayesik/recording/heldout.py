@@ -56,7 +56,7 @@ def _trajectory(obs, marker, seed, n_draws, rng, rate_hz, residual):
     fit = fit_trajectory(obs, rate_hz, residual=residual)
     posterior = sample_trajectory(fit, seed=seed, n_chains=4, n_draws=n_draws)
     q = np.moveaxis(posterior.q, 2, 0)  # (T, C, N, p)
-    predicted = _predictive(q, fit.sigma_m, obs.model, marker, rng)
+    predicted = _predictive(q, fit.sigma_t[:, None, None], obs.model, marker, rng)
     return predicted.reshape(len(q), -1, 2), posterior.ok
 
 

@@ -24,6 +24,9 @@ the rest of the recording does."""
 RESIDUAL_CHOICES = ("independent", "ar1", "evidence")
 """A trajectory's residual model: by evidence, independent, or AR(1) per marker coordinate."""
 
+NOISE_CHOICES = ("evidence", "constant", "varying")
+"""A trajectory's noise sd: by evidence, one for the recording, or varying over time."""
+
 SMOOTHNESS_CHOICES = ("evidence", 1, 2)
 """A trajectory's smoothness prior: by evidence, or the order of the Wiener process."""
 
@@ -70,6 +73,10 @@ class FitOptions:
         AR(1) series per marker coordinate (experimental: on the real walk its
         near-unit correlation lets slowly drifting marker offsets trade
         against the pose, see README), or the one of higher evidence.
+    noise : ``"evidence"``, ``"constant"`` or ``"varying"``
+        The trajectory's noise sd: the one of higher evidence (default), one
+        for the whole recording, or varying smoothly over time (with
+        independent residuals only; :func:`~bayesik.trajectory.fit_trajectory`).
     """
 
     prior: object = "vague"
@@ -84,6 +91,7 @@ class FitOptions:
     smoothness: object = "evidence"
     n_draws: int = 1000
     residual: str = "independent"
+    noise: str = "evidence"
 
     def __post_init__(self):
         if self.bayes_every < 0:
@@ -101,6 +109,15 @@ class FitOptions:
             raise BadInput(
                 f"residual must be one of {RESIDUAL_CHOICES}, got {self.residual!r}",
                 argument="residual",
+            )
+        if self.noise not in NOISE_CHOICES:
+            raise BadInput(
+                f"noise must be one of {NOISE_CHOICES}, got {self.noise!r}", argument="noise"
+            )
+        if self.noise == "varying" and self.residual == "ar1":
+            raise BadInput(
+                "a noise sd varying over time is fitted with independent residuals only",
+                argument="noise",
             )
         if self.n_draws < 8:
             raise BadInput(f"n_draws must be at least 8, got {self.n_draws}", argument="draws")

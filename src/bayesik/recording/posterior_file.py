@@ -26,8 +26,9 @@ def chain_predictive(model, q, sigma_m, frames, seed: int):
     model : ChainModel
     q : ndarray, shape (chains, draws, frames, p)
         Pose draws.
-    sigma_m : float or ndarray, shape (chains, draws, frames)
-        The marker noise sd of each draw (a trajectory's one fitted value).
+    sigma_m : float or ndarray, broadcastable to (chains, draws, frames)
+        The marker noise sd of each draw (a trajectory's fitted value, or one
+        per frame (frames,) where it varies over time).
     frames : ndarray of int
         The frames' numbers: frame ``f``'s noise draws from its own stream
         (``seed``, ``f``), so the file does not depend on chunking.

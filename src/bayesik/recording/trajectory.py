@@ -190,7 +190,11 @@ def fit_recording_trajectory(
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RuntimeWarning)
             fit = fit_trajectory(
-                obs, rate, SmoothnessPrior(options.smoothness), residual=options.residual
+                obs,
+                rate,
+                SmoothnessPrior(options.smoothness),
+                residual=options.residual,
+                noise=options.noise,
             )
     except (ValueError, FloatingPointError) as error:  # too few frames that fix a pose
         raise BadInput(f"{recording.data.source}: {error}", argument="trajectory") from error
@@ -199,7 +203,7 @@ def fit_recording_trajectory(
     if options.progress:
         print(
             f"bayesik fit --trajectory: fitted order {fit.order}, {fit.residual} residuals, "
-            f"in {fit_s:.1f} s; "
+            f"a {fit.noise} noise sd, in {fit_s:.1f} s; "
             f"drawing {options.n_chains} x {options.n_draws}",
             flush=True,
         )
@@ -213,7 +217,7 @@ def fit_recording_trajectory(
     table = part.table
     ls_q = np.column_stack([table.values[f"{name}_ls"] for name in fit.param_names])
     shift = _branch_shifts(fit.q, ls_q, obs.model.angle_mask)
-    _put_summaries(table, posterior, shift, fit.sigma_m, fallback=options.sampler != "nuts")
+    _put_summaries(table, posterior, shift, fit.sigma_t, fallback=options.sampler != "nuts")
     verdict = status.TrajectoryFrames(
         usable=~np.all(np.isnan(ls_q), axis=1),
         converged=fit.laplace.converged,
@@ -282,9 +286,10 @@ def _branch_shifts(mode: np.ndarray, ls_q: np.ndarray, angle_mask) -> np.ndarray
 
 
 def _put_summaries(
-    table: FrameTable, posterior, shift: np.ndarray, sigma_m: float, fallback: bool
+    table: FrameTable, posterior, shift: np.ndarray, sigma_t: np.ndarray, fallback: bool
 ) -> None:
-    """Every frame's posterior columns and velocity columns from the draws
+    """Every frame's posterior columns and velocity columns from the draws, and
+    ``sigma_mean`` the fitted noise sd of each frame (``sigma_t``, (T,))
     (``bayes_fallback``: NUTS drew where ``fallback`` allowed another sampler)."""
     names = posterior.fit.param_names
     n_frames, d = shift.shape
@@ -311,7 +316,7 @@ def _put_summaries(
     for j, name in enumerate(names):
         table.put(f"{name}_rhat", frames, rhat[:, j])
         table.put(f"{name}_ess_bulk", frames, ess_bulk[:, j])
-    table.put("sigma_mean", frames, np.where(withhold, np.nan, sigma_m))
+    table.put("sigma_mean", frames, np.where(withhold, np.nan, sigma_t))
     table.put("ess_tail_min", frames, np.nanmin(ess_tail, axis=-1))
     drawn_again = fallback and posterior.sampler == "nuts"
     table.put("bayes_fallback", frames, np.full(n_frames, float(drawn_again)))
@@ -380,7 +385,7 @@ def write_trajectory_posterior(path, posterior, obs, shift, marker_names, seed: 
     writer = PosteriorWriter(path, marker_names)
     chain = np.arange(n_chains)
     draw = np.arange(n_draws)
-    sigma = posterior.fit.sigma_m
+    sigma_t = posterior.fit.sigma_t
     for lo in range(0, n_frames, PREDICTIVE_BLOCK_FRAMES):
         frames = np.arange(lo, min(lo + PREDICTIVE_BLOCK_FRAMES, n_frames))
         coords = {"chain": chain, "draw": draw, "frame": frames}
@@ -391,7 +396,7 @@ def write_trajectory_posterior(path, posterior, obs, shift, marker_names, seed: 
             f"{name}_velocity": (dims, posterior.velocity[:, :, frames, j])
             for j, name in enumerate(names)
         }
-        predictive = chain_predictive(obs.model, q, sigma, frames, seed)
+        predictive = chain_predictive(obs.model, q, sigma_t[frames], frames, seed)
         shape = (n_chains, n_draws, len(frames))
         acceptance = np.broadcast_to(posterior.acceptance[:, None, None], shape)
         stats = {"acceptance_rate": (dims, np.array(acceptance))}
@@ -416,6 +421,7 @@ def _attrs(posterior) -> dict:
         "sampler": posterior.sampler,
         "order": fit.order,
         "residual": fit.residual,
+        "noise": fit.noise,
         "rho": fit.rho,
         "divergences": posterior.divergences,
         "sigma_m": fit.sigma_m,

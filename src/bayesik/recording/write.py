@@ -106,7 +106,7 @@ def write_fit(
             fit = trajectory.fit
             how = (
                 f"trajectory, order {fit.order}, {fit.residual} residuals, "
-                f"sampler {trajectory.posterior.sampler}"
+                f"{fit.noise} noise sd, sampler {trajectory.posterior.sampler}"
             )
         axes = plot_estimates(result.table, names, mask)
         figure = axes[0].figure
@@ -206,10 +206,15 @@ def _trajectory_record(trajectory) -> dict:
         "smoothness_density": dict(zip(fit.param_names, map(float, fit.density), strict=True)),
         "density_units": f"units^2 / s^{2 * fit.order + 1} (rad or m)",
         "sigma_m": fit.sigma_m,
+        "noise": fit.noise,
+        **_noise_record(fit),
         "residual": fit.residual,
         "rho": fit.rho,
         "log_evidence_by_order": {str(k): float(v) for k, v in fit.evidence_by_order.items()},
         "log_evidence_by_model": {k: float(v) for k, v in fit.evidence_by_model.items()},
+        "score_by_model": {k: float(v) for k, v in fit.score_by_model.items()},
+        "model_choice": "the highest score: the conditional log evidence less half the log "
+        "of its observed marker coordinates per hyperparameter (Schwarz)",
         "converged": bool(laplace.converged),
         "reason": laplace.reason,
         "sampler": posterior.sampler,
@@ -225,6 +230,21 @@ def _trajectory_record(trajectory) -> dict:
         "warnings": list(trajectory.result.warnings),
     }
     return _finite_or_none(record)
+
+
+def _noise_record(fit) -> dict:
+    """A varying noise sd's knots: their spacing (s) and values (m); ``sigma_m`` is
+    then the RMS over frames (each frame's sd is ``sigma_mean`` in estimates.csv)."""
+    if fit.noise != "varying":
+        return {}
+    knot_frames = fit.laplace.spec.noise_knot_frames
+    d = fit.laplace.spec.n_coords
+    knots = np.exp(np.asarray(fit.laplace.hyper[d:], dtype=float))  # independent residuals: no rho
+    return {
+        "noise_knot_s": knot_frames / fit.rate_hz,
+        "noise_knot_sigma_m": [float(v) for v in knots],
+        "sigma_m_range": [float(fit.sigma_t.min()), float(fit.sigma_t.max())],
+    }
 
 
 def _finite_or_none(value):

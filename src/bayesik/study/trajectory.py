@@ -28,7 +28,8 @@ fix the pose; its Laplace interval); LS + a 4th-order zero-lag
 Butterworth at 6 Hz (no interval); the extended Kalman/RTS smoother at the
 trajectory fit's hyperparameters (its interval); per-frame B-IK (the default
 sampler, the vague prior); trajectory B-IK (order 1, independent residuals,
-4 x 1000 exact draws), and the same with AR(1) residuals (experimental).
+4 x 1000 exact draws), the same with a noise sd varying over time (log sd
+linear between knots 0.25 s apart), and with AR(1) residuals (experimental).
 Velocities are the smoothers' own, and the per-frame methods' central
 differences (no interval).
 
@@ -58,6 +59,7 @@ METHODS = (
     "Kalman/RTS",
     "per-frame B-IK",
     "trajectory B-IK",
+    "trajectory B-IK, varying sd",
     "trajectory B-IK, AR(1)",
 )
 RATE_HZ = 200.0
@@ -219,6 +221,16 @@ def estimate(obs, rate_hz: float, seed: int) -> dict:
     )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
+        fit_varying = fit_trajectory(obs, rate_hz, noise="varying")
+        varying = sample_trajectory(fit_varying, seed=seed)
+    results["trajectory B-IK, varying sd"] = (
+        varying.q.mean(axis=(0, 1)),
+        *varying.interval("q"),
+        varying.velocity.mean(axis=(0, 1)),
+        *varying.interval("velocity"),
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
         fit_ar1 = fit_trajectory(obs, rate_hz, residual="ar1")
         ar1 = sample_trajectory(fit_ar1, seed=seed)
     results["trajectory B-IK, AR(1)"] = (
@@ -291,7 +303,8 @@ def run_trajectory_study(
 ) -> dict:
     """Run ``n`` simulations of every design; write ``trajectory_scores.csv`` (one row
     per simulation, method, coordinate and quantity, appended as each simulation
-    ends, so a killed run keeps what it did), ``trajectory_table.csv`` and ``.md``.
+    ends, so a killed run keeps what it did, every design's simulation ``i``
+    before any design's ``i + 1``), ``trajectory_table.csv`` and ``.md``.
 
     Returns ``{name: path}``.
     """
@@ -306,8 +319,10 @@ def run_trajectory_study(
     scores_path = out / "trajectory_scores.csv"
     scores_path.unlink(missing_ok=True)
     start = time.perf_counter()
-    for design in designs:
-        for sim in range(n):
+    # simulation-major: a run stopped early has as many simulations of every design
+    # (each has its own stream, so the order changes no number)
+    for sim in range(n):
+        for design in designs:
             markers = simulate_trial(model, t, q_true, design, sim, seed)
             results = estimate(ChainObservation(model, markers), RATE_HZ, seed + sim)
             rows = pd.DataFrame(score(results, q_true, velocity_true, model, design, sim))

@@ -106,7 +106,7 @@ def kalman_smoother(
     markers: np.ndarray,
     rate_hz: float,
     density: np.ndarray,
-    sigma_m: float,
+    sigma_m,
     first_q: np.ndarray,
     order: int = 1,
 ) -> KalmanResult:
@@ -121,7 +121,8 @@ def kalman_smoother(
     rate_hz : float
     density : ndarray, shape (d,)
         Spectral density of each coordinate (as :class:`~.fit.TrajectoryFit`'s).
-    sigma_m : float
+    sigma_m : float or ndarray, shape (T,)
+        The marker noise sd, one or per frame.
     first_q : ndarray, shape (d,)
         Prior mean of the first frame's pose (the first frame's LS pose, as
         users start it), with the vague sd of :data:`~.prior.INITIAL_SD`; the
@@ -132,6 +133,7 @@ def kalman_smoother(
     dt_s = 1.0 / rate_hz
     markers = np.asarray(markers, dtype=float)
     n_frames = markers.shape[0]
+    sigma_t = np.broadcast_to(np.asarray(sigma_m, dtype=float), (n_frames,))
     d = len(density)
     a1, q1 = transition(order)
     a = np.kron(a1, np.eye(d))
@@ -154,10 +156,11 @@ def kalman_smoother(
             h = np.zeros((int(seen.sum()) * markers.shape[-1], size))
             h[:, :d] = jacobian[seen].reshape(-1, d)
             innovation = (markers[t][seen] - predicted[seen]).ravel()
-            gain_t = np.linalg.solve(h @ cov @ h.T + sigma_m**2 * np.eye(len(h)), h @ cov).T
+            variance = sigma_t[t] ** 2
+            gain_t = np.linalg.solve(h @ cov @ h.T + variance * np.eye(len(h)), h @ cov).T
             mean = mean + gain_t @ innovation
             joseph = np.eye(size) - gain_t @ h
-            cov = joseph @ cov @ joseph.T + sigma_m**2 * gain_t @ gain_t.T
+            cov = joseph @ cov @ joseph.T + variance * gain_t @ gain_t.T
         filtered_mean[t], filtered_cov[t] = mean, cov
     smoothed_mean, smoothed_cov = filtered_mean.copy(), filtered_cov.copy()
     for t in range(n_frames - 2, -1, -1):

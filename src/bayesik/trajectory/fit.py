@@ -25,7 +25,15 @@ from bayesik.kinematics import chain_markers
 from bayesik.ls import fit_chain_ls
 from bayesik.models import ChainModel
 from bayesik.observation import ChainObservation
-from bayesik.trajectory.laplace import RESIDUALS, Problem, Spec, TrajectoryLaplace, fit_laplace
+from bayesik.trajectory.laplace import (
+    NOISES,
+    RESIDUALS,
+    Problem,
+    Spec,
+    TrajectoryLaplace,
+    first_scored_frame,
+    fit_laplace,
+)
 from bayesik.trajectory.prior import ORDERS, SmoothnessPrior
 from bayesik.trajectory.threads import map_x64
 
@@ -42,6 +50,11 @@ RHO_START_MAX = 0.9
 """The AR(1) residuals' correlation starts at the LS residuals' median lag-1
 autocorrelation, at most this (an L-BFGS start at a near-unit correlation sits
 where the evidence's curvature is extreme)."""
+
+NOISE_KNOT_S = 0.25
+"""Knot spacing (s) of a noise sd that varies over time (``noise="varying"``):
+``log sigma_t`` linear between knots this far apart, about a stance phase's
+loading or a swing's fastest part; a stride at 1 s gets five."""
 
 MIN_FRAMES = 10
 """Fewer usable frames than this leave the smoothness barely identified: a warning."""
@@ -86,7 +99,10 @@ class TrajectoryFit:
         Conditional log evidence of every order fitted (with the residual
         model chosen).
     evidence_by_model : dict
-        Conditional log evidence of every ``(order, residual)`` fitted.
+        Conditional log evidence of every model fitted (order, residual, noise).
+    score_by_model : dict
+        What the models were chosen by: that evidence less Schwarz's term for
+        their hyperparameters (:func:`_score`).
     duration_s : float
     """
 
@@ -96,6 +112,7 @@ class TrajectoryFit:
     evidence_by_order: dict
     duration_s: float
     evidence_by_model: dict = None
+    score_by_model: dict = None
 
     @property
     def order(self) -> int:
@@ -105,6 +122,16 @@ class TrajectoryFit:
     def residual(self) -> str:
         """``"independent"`` or ``"ar1"``: the residual model fitted."""
         return self.laplace.spec.residual
+
+    @property
+    def noise(self) -> str:
+        """``"constant"`` or ``"varying"``: the noise sd's model."""
+        return self.laplace.spec.noise
+
+    @property
+    def sigma_t(self) -> np.ndarray:
+        """The noise sd of every frame (T,), m."""
+        return self.laplace.sigma_t
 
     @property
     def rho(self) -> float:
@@ -131,6 +158,7 @@ class TrajectoryFit:
 
     @property
     def sigma_m(self) -> float:
+        """The noise sd (m); where it varies over time, its RMS over frames."""
         return self.laplace.sigma_m
 
     @property
@@ -156,11 +184,19 @@ def usable_frames(obs: ChainObservation) -> np.ndarray:
     return np.all(counts >= MIN_MARKERS_PER_SEGMENT, axis=0)
 
 
-def start_from_ls(obs: ChainObservation, dt_s: float, order: int, residual: str = "independent"):
+def start_from_ls(
+    obs: ChainObservation,
+    dt_s: float,
+    order: int,
+    residual: str = "independent",
+    noise_knot_frames: int = 0,
+):
     """Per-frame LS, angles unwrapped and bridged across unusable frames.
 
     Returns the start ``state`` (T, D) of the scaled state and the start
-    ``hyper``: the median LS sigma-hat (for AR(1) residuals, then the LS
+    ``hyper``: the median LS sigma-hat (with knots ``noise_knot_frames``
+    apart, at each knot the median over the usable frames within a knot
+    spacing of it, the overall one where there are none; for AR(1) residuals, then the LS
     residuals' median lag-1 autocorrelation, at most :data:`RHO_START_MAX`),
     and densities from the variance of
     the LS trajectory's ``(order + 1)``-th differences less what the LS
@@ -197,6 +233,16 @@ def start_from_ls(obs: ChainObservation, dt_s: float, order: int, residual: str 
     signal = np.where(spread - noise > 1e-3 * spread, spread - noise, 1e-3 * spread)
     density = np.maximum(np.nan_to_num(signal, nan=1e-12), 1e-12) / dt_s ** (2 * order + 1)
     hyper = np.append(np.log(density), np.log(sigma))
+    if noise_knot_frames:
+        spec = Spec(None, dt_s, order, q.shape[1], residual, noise_knot_frames)
+        centres = np.arange(spec.n_noise(obs.n_poses)) * noise_knot_frames
+        local = np.full(len(centres), sigma)
+        for j, centre in enumerate(centres):
+            near = np.abs(kept - centre) <= noise_knot_frames
+            value = np.nanmedian(ls.sigma_hat_m[near]) if near.any() else np.nan
+            if np.isfinite(value) and value > 0:
+                local[j] = value
+        hyper = np.append(np.log(density), np.log(local))
     if residual == "ar1":
         rho = _lag1(obs.markers_m[usable] - chain_markers(ls.q, obs.model))
         hyper = np.append(hyper, np.arctanh(np.clip(rho, 0.0, RHO_START_MAX)))
@@ -219,6 +265,7 @@ def fit_trajectory(
     rate_hz: float,
     prior: SmoothnessPrior | None = None,
     residual: str = "independent",
+    noise: str = "constant",
 ) -> TrajectoryFit:
     """The posterior of a chain's whole trajectory, in its Laplace approximation.
 
@@ -235,6 +282,12 @@ def fit_trajectory(
         coordinate's an AR(1) series (soft tissue and model mismatch move
         markers smoothly, not frame by frame), or whichever has the higher
         conditional evidence (each fitted at every order).
+    noise : ``"constant"``, ``"varying"`` or ``"evidence"``
+        The noise sd: one for the whole recording, or varying smoothly over
+        time (``log sigma_t`` linear between knots :data:`NOISE_KNOT_S`
+        apart, each knot's value a type-II ML hyperparameter), or whichever
+        has the higher conditional evidence. A varying sd goes with
+        independent residuals only.
 
     Returns
     -------
@@ -260,30 +313,44 @@ def fit_trajectory(
     dt_s = 1.0 / rate_hz
     if residual not in RESIDUALS + ("evidence",):
         raise ValueError(f"residual must be one of {RESIDUALS} or 'evidence', got {residual!r}")
+    if noise not in NOISES + ("evidence",):
+        raise ValueError(f"noise must be one of {NOISES} or 'evidence', got {noise!r}")
+    if residual == "ar1" and noise == "varying":
+        raise ValueError("a noise sd varying over time is fitted with independent residuals only")
     orders = ORDERS if prior.order == "evidence" else (prior.order,)
     residuals = RESIDUALS if residual == "evidence" else (residual,)
+    noises = NOISES if noise == "evidence" else (noise,)
+    models = [
+        (order, res, sd)
+        for res in residuals
+        for sd in noises
+        for order in orders
+        if not (res == "ar1" and sd == "varying")
+    ]
+    knot_frames = max(2, round(NOISE_KNOT_S * rate_hz))
     d = obs.model.n_params
     fits = {}
     with jax.enable_x64(True):
-        for noise in residuals:
-            for order in orders:
-                spec = Spec(_observe(obs.model), dt_s, order, d, noise)
-                state, hyper = start_from_ls(obs, dt_s, order, noise)
-                problem = Problem(spec, obs.markers_m)
-                starts = [np.append(hyper[:d] + shift, hyper[d:]) for shift in DENSITY_STARTS]
-                # each start's fit on a thread of its own (they share nothing)
-                candidates = map_x64(functools.partial(fit_laplace, problem, state), starts)
-                fits[order, noise] = max(candidates, key=_evidence_key)
+        for order, res, sd in models:
+            knots = knot_frames if sd == "varying" else 0
+            spec = Spec(_observe(obs.model), dt_s, order, d, res, knots)
+            state, hyper = start_from_ls(obs, dt_s, order, res, knots)
+            problem = Problem(spec, obs.markers_m)
+            starts = [np.append(hyper[:d] + shift, hyper[d:]) for shift in DENSITY_STARTS]
+            # each start's fit on a thread of its own (they share nothing)
+            candidates = map_x64(functools.partial(fit_laplace, problem, state), starts)
+            fits[order, res, sd] = max(candidates, key=_evidence_key)
     evidence = {key: fit.conditional_log_evidence for key, fit in fits.items()}
-    best = (orders[0], residuals[0])
+    scores = {key: _score(fit) for key, fit in fits.items()}
+    best = models[0]
     if len(fits) > 1:
-        finite = {key: value for key, value in evidence.items() if np.isfinite(value)}
+        finite = {key: value for key, value in scores.items() if np.isfinite(value)}
         if finite:
             best = max(finite, key=finite.get)
         if len(finite) < len(evidence):
             warnings.warn(
                 f"the models' evidence could not all be compared ({evidence}): order "
-                f"{best[0]} with {best[1]} residuals is kept",
+                f"{best[0]} with {best[1]} residuals and a {best[2]} noise sd is kept",
                 RuntimeWarning,
                 stacklevel=2,
             )
@@ -292,10 +359,35 @@ def fit_trajectory(
         laplace=fits[best],
         param_names=obs.model.param_names,
         rate_hz=float(rate_hz),
-        evidence_by_order={o: v for (o, r), v in evidence.items() if r == best[1]},
+        evidence_by_order={o: v for (o, *rest), v in evidence.items() if rest == list(best[1:])},
         duration_s=time.perf_counter() - start_time,
-        evidence_by_model={f"order {o}, {r}": v for (o, r), v in evidence.items()},
+        evidence_by_model={_model_name(*key): v for key, v in evidence.items()},
+        score_by_model={_model_name(*key): v for key, v in scores.items()},
     )
+
+
+def _score(laplace: TrajectoryLaplace) -> float:
+    """What models are chosen by: the conditional log evidence less half the log of
+    the observed marker coordinates it counts per hyperparameter (Schwarz 1978).
+
+    The hyperparameters are maximised, not integrated out, so a model that
+    nests another (a varying noise sd a constant one, AR(1) residuals
+    independent ones) never has the lower evidence, whatever the data; the
+    term is Schwarz's approximation of what integrating them would cost.
+    Orders 1 and 2 have as many hyperparameters, so it does not change their
+    comparison."""
+    markers, mask = laplace.problem.markers, laplace.problem.mask
+    first = first_scored_frame(mask)
+    if first is None:
+        return float("nan")
+    n_cells = int(mask[first:].sum()) * markers.shape[-1]
+    return laplace.conditional_log_evidence - 0.5 * len(laplace.hyper) * math.log(max(n_cells, 2))
+
+
+def _model_name(order: int, residual: str, noise: str) -> str:
+    """A fitted model's name in ``evidence_by_model``: ``"order 1, independent"``,
+    with ``", varying sd"`` where its noise sd varies over time."""
+    return f"order {order}, {residual}" + (", varying sd" if noise == "varying" else "")
 
 
 def _warn_if_doubtful(laplace: TrajectoryLaplace, usable: np.ndarray) -> None:

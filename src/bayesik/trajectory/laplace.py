@@ -3,7 +3,9 @@
 The model (:mod:`.prior`): every coordinate an integrated Wiener process of
 density ``s[j]`` across frames; every observed marker coordinate
 ``y = f(q_t) + e``, missing markers dropping out, with ``e`` independent
-``N(0, sigma^2)`` or an AR(1) series across frames (:attr:`Spec.residual`). For given
+``N(0, sigma_t^2)`` or an AR(1) series across frames (:attr:`Spec.residual`),
+its sd one constant or varying smoothly over time (:attr:`Spec.noise_knot_frames`:
+``log sigma_t`` linear between knots, :func:`noise_basis`). For given
 ``(s, sigma)`` the mode is found by Gauss–Newton over the whole trajectory
 (an iterated extended Kalman/RTS smoother in information form,
 :mod:`.banded`), from a start that only sets where it linearises first.
@@ -37,6 +39,7 @@ from bayesik.trajectory.prior import (
 )
 
 RESIDUALS = ("independent", "ar1")
+NOISES = ("constant", "varying")
 
 MAX_NEWTON = 60
 MAX_OUTER = 8
@@ -71,6 +74,11 @@ class Spec:
         each marker coordinate's an AR(1) series across frames, stationary sd
         sigma and lag-1 correlation rho (:func:`neg_log_likelihood`), with
         one more hyperparameter, ``atanh rho``.
+    noise_knot_frames : int
+        0: one noise sd for every frame; otherwise ``log sigma_t`` is linear
+        between knots this many frames apart (the first at frame 0, the last at
+        or after the last frame, :func:`noise_basis`), one hyperparameter per
+        knot. Independent residuals only.
     """
 
     observe: Callable
@@ -78,15 +86,35 @@ class Spec:
     order: int
     n_coords: int
     residual: str = "independent"
+    noise_knot_frames: int = 0
 
     def __post_init__(self):
         if self.residual not in RESIDUALS:
             raise ValueError(f"residual must be one of {RESIDUALS}, got {self.residual!r}")
+        if self.noise_knot_frames < 0 or self.noise_knot_frames == 1:
+            raise ValueError(
+                f"noise_knot_frames must be 0 (a constant sd) or at least 2, got "
+                f"{self.noise_knot_frames}"
+            )
+        if self.noise_knot_frames and self.residual != "independent":
+            raise ValueError(
+                "a noise sd varying over time is fitted with independent residuals only"
+            )
 
     @property
-    def n_hyper(self) -> int:
-        """``(log s_1, ..., log s_d, log sigma[, atanh rho])``."""
-        return self.n_coords + 1 + (self.residual == "ar1")
+    def noise(self) -> str:
+        """``"constant"`` or ``"varying"``: the noise sd's model."""
+        return "varying" if self.noise_knot_frames else "constant"
+
+    def n_noise(self, n_frames: int) -> int:
+        """Noise hyperparameters for ``n_frames``: 1, or one per knot."""
+        if not self.noise_knot_frames:
+            return 1
+        return -(-(max(n_frames, 2) - 1) // self.noise_knot_frames) + 1
+
+    def n_hyper(self, n_frames: int) -> int:
+        """``(log s_1, ..., log s_d, log sigma (one or per knot)[, atanh rho])``."""
+        return self.n_coords + self.n_noise(n_frames) + (self.residual == "ar1")
 
     @property
     def state_size(self) -> int:
@@ -136,7 +164,12 @@ class TrajectoryLaplace:
     density : ndarray, shape (d,)
         Spectral density of each coordinate (units^2 / s^(2 order + 1)).
     sigma_m : float
-        Marker noise sd (m): the residuals' stationary sd.
+        Marker noise sd (m): the residuals' stationary sd; where it varies over
+        time, its root mean square over frames.
+    sigma_t : ndarray, shape (T,)
+        The noise sd of every frame (m).
+    hyper : ndarray
+        ``(log s_1, ..., log s_d, log sigma (one or per knot)[, atanh rho])``.
     rho : float
         The residuals' lag-1 correlation across frames (0 for independent ones).
     log_evidence : float
@@ -159,6 +192,8 @@ class TrajectoryLaplace:
     covariance: np.ndarray
     density: np.ndarray
     sigma_m: float
+    sigma_t: np.ndarray
+    hyper: np.ndarray
     rho: float
     log_evidence: float
     conditional_log_evidence: float
@@ -181,12 +216,6 @@ class TrajectoryLaplace:
         d = self.spec.n_coords
         block = np.diagonal(self.covariance, axis1=-2, axis2=-1)[:, k * d : (k + 1) * d]
         return np.sqrt(block) / self.spec.dt_s**k
-
-    @property
-    def hyper(self) -> np.ndarray:
-        """``(log s_1, ..., log s_d, log sigma[, atanh rho])``."""
-        hyper = np.append(np.log(self.density), np.log(self.sigma_m))
-        return np.append(hyper, np.arctanh(self.rho)) if self.spec.residual == "ar1" else hyper
 
 
 # ---------------------------------------------------------------------------
@@ -228,12 +257,40 @@ def residuals(spec: Spec, q, markers, mask):
     return jnp.where(mask[..., None], markers - predicted, 0.0)
 
 
-def _split(spec: Spec, hyper):
-    """``(log densities (d,), log sigma, rho)`` of ``hyper`` (rho 0 for independent
-    residuals)."""
+def noise_basis(n_frames: int, n_knots: int, knot_frames: int) -> np.ndarray:
+    """Hat functions (n_frames, n_knots): knot ``j`` at frame ``j * knot_frames``,
+    each 1 there and falling linearly to 0 at its neighbours, so ``basis @ v``
+    interpolates knot values ``v`` linearly (a partition of unity: equal values
+    give a constant). The first rows of a longer recording's basis are a
+    shorter one's, so the evidence of a recording's first frames
+    (:func:`conditional_evidence`) uses the same sd there.
+
+    Examples
+    --------
+    >>> noise_basis(5, 3, 2).tolist()
+    [[1.0, 0.0, 0.0], [0.5, 0.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.5, 0.5], [0.0, 0.0, 1.0]]
+    """
+    frames = np.arange(n_frames)[:, None] / knot_frames
+    return np.maximum(0.0, 1.0 - np.abs(frames - np.arange(n_knots)[None, :]))
+
+
+def log_noise_sd(spec: Spec, noise_hyper, n_frames: int):
+    """Every frame's log noise sd (n_frames,) from the noise hyperparameters; a
+    constant sd's as one scalar (its terms then sum as they always have)."""
+    if not spec.noise_knot_frames:
+        return noise_hyper[0]
+    basis = noise_basis(n_frames, noise_hyper.shape[0], spec.noise_knot_frames)
+    return jnp.asarray(basis) @ noise_hyper
+
+
+def _split(spec: Spec, hyper, n_frames: int):
+    """``(log densities (d,), log sigma (per frame (n_frames,) or one), rho)`` of ``hyper``
+    (rho 0 for independent residuals). The number of noise knots is what
+    ``hyper`` holds past the densities (less rho)."""
     d = spec.n_coords
-    rho = jnp.tanh(hyper[d + 1]) if spec.residual == "ar1" else 0.0
-    return hyper[:d], hyper[d], rho
+    n_noise = hyper.shape[0] - d - (spec.residual == "ar1")
+    rho = jnp.tanh(hyper[-1]) if spec.residual == "ar1" else 0.0
+    return hyper[:d], log_noise_sd(spec, hyper[d : d + n_noise], n_frames), rho
 
 
 def _pairs(mask):
@@ -244,7 +301,8 @@ def _pairs(mask):
 
 
 def _residual_nll(spec: Spec, residual, mask, log_sigma, rho):
-    """``-log p`` of residuals (..., T, m, k), zero where missing, normalised.
+    """``-log p`` of residuals (..., T, m, k), zero where missing, normalised;
+    ``log_sigma`` the log noise sd of every frame (T,) or one for all.
 
     AR(1): a marker coordinate's residual given its value a frame before is
     ``N(rho e_{t-1}, sigma^2 (1 - rho^2))``; its first frame, and a frame after
@@ -254,6 +312,11 @@ def _residual_nll(spec: Spec, residual, mask, log_sigma, rho):
     a gap in one marker costs a little information, never adds any.
     """
     k = residual.shape[-1]
+    if jnp.ndim(log_sigma):  # one sd per frame (independent residuals only)
+        n_observed = jnp.sum(mask, axis=-1) * k  # (..., T)
+        base = 0.5 * jnp.sum(n_observed * (LOG_2PI + 2 * log_sigma), axis=-1)
+        rss = jnp.sum(residual**2, axis=(-2, -1))  # (..., T)
+        return 0.5 * jnp.sum(rss * jnp.exp(-2 * log_sigma), axis=-1) + base
     n_observed = jnp.sum(mask, axis=(-2, -1)) * k
     base = 0.5 * n_observed * (LOG_2PI + 2 * log_sigma)
     if spec.residual == "independent":
@@ -270,14 +333,15 @@ def _residual_nll(spec: Spec, residual, mask, log_sigma, rho):
 
 
 def neg_log_likelihood(spec: Spec, q, markers, mask, log_sigma, rho=0.0):
-    """``-log p(markers | q, sigma[, rho])`` for trajectories ``q`` (..., T, d), normalised."""
+    """``-log p(markers | q, sigma[, rho])`` for trajectories ``q`` (..., T, d),
+    normalised; ``log_sigma`` per frame (T,) or one for all."""
     return _residual_nll(spec, residuals(spec, q, markers, mask), mask, log_sigma, rho)
 
 
 def neg_log_posterior(spec: Spec, state, hyper, markers, mask):
     """``-log p(markers, state | hyper)`` (the unnormalised posterior of the state)."""
     d = spec.n_coords
-    log_density, log_sigma, rho = _split(spec, hyper)
+    log_density, log_sigma, rho = _split(spec, hyper, state.shape[-2])
     likelihood = neg_log_likelihood(spec, state[..., :d], markers, mask, log_sigma, rho)
     return likelihood + neg_log_prior(spec, state, log_density)
 
@@ -310,10 +374,12 @@ def precision(spec: Spec, state, hyper, mask):
     diagonal: the precision stays block tridiagonal.
     """
     d, size = spec.n_coords, spec.state_size
-    log_density, log_sigma, rho = _split(spec, hyper)
+    log_density, log_sigma, rho = _split(spec, hyper, state.shape[0])
     diagonal, below = _prior_blocks(spec, log_density, state.shape[0])
     jacobian = jnp.where(mask[..., None, None], _jacobian(spec, state[:, :d]), 0.0)
     weight = jnp.exp(-2 * log_sigma)
+    if jnp.ndim(weight):
+        weight = weight[:, None, None]  # per frame
     pad = ((0, 0), (0, size - d), (0, size - d))
     if spec.residual == "independent":
         flat = jacobian.reshape(state.shape[0], -1, d)
@@ -364,7 +430,7 @@ def _linearised_evidence(spec, hyper, state, markers, mask):
         "tmkd,td->tmk", _jacobian(spec, q), step[:, :d]
     )
     linear_residual = jnp.where(mask[..., None], linear_residual, 0.0)
-    log_density, log_sigma, rho = _split(spec, hyper)
+    log_density, log_sigma, rho = _split(spec, hyper, state.shape[0])
     neg_log_lik = _residual_nll(spec, linear_residual, mask, log_sigma, rho)
     neg_log_joint = neg_log_lik + neg_log_prior(spec, state + step, log_density)
     size = spec.state_size * state.shape[0]
@@ -448,8 +514,8 @@ def fit_laplace(problem: Problem, state, hyper) -> TrajectoryLaplace:
     problem : Problem
     state : ndarray, shape (T, D)
         Where Gauss–Newton starts (where it first linearises, nothing more).
-    hyper : ndarray, shape (spec.n_hyper,)
-        Starting ``(log s_1, ..., log s_d, log sigma[, atanh rho])``.
+    hyper : ndarray, shape (spec.n_hyper(T),)
+        Starting ``(log s_1, ..., log s_d, log sigma (one or per knot)[, atanh rho])``.
     """
     hyper = np.asarray(hyper, dtype=float)
     state, total_newton, newton_ok = posterior_mode(problem, state, hyper)
@@ -470,6 +536,15 @@ def fit_laplace(problem: Problem, state, hyper) -> TrajectoryLaplace:
     return laplace_at(problem, state, hyper, total_newton, n_outer, reason)
 
 
+def first_scored_frame(mask) -> int | None:
+    """The first frame the conditional evidence scores: the one after the first
+    :data:`EVIDENCE_SKIP_FRAMES` frames with a marker seen (None if none is)."""
+    observed = np.flatnonzero(np.asarray(mask).any(axis=1))
+    if len(observed) == 0:
+        return None
+    return int(observed[min(EVIDENCE_SKIP_FRAMES, len(observed)) - 1] + 1)
+
+
 def conditional_evidence(spec: Spec, hyper, state, markers, mask, evidence: float) -> float:
     """Evidence of the frames after the first :data:`EVIDENCE_SKIP_FRAMES` observed, given those.
 
@@ -478,11 +553,8 @@ def conditional_evidence(spec: Spec, hyper, state, markers, mask, evidence: floa
     masked tail would only cost precision). NaN where the recording is too
     short or either is not finite.
     """
-    observed = np.flatnonzero(np.asarray(mask).any(axis=1))
-    if len(observed) == 0:
-        return float("nan")
-    first = observed[min(EVIDENCE_SKIP_FRAMES, len(observed)) - 1] + 1
-    if first >= state.shape[0]:
+    first = first_scored_frame(mask)
+    if first is None or first >= state.shape[0]:
         return float("nan")
     head = float(_evidence(spec, hyper, state[:first], markers[:first], mask[:first]))
     value = evidence - head
@@ -508,6 +580,8 @@ def laplace_at(problem: Problem, state, hyper, n_newton=0, n_outer=0, reason="")
     evidence = float(evidence)
     conditional = conditional_evidence(spec, hyper_j, state_j, markers, mask, evidence)
     hyper = np.asarray(hyper, dtype=float)
+    _, log_sigma, rho = _split(spec, hyper_j, state_j.shape[0])
+    sigma_t = np.broadcast_to(np.exp(np.asarray(log_sigma, dtype=float)), state_j.shape[:1])
     return TrajectoryLaplace(
         problem=problem,
         state=np.asarray(state),
@@ -515,8 +589,10 @@ def laplace_at(problem: Problem, state, hyper, n_newton=0, n_outer=0, reason="")
         unders=np.asarray(unders),
         covariance=np.asarray(covariance),
         density=np.exp(hyper[: spec.n_coords]),
-        sigma_m=float(np.exp(hyper[spec.n_coords])),
-        rho=float(np.tanh(hyper[spec.n_coords + 1])) if spec.residual == "ar1" else 0.0,
+        sigma_m=float(np.sqrt(np.mean(sigma_t**2))),
+        sigma_t=sigma_t,
+        hyper=hyper,
+        rho=float(rho),
         log_evidence=evidence,
         conditional_log_evidence=conditional,
         n_newton=int(n_newton),
