@@ -49,11 +49,11 @@ def _per_frame(obs, marker, seed, n_draws, rng):
     return predicted.reshape(len(draws), -1, 2)  # (T, draws, 2)
 
 
-def _trajectory(obs, marker, seed, n_draws, rng, rate_hz, residual):
+def _trajectory(obs, marker, seed, n_draws, rng, rate_hz, residual, noise):
     from bayesik.trajectory import fit_trajectory
     from bayesik.trajectory.sample import sample_trajectory
 
-    fit = fit_trajectory(obs, rate_hz, residual=residual)
+    fit = fit_trajectory(obs, rate_hz, residual=residual, noise=noise)
     posterior = sample_trajectory(fit, seed=seed, n_chains=4, n_draws=n_draws)
     q = np.moveaxis(posterior.q, 2, 0)  # (T, C, N, p)
     predicted = _predictive(q, fit.sigma_t[:, None, None], obs.model, marker, rng)
@@ -69,6 +69,7 @@ def heldout_marker_coverage(
     seed: int = 0,
     n_draws: int = 1000,
     residual: str = "independent",
+    noise: str = "constant",
 ) -> pd.DataFrame:
     """Coverage of each held-out marker's posterior predictive interval.
 
@@ -93,6 +94,9 @@ def heldout_marker_coverage(
         A held-out marker's whole series is unseen, so its predictive is
         its model position plus N(0, sigma^2) under either model; AR(1)
         residuals change the pose's posterior and sigma.
+    noise : str
+        The trajectory's noise sd model (``"constant"``, ``"varying"`` or
+        ``"evidence"``): the predictive noise is each frame's sd.
 
     Returns
     -------
@@ -117,7 +121,9 @@ def heldout_marker_coverage(
             if method == "per-frame":
                 predicted = _per_frame(held, marker, seed, n_draws, rng)
             else:
-                predicted, ok = _trajectory(held, marker, seed, n_draws, rng, rate_hz, residual)
+                predicted, ok = _trajectory(
+                    held, marker, seed, n_draws, rng, rate_hz, residual, noise
+                )
             low = np.quantile(predicted, tail, axis=1)
             high = np.quantile(predicted, 1 - tail, axis=1)
             actual = obs.markers_m[:, marker]
