@@ -264,6 +264,14 @@ def test_a_swinging_noise_sd_is_followed_and_preferred_by_the_evidence():
     noisy, quiet = np.argmax(sd), np.argmin(sd)
     assert 4 < fit.q_sd[noisy, 2] / fit.q_sd[quiet, 2] < 8
     assert np.mean(np.abs(fit.q - q)[:, 2:] < 1.96 * fit.q_sd[:, 2:]) > 0.85
+    # the exact draws weigh every frame by its own sd: the independence chain on
+    # the Laplace proposal fits (a per-frame sd it ignored would not)
+    from bayesik.trajectory.sample import sample_trajectory
+
+    posterior = sample_trajectory(fit, seed=0, n_draws=300, sampler="imh")
+    assert posterior.pareto_k < 0.5 and posterior.ok
+    draws_sd = posterior.q.std(axis=(0, 1))
+    np.testing.assert_allclose(draws_sd[10:-10, 2:], fit.q_sd[10:-10, 2:], rtol=0.25)
 
 
 @pytest.mark.slow
@@ -272,7 +280,7 @@ def test_a_constant_noise_sd_is_kept_by_the_evidence():
     fit = fit_trajectory(obs, 100.0, noise="evidence")
     assert fit.noise == "constant"
     assert fit.sigma_m == pytest.approx(2e-3, rel=0.05)
-    # the varying fit itself stays near the constant (its knots are free)
+    # both were fitted and scored
     assert set(fit.score_by_model) == {
         "order 1, independent",
         "order 1, independent, varying sd",
