@@ -293,3 +293,63 @@ def test_a_varying_sd_goes_with_independent_residuals_only():
         fit_trajectory(obs, 100.0, residual="ar1", noise="varying")
     with pytest.raises(ValueError, match="noise must be one of"):
         fit_trajectory(obs, 100.0, noise="heteroscedastic")
+
+
+# ---------------------------------------------------------------------------
+# Clusters that move on their segments (soft-tissue artefact)
+
+
+def test_cluster_offsets_of_zero_are_the_chain_s_markers(x64):
+    from bayesik.trajectory.fit import ChainObserve, ClusterObserve, cluster_names
+
+    model = paper_chain(2)
+    q = np.array([0.01, 0.02, 1.2, -0.8])
+    observe = ClusterObserve(model)
+    assert observe.n_coords == 8 and cluster_names(model)[:3] == (
+        "offset1_x",
+        "offset1_y",
+        "offset2_x",
+    )
+    np.testing.assert_array_equal(
+        np.asarray(observe(np.append(q, np.zeros(4)))), np.asarray(ChainObserve(model)(q))
+    )
+    # an offset moves only its own segment's markers, in that segment's frame
+    moved = np.asarray(observe(np.append(q, [0.0, 0.0, 0.01, 0.0])))
+    shift = moved - np.asarray(ChainObserve(model)(q))
+    segment = np.asarray(model.marker_segment)
+    np.testing.assert_allclose(shift[segment == 0], 0.0, atol=1e-15)
+    along = 0.01 * np.array([np.cos(q[2] + q[3]), np.sin(q[2] + q[3])])
+    np.testing.assert_allclose(
+        shift[segment == 1], np.broadcast_to(along, shift[segment == 1].shape)
+    )
+
+
+@pytest.mark.slow
+def test_cluster_offsets_restore_the_angles_coverage_under_soft_tissue_artefact():
+    """The distal cluster slides along its segment with the joint's angle (8 mm at
+    most): independent noise puts the distal angle's intervals off the truth, a
+    drifting cluster offset covers it."""
+    model = paper_chain(2)
+    rate_hz, n_frames = 100.0, 120
+    t = np.arange(n_frames) / rate_hz
+    q = np.stack(
+        [0.01 * np.sin(2 * np.pi * t), 0.02 * np.cos(2 * np.pi * t),
+         1.2 + 0.4 * np.sin(2 * np.pi * t), -0.8 + 0.5 * np.sin(2 * np.pi * t + 1)],
+        axis=1,
+    )  # fmt: skip
+    offsets = np.zeros((n_frames, 2, 2))
+    swing = (q[:, 3] - q[:, 3].mean()) / np.ptp(q[:, 3])  # -0.5 .. 0.5 with the joint
+    offsets[:, 1] = 0.016 * swing[:, None] * np.array([0.8, 0.6])
+    rng = np.random.default_rng(3)
+    markers = chain_markers(q, model, offsets=offsets) + 5e-4 * rng.normal(size=(n_frames, 8, 2))
+    obs = ChainObservation(model, markers)
+    covered = {}
+    for residual in ("independent", "cluster"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            fit = fit_trajectory(obs, rate_hz, residual=residual)
+        error = np.abs(fit.q[:, 2:4] - q[:, 2:4])
+        covered[residual] = np.mean(error < 1.96 * fit.q_sd[:, 2:4], axis=0)
+    assert fit.residual == "cluster" and fit.q.shape == (n_frames, 8)
+    assert covered["independent"].min() < 0.5, covered
+    assert covered["cluster"].min() > 0.8, covered

@@ -47,7 +47,7 @@ def joint_positions(q, model: ChainModel, xp=np):
     return _segment_frames(q, model, xp)[2]
 
 
-def chain_markers(q, model: ChainModel, xp=np):
+def chain_markers(q, model: ChainModel, xp=np, offsets=None):
     """Global marker positions of a chain in pose ``q``.
 
     Parameters
@@ -55,6 +55,9 @@ def chain_markers(q, model: ChainModel, xp=np):
     q : array, shape (..., n + 2)
         Poses (m, rad).
     model : ChainModel
+    offsets : array, shape (..., n, 2), optional
+        Each segment's marker cluster moved rigidly by this much in the
+        segment's frame (m): added to its markers' local positions.
 
     Returns
     -------
@@ -70,9 +73,11 @@ def chain_markers(q, model: ChainModel, xp=np):
     cos_psi, sin_psi, joints = _segment_frames(q, model, xp)
     segment = model.marker_segment
     local = xp.asarray(model.markers_local_m)
+    if offsets is not None:
+        local = local + offsets[..., segment, :]
     c, s = cos_psi[..., segment], sin_psi[..., segment]
-    x = c * local[:, 0] - s * local[:, 1]
-    y = s * local[:, 0] + c * local[:, 1]
+    x = c * local[..., 0] - s * local[..., 1]
+    y = s * local[..., 0] + c * local[..., 1]
     return joints[..., segment, :] + xp.stack([x, y], axis=-1)
 
 

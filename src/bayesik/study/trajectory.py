@@ -29,7 +29,9 @@ Butterworth at 6 Hz (no interval); the extended Kalman/RTS smoother at the
 trajectory fit's hyperparameters (its interval); per-frame B-IK (the default
 sampler, the vague prior); trajectory B-IK (order 1, independent residuals,
 4 x 1000 exact draws), the same with a noise sd varying over time (log sd
-linear between knots 0.25 s apart), and with AR(1) residuals (experimental).
+linear between knots 0.25 s apart), with AR(1) residuals (experimental), and
+with every cluster moving rigidly on its segment by an offset that drifts
+smoothly (``residual="cluster"``, experimental; scored on the pose).
 Velocities are the smoothers' own, and the per-frame methods' central
 differences (no interval).
 
@@ -61,6 +63,7 @@ METHODS = (
     "trajectory B-IK",
     "trajectory B-IK, varying sd",
     "trajectory B-IK, AR(1)",
+    "trajectory B-IK, cluster offsets",
 )
 RATE_HZ = 200.0
 SIGMA_MID_M = 1e-3
@@ -238,6 +241,20 @@ def estimate(obs, rate_hz: float, seed: int) -> dict:
         *ar1.interval("q"),
         ar1.velocity.mean(axis=(0, 1)),
         *ar1.interval("velocity"),
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        fit_cluster = fit_trajectory(obs, rate_hz, residual="cluster")
+        cluster = sample_trajectory(fit_cluster, seed=seed)
+    d = model.n_params  # the pose; the clusters' offsets follow it
+    results["trajectory B-IK, cluster offsets"] = tuple(
+        value[..., :d]
+        for value in (
+            cluster.q.mean(axis=(0, 1)),
+            *cluster.interval("q"),
+            cluster.velocity.mean(axis=(0, 1)),
+            *cluster.interval("velocity"),
+        )
     )
     return results
 

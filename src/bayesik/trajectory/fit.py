@@ -34,7 +34,7 @@ from bayesik.trajectory.laplace import (
     first_scored_frame,
     fit_laplace,
 )
-from bayesik.trajectory.prior import ORDERS, SmoothnessPrior
+from bayesik.trajectory.prior import INITIAL_SD, ORDERS, SmoothnessPrior
 from bayesik.trajectory.threads import map_x64
 
 DENSITY_STARTS = (0.0, math.log(1e-4))
@@ -55,6 +55,23 @@ NOISE_KNOT_S = 0.25
 """Knot spacing (s) of a noise sd that varies over time (``noise="varying"``):
 ``log sigma_t`` linear between knots this far apart, about a stance phase's
 loading or a swing's fastest part; a stride at 1 s gets five."""
+
+RESIDUAL_MODELS = RESIDUALS + ("cluster",)
+"""``"cluster"`` (experimental): independent noise about markers whose clusters
+each move rigidly in their segment's frame, by an offset that drifts smoothly
+(soft-tissue artefact as it is usually described): two more coordinates per
+segment (:class:`ClusterObserve`), each an integrated Wiener process of its own
+density, starting N(0, :data:`CLUSTER_OFFSET_SD_M`)."""
+
+CLUSTER_OFFSET_SD_M = 0.02
+"""Prior sd of each cluster's offset in the first frame (m): thigh clusters
+move 10 to 30 mm on the bone in gait, shank ones 5 to 10 mm (Leardini et al.
+2005). Informative on purpose: a free offset of every cluster would leave the
+chain's position unidentified (the root cluster's offset is its translation)."""
+
+CLUSTER_DENSITY_START = 1e-4
+"""The offsets' spectral density start (m^2 / s^3 at order 1: a drift of
+about 6 mm over a second), scaled by ``s^2`` per order above."""
 
 MIN_FRAMES = 10
 """Fewer usable frames than this leave the smoothness barely identified: a warning."""
@@ -83,6 +100,35 @@ class ChainObserve:
 
     def __hash__(self):
         return hash(self._key)
+
+
+class ClusterObserve:
+    """A chain's markers with every segment's cluster moved rigidly in its
+    segment's frame: the pose ``(d,)`` then each segment's offset ``(x, y)``."""
+
+    def __init__(self, model: ChainModel):
+        self.model = model
+        self._key = ("cluster",) + ChainObserve(model)._key
+
+    @property
+    def n_coords(self) -> int:
+        return self.model.n_params + 2 * self.model.n_links
+
+    def __call__(self, q):
+        d, n = self.model.n_params, self.model.n_links
+        offsets = q[..., d:].reshape(q.shape[:-1] + (n, 2))
+        return chain_markers(q[..., :d], self.model, xp=jnp, offsets=offsets)
+
+    def __eq__(self, other):
+        return isinstance(other, ClusterObserve) and self._key == other._key
+
+    def __hash__(self):
+        return hash(self._key)
+
+
+def cluster_names(model: ChainModel) -> tuple[str, ...]:
+    """The offset coordinates' names: ``offset1_x``, ``offset1_y``, ... (segment 1 first)."""
+    return tuple(f"offset{s + 1}_{a}" for s in range(model.n_links) for a in "xy")
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,7 +166,9 @@ class TrajectoryFit:
 
     @property
     def residual(self) -> str:
-        """``"independent"`` or ``"ar1"``: the residual model fitted."""
+        """``"independent"``, ``"ar1"`` or ``"cluster"``: the residual model fitted."""
+        if isinstance(self.laplace.spec.observe, ClusterObserve):
+            return "cluster"
         return self.laplace.spec.residual
 
     @property
@@ -232,9 +280,17 @@ def start_from_ls(
     )
     signal = np.where(spread - noise > 1e-3 * spread, spread - noise, 1e-3 * spread)
     density = np.maximum(np.nan_to_num(signal, nan=1e-12), 1e-12) / dt_s ** (2 * order + 1)
+    if residual == "cluster":  # every offset starts at zero, still
+        n_offsets = 2 * obs.model.n_links
+        state = np.concatenate(
+            [np.pad(block, ((0, 0), (0, n_offsets))) for block in np.split(state, order + 1, 1)],
+            axis=1,
+        )
+        offset_density = CLUSTER_DENSITY_START * 4.0 ** (order - 1)
+        density = np.append(density, np.full(n_offsets, offset_density))
     hyper = np.append(np.log(density), np.log(sigma))
     if noise_knot_frames:
-        spec = Spec(None, dt_s, order, q.shape[1], residual, noise_knot_frames)
+        spec = Spec(None, dt_s, order, len(density), "independent", noise_knot_frames)
         centres = np.arange(spec.n_noise(obs.n_poses)) * noise_knot_frames
         local = np.full(len(centres), sigma)
         for j, centre in enumerate(centres):
@@ -277,11 +333,14 @@ def fit_trajectory(
         Frame rate (frames are equally spaced).
     prior : SmoothnessPrior, optional
         The prior linking frames (default: Wiener velocity).
-    residual : ``"independent"``, ``"ar1"`` or ``"evidence"``
+    residual : ``"independent"``, ``"ar1"``, ``"cluster"`` or ``"evidence"``
         The markers' residuals: independent across frames, each marker
         coordinate's an AR(1) series (soft tissue and model mismatch move
-        markers smoothly, not frame by frame), or whichever has the higher
-        conditional evidence (each fitted at every order).
+        markers smoothly, not frame by frame), independent about clusters
+        that each move rigidly on their segment (:data:`RESIDUAL_MODELS`,
+        experimental: the fit's coordinates then end with the offsets,
+        :func:`cluster_names`), or whichever of the first two has the
+        higher conditional evidence (each fitted at every order).
     noise : ``"constant"``, ``"varying"`` or ``"evidence"``
         The noise sd: one for the whole recording, or varying smoothly over
         time (``log sigma_t`` linear between knots :data:`NOISE_KNOT_S`
@@ -311,8 +370,10 @@ def fit_trajectory(
     if not rate_hz > 0:
         raise ValueError(f"rate_hz must be positive, got {rate_hz}")
     dt_s = 1.0 / rate_hz
-    if residual not in RESIDUALS + ("evidence",):
-        raise ValueError(f"residual must be one of {RESIDUALS} or 'evidence', got {residual!r}")
+    if residual not in RESIDUAL_MODELS + ("evidence",):
+        raise ValueError(
+            f"residual must be one of {RESIDUAL_MODELS} or 'evidence', got {residual!r}"
+        )
     if noise not in NOISES + ("evidence",):
         raise ValueError(f"noise must be one of {NOISES} or 'evidence', got {noise!r}")
     if residual == "ar1" and noise == "varying":
@@ -333,7 +394,7 @@ def fit_trajectory(
     with jax.enable_x64(True):
         for order, res, sd in models:
             knots = knot_frames if sd == "varying" else 0
-            spec = Spec(_observe(obs.model), dt_s, order, d, res, knots)
+            spec = _spec(obs.model, dt_s, order, res, knots)
             state, hyper = start_from_ls(obs, dt_s, order, res, knots)
             problem = Problem(spec, obs.markers_m)
             starts = [np.append(hyper[:d] + shift, hyper[d:]) for shift in DENSITY_STARTS]
@@ -357,7 +418,8 @@ def fit_trajectory(
     _warn_if_doubtful(fits[best], usable_frames(obs))
     return TrajectoryFit(
         laplace=fits[best],
-        param_names=obs.model.param_names,
+        param_names=obs.model.param_names
+        + (cluster_names(obs.model) if best[1] == "cluster" else ()),
         rate_hz=float(rate_hz),
         evidence_by_order={o: v for (o, *rest), v in evidence.items() if rest == list(best[1:])},
         duration_s=time.perf_counter() - start_time,
@@ -382,6 +444,16 @@ def _score(laplace: TrajectoryLaplace) -> float:
         return float("nan")
     n_cells = int(mask[first:].sum()) * markers.shape[-1]
     return laplace.conditional_log_evidence - 0.5 * len(laplace.hyper) * math.log(max(n_cells, 2))
+
+
+def _spec(model: ChainModel, dt_s: float, order: int, residual: str, knots: int) -> Spec:
+    """The Laplace fit's spec of a residual model (``"cluster"``: independent noise
+    about clusters that move, :class:`ClusterObserve`)."""
+    if residual != "cluster":
+        return Spec(_observe(model), dt_s, order, model.n_params, residual, knots)
+    observe = ClusterObserve(model)
+    first_sd = (INITIAL_SD[0],) * model.n_params + (CLUSTER_OFFSET_SD_M,) * (2 * model.n_links)
+    return Spec(observe, dt_s, order, observe.n_coords, "independent", knots, first_sd)
 
 
 def _model_name(order: int, residual: str, noise: str) -> str:

@@ -49,6 +49,12 @@ GRADIENT_TOLERANCE = 0.1
 """A hyperparameter optimum: no log hyperparameter moves the evidence by more
 than this many nats per unit (a 10% change in any of them by 0.01 nats);
 L-BFGS's own successful stops were seen up to 0.06."""
+LOG_DENSITY_FLOOR = math.log(1e-14)
+"""L-BFGS keeps every log spectral density above this: a density of 1e-14
+units^2 / s^(2 order + 1) lets a coordinate drift by well under a micrometre
+(microradian) in a second, as good as none, where one tending to zero (a
+cluster offset that the evidence would hold constant) makes the precision
+overflow."""
 HYPER_TOLERANCE = 1e-4
 """The outer loop stops once no log hyperparameter moves by more than this."""
 
@@ -79,6 +85,9 @@ class Spec:
         between knots this many frames apart (the first at frame 0, the last at
         or after the last frame, :func:`noise_basis`), one hyperparameter per
         knot. Independent residuals only.
+    first_sd : tuple of float, optional
+        The first frame's prior sd of each coordinate (default
+        :data:`~.prior.INITIAL_SD`'s, vague); a cluster offset's is informative.
     """
 
     observe: Callable
@@ -87,6 +96,7 @@ class Spec:
     n_coords: int
     residual: str = "independent"
     noise_knot_frames: int = 0
+    first_sd: tuple | None = None
 
     def __post_init__(self):
         if self.residual not in RESIDUALS:
@@ -236,7 +246,7 @@ def _process(spec: Spec, log_density):
 
 
 def _initial_sd(spec: Spec):
-    return jnp.asarray(initial_sd(spec.order, spec.dt_s, spec.n_coords))
+    return jnp.asarray(initial_sd(spec.order, spec.dt_s, spec.n_coords, spec.first_sd))
 
 
 def neg_log_prior(spec: Spec, state, log_density):
@@ -491,11 +501,23 @@ def _fit_hyper(problem: Problem, state, hyper):
             return 1e300, np.zeros_like(gradient)
         return value, gradient
 
-    start = np.asarray(hyper, dtype=float)
+    d = spec.n_coords
+    start = np.array(hyper, dtype=float)  # a copy: the densities may be floored
+    start[:d] = np.maximum(start[:d], LOG_DENSITY_FLOOR)
     if negative(start)[0] >= 1e300:
         return start, "the evidence is not finite at the hyperparameters' start"
     result = optimize.minimize(negative, start, jac=True, method="L-BFGS-B")
-    gradient = np.max(np.abs(result.jac))
+    if np.any(result.x[:d] < LOG_DENSITY_FLOOR):
+        # again with the floor as a bound (only then: bounds change L-BFGS-B's
+        # path, and so the last digits of every other fit)
+        bounds = [(LOG_DENSITY_FLOOR, None)] * d + [(None, None)] * (len(start) - d)
+        result = optimize.minimize(negative, start, jac=True, method="L-BFGS-B", bounds=bounds)
+    # the projected gradient: a density held at its floor, where the evidence would
+    # lower it further, is where it should be
+    held = (result.x[:d] <= LOG_DENSITY_FLOOR + 1e-9) & (result.jac[:d] > 0)
+    gradient = np.max(
+        np.abs(np.where(np.append(held, np.zeros(len(start) - d, bool)), 0.0, result.jac))
+    )
     # L-BFGS-B also stops "ABNORMAL" where its line search is lost in rounding
     # at the optimum: judged by the gradient it stopped at
     if not result.success and not gradient < GRADIENT_TOLERANCE:
@@ -524,8 +546,12 @@ def fit_laplace(problem: Problem, state, hyper) -> TrajectoryLaplace:
     for n_outer in range(1, MAX_OUTER + 1):  # noqa: B007 (reported after the loop)
         new_hyper, trouble = _fit_hyper(problem, state, hyper)
         moved = float(np.max(np.abs(new_hyper - hyper)))
-        hyper = new_hyper
-        state, n, newton_ok = posterior_mode(problem, state, hyper)
+        try:
+            new_state, n, newton_ok = posterior_mode(problem, state, new_hyper)
+        except FloatingPointError as error:  # kept: the last hyperparameters and their mode
+            reason = f"Gauss-Newton failed at the hyperparameters L-BFGS reached ({error})"
+            break
+        hyper, state = new_hyper, new_state
         total_newton += n
         if trouble:
             reason = trouble

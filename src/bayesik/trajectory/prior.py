@@ -105,6 +105,11 @@ def scaled_density(density, order: int, dt_s: float):
     return density * dt_s ** (2 * order + 1)
 
 
-def initial_sd(order: int, dt_s: float, n_coords: int) -> np.ndarray:
-    """Prior sd of the scaled first state, (order + 1) * n_coords, derivative-major."""
-    return np.repeat([INITIAL_SD[k] * dt_s**k for k in range(order + 1)], n_coords)
+def initial_sd(order: int, dt_s: float, n_coords: int, first_sd=None) -> np.ndarray:
+    """Prior sd of the scaled first state, (order + 1) * n_coords, derivative-major;
+    ``first_sd`` (n_coords,), where given, replaces :data:`INITIAL_SD`'s first for
+    the coordinates themselves."""
+    sd = np.repeat([INITIAL_SD[k] * dt_s**k for k in range(order + 1)], n_coords)
+    if first_sd is not None:
+        sd[:n_coords] = first_sd
+    return sd
