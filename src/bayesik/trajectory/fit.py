@@ -399,8 +399,14 @@ def fit_trajectory(
             problem = Problem(spec, obs.markers_m)
             starts = [np.append(hyper[:d] + shift, hyper[d:]) for shift in DENSITY_STARTS]
             # each start's fit on a thread of its own (they share nothing)
-            candidates = map_x64(functools.partial(fit_laplace, problem, state), starts)
-            fits[order, res, sd] = max(candidates, key=_evidence_key)
+            candidates = map_x64(functools.partial(_fit_or_error, problem, state), starts)
+            fitted = [c for c in candidates if isinstance(c, TrajectoryLaplace)]
+            if not fitted:
+                raise FloatingPointError(
+                    f"the trajectory (order {order}, {res} residuals, {sd} noise sd) could not "
+                    f"be fitted from any start: {candidates[0]}"
+                )
+            fits[order, res, sd] = max(fitted, key=_evidence_key)
     evidence = {key: fit.conditional_log_evidence for key, fit in fits.items()}
     scores = {key: _score(fit) for key, fit in fits.items()}
     best = models[0]
@@ -444,6 +450,15 @@ def _score(laplace: TrajectoryLaplace) -> float:
         return float("nan")
     n_cells = int(mask[first:].sum()) * markers.shape[-1]
     return laplace.conditional_log_evidence - 0.5 * len(laplace.hyper) * math.log(max(n_cells, 2))
+
+
+def _fit_or_error(problem: Problem, state, hyper):
+    """:func:`fit_laplace` from one start, or the error that stopped it (a start
+    where the precision is not positive definite in floating point)."""
+    try:
+        return fit_laplace(problem, state, hyper)
+    except FloatingPointError as error:
+        return error
 
 
 def _spec(model: ChainModel, dt_s: float, order: int, residual: str, knots: int) -> Spec:
