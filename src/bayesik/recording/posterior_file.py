@@ -66,6 +66,55 @@ def chain_predictive(model, q, sigma_m, frames, seed: int):
     return xr.Dataset(variables, coords=coords, attrs={"units": "m"})
 
 
+def rotation_predictive(model, before_m, q, sigma_m, frames, seed: int):
+    """The posterior predictive of a rotation's second-frame markers, as an
+    ``xarray.Dataset``: what :func:`chain_predictive` is for a chain.
+
+    Each marker's first-frame reading turned by each draw ``(rx, ry, dphi)``
+    about its CoR, plus noise of sd ``sigma sqrt(noise_frames)`` per
+    coordinate: the likelihood's own, which takes the first frame as given and
+    so carries both frames' noise (``sigma`` is the marker noise sd bayesik
+    reports, :func:`~bayesik.models.marker_noise_scale`). NaN where the
+    marker is not seen in the first frame.
+
+    Parameters
+    ----------
+    model : RotationModel
+    before_m : ndarray, shape (frames, markers, 2)
+        The first frame's markers of these frames.
+    q : ndarray, shape (chains, draws, frames, 3)
+    sigma_m : ndarray, broadcastable to (chains, draws, frames)
+    frames : ndarray of int
+        As :func:`chain_predictive`'s (each frame's noise from its own stream).
+    seed : int
+    """
+    import xarray as xr
+
+    from bayesik.kinematics import rotate_about
+    from bayesik.models import marker_noise_scale
+
+    before = np.asarray(before_m, dtype=float)[None, None]  # (1, 1, B, M, 2)
+    predicted = rotate_about(before, q[..., :2], q[..., 2])  # (C, N, B, M, 2)
+    sd = np.broadcast_to(np.asarray(sigma_m, dtype=float), predicted.shape[:3])
+    sd = sd / marker_noise_scale(model)
+    shape = predicted.shape[:2] + predicted.shape[3:]
+    for i, frame in enumerate(frames):
+        noise = np.random.default_rng([seed, int(frame)]).standard_normal(shape)
+        predicted[:, :, i] += sd[:, :, i, None, None] * noise
+    dims = ("chain", "draw", "frame")
+    variables = {
+        f"{marker}_{axis}": (dims, predicted[..., k, a].astype(np.float32))
+        for k, marker in enumerate(model.marker_names)
+        for a, axis in enumerate("xy")
+    }
+    coords = {
+        "chain": np.arange(q.shape[0]),
+        "draw": np.arange(q.shape[1]),
+        "frame": np.asarray(frames, dtype=np.int64),
+    }
+    return xr.Dataset(variables, coords=coords, attrs={"units": "m", "frame_predicted": "second"})
+
+
 class PosteriorWriter:
     """Append posteriors of successive chunks to one InferenceData netCDF file.
 
@@ -78,8 +127,9 @@ class PosteriorWriter:
         self.path = pathlib.Path(path)
         self.marker_names = marker_names
         self.predictive = predictive
-        """``predictive(posterior, frames, block)``: the ``posterior_predictive``
-        dataset of ``frames[block]`` (None: no such group)."""
+        """``predictive(posterior, frames, block, observed)``: the
+        ``posterior_predictive`` dataset of ``frames[block]`` (``observed``: the
+        markers :meth:`append` was given; None: no such group)."""
         self._created = False
         self._frames = 0
 
@@ -117,7 +167,7 @@ class PosteriorWriter:
         for lo in range(0, len(frames), PREDICTIVE_BLOCK_FRAMES):
             block = slice(lo, lo + PREDICTIVE_BLOCK_FRAMES)
             part = {group: data.isel(frame=block) for group, data in datasets.items()}
-            part["posterior_predictive"] = self.predictive(posterior, frames, block)
+            part["posterior_predictive"] = self.predictive(posterior, frames, block, observed)
             self.append_datasets(part, len(frames[block]))
 
     def append_datasets(self, datasets: dict, n_frames: int) -> None:

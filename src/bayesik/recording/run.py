@@ -41,6 +41,7 @@ from bayesik.recording.posterior_file import (
     PosteriorWriter,
     chain_predictive,
     merge_posterior_files,
+    rotation_predictive,
 )
 from bayesik.recording.table import (
     FrameTable,
@@ -162,15 +163,19 @@ def _sample(obs, ls_result: LSResult, index, frames, options: FitOptions):
 
 
 def _predictive(model, seed: int):
-    """A chain's ``posterior_predictive`` maker for :class:`PosteriorWriter` (None
-    for a rotation or a 3D cluster: not there yet)."""
-    if model.kind != "chain":
+    """A chain's or a planar rotation's ``posterior_predictive`` maker for
+    :class:`PosteriorWriter` (a rotation's from the first frame's observed
+    markers); None for a 3D cluster: not there yet."""
+    if model.kind not in ("chain", "rotation"):
         return None
 
-    def predictive(posterior, frames, block):
+    def predictive(posterior, frames, block, observed):
         q = np.moveaxis(np.asarray(posterior.draws[block]), 0, 2)  # (C, N, B, p)
         sigma = np.moveaxis(np.asarray(posterior.sigma_draws[block]), 0, 2)
-        return chain_predictive(model, q, sigma, frames[block], seed)
+        if model.kind == "chain":
+            return chain_predictive(model, q, sigma, frames[block], seed)
+        before = observed["markers_before"][block]
+        return rotation_predictive(model, before, q, sigma, frames[block], seed)
 
     return predictive
 
