@@ -42,28 +42,35 @@ def chain_predictive(model, q, sigma_m, frames, seed: int):
         coordinate, the likelihood's own. For a marker missing in a frame,
         the honest fill of the gap.
     """
-    import xarray as xr
-
     from bayesik.kinematics import chain_markers
 
     predicted = chain_markers(q, model)  # (C, N, B, M, 2)
-    sigma = np.broadcast_to(np.asarray(sigma_m, dtype=float), predicted.shape[:3])
+    return _with_noise(predicted, sigma_m, frames, seed, model.marker_names, {"units": "m"})
+
+
+def _with_noise(predicted, sd_m, frames, seed: int, marker_names, attrs):
+    """Predicted markers (C, N, B, M, 2) plus N(0, sd^2) per coordinate (``sd_m``
+    broadcastable to (C, N, B)), frame ``f``'s noise from its own stream
+    (``seed``, ``f``): the ``posterior_predictive`` dataset."""
+    import xarray as xr
+
+    sd = np.broadcast_to(np.asarray(sd_m, dtype=float), predicted.shape[:3])
     shape = predicted.shape[:2] + predicted.shape[3:]
     for i, frame in enumerate(frames):
         noise = np.random.default_rng([seed, int(frame)]).standard_normal(shape)
-        predicted[:, :, i] += sigma[:, :, i, None, None] * noise
+        predicted[:, :, i] += sd[:, :, i, None, None] * noise
     dims = ("chain", "draw", "frame")
     variables = {
         f"{marker}_{axis}": (dims, predicted[..., k, a].astype(np.float32))
-        for k, marker in enumerate(model.marker_names)
+        for k, marker in enumerate(marker_names)
         for a, axis in enumerate("xy")
     }
     coords = {
-        "chain": np.arange(q.shape[0]),
-        "draw": np.arange(q.shape[1]),
+        "chain": np.arange(predicted.shape[0]),
+        "draw": np.arange(predicted.shape[1]),
         "frame": np.asarray(frames, dtype=np.int64),
     }
-    return xr.Dataset(variables, coords=coords, attrs={"units": "m"})
+    return xr.Dataset(variables, coords=coords, attrs=attrs)
 
 
 def rotation_predictive(model, before_m, q, sigma_m, frames, seed: int):
@@ -88,31 +95,14 @@ def rotation_predictive(model, before_m, q, sigma_m, frames, seed: int):
         As :func:`chain_predictive`'s (each frame's noise from its own stream).
     seed : int
     """
-    import xarray as xr
-
     from bayesik.kinematics import rotate_about
     from bayesik.models import marker_noise_scale
 
     before = np.asarray(before_m, dtype=float)[None, None]  # (1, 1, B, M, 2)
     predicted = rotate_about(before, q[..., :2], q[..., 2])  # (C, N, B, M, 2)
-    sd = np.broadcast_to(np.asarray(sigma_m, dtype=float), predicted.shape[:3])
-    sd = sd / marker_noise_scale(model)
-    shape = predicted.shape[:2] + predicted.shape[3:]
-    for i, frame in enumerate(frames):
-        noise = np.random.default_rng([seed, int(frame)]).standard_normal(shape)
-        predicted[:, :, i] += sd[:, :, i, None, None] * noise
-    dims = ("chain", "draw", "frame")
-    variables = {
-        f"{marker}_{axis}": (dims, predicted[..., k, a].astype(np.float32))
-        for k, marker in enumerate(model.marker_names)
-        for a, axis in enumerate("xy")
-    }
-    coords = {
-        "chain": np.arange(q.shape[0]),
-        "draw": np.arange(q.shape[1]),
-        "frame": np.asarray(frames, dtype=np.int64),
-    }
-    return xr.Dataset(variables, coords=coords, attrs={"units": "m", "frame_predicted": "second"})
+    sd = np.asarray(sigma_m, dtype=float) / marker_noise_scale(model)
+    attrs = {"units": "m", "frame_predicted": "second"}
+    return _with_noise(predicted, sd, frames, seed, model.marker_names, attrs)
 
 
 class PosteriorWriter:
