@@ -7,11 +7,23 @@ import sys
 import jax
 import pytest
 
+from bayesik.jax_cache import configure_compilation_cache
+
 try:  # glibc: fewer malloc arenas, so the many threads of XLA fragment the heap less
     _LIBC = ctypes.CDLL("libc.so.6")
     _LIBC.mallopt(-8, 2)  # M_ARENA_MAX
 except (OSError, AttributeError):
     _LIBC = None
+
+# The persistent compilation cache from the first test on, not from the first
+# fit_posterior (tests calling JAX directly, tests/test_samplers.py, compiled
+# without it), and for every program, not only those taking over 0.5 s to
+# compile: the suite compiles ~2500 small programs (50 ms each), again in each
+# module after release_memory (and again in the next run) without this; with
+# it they are read back. The executables read back are those compiled (the
+# same numbers); BAYESIK_JAX_CACHE=off still turns the cache off.
+if configure_compilation_cache() is not None:
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
 def release_memory():
