@@ -103,27 +103,21 @@ def dense_model(problem, hyper):
     return cov, np.array(rows), y, noise
 
 
-def test_an_ar1_linear_model_s_laplace_fit_is_its_exact_posterior_and_evidence(x64):
-    # order 2 only: the residual model is the same at either order, and order 1's
-    # prior is checked against the Kalman/RTS smoother in test_trajectory
-    problem, hyper = ar1_problem(2)
-    cov, h, y, noise = dense_model(problem, hyper)
-    start = np.zeros((problem.n_frames, problem.spec.state_size))
-    state, _, converged = posterior_mode(problem, start, hyper)
-    assert converged
-    fit = laplace_at(problem, state, hyper)
-    # the exact Gaussian posterior of the stacked states
+def assert_exact(fit, size, cov, h, y, noise):
+    """``fit`` (a Laplace fit of a linear-Gaussian model) is the exact posterior of
+    the stacked states (prior ``cov``, observations ``y = h x + e``, ``e ~ N(0,
+    noise)``): its mode, every frame's marginal covariance and its evidence."""
     gain = cov @ h.T @ np.linalg.inv(h @ cov @ h.T + noise)
-    mean = gain @ y
     # Joseph's form: symmetric, and free of the cancellation the vague first state
     # brings to cov - gain h cov
     keep = np.eye(len(cov)) - gain @ h
     posterior_cov = keep @ cov @ keep.T + gain @ noise @ gain.T
-    size = problem.spec.state_size
-    np.testing.assert_allclose(fit.state.ravel(), mean, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(fit.state.ravel(), gain @ y, rtol=1e-7, atol=1e-9)
+    n_frames = len(cov) // size
     blocks = np.stack(
-        [posterior_cov[t * size : (t + 1) * size, t * size : (t + 1) * size] for t in range(15)]
-    )
+        [posterior_cov[t * size : (t + 1) * size, t * size : (t + 1) * size]
+         for t in range(n_frames)]
+    )  # fmt: skip
     np.testing.assert_allclose(fit.covariance, blocks, rtol=1e-6, atol=1e-12)
     # the exact marginal likelihood, by Cholesky: scipy's eigendecomposition differs
     # from it by 1e-9 (relative) at order 2, whose vague first state leaves the
@@ -135,6 +129,18 @@ def test_an_ar1_linear_model_s_laplace_fit_is_its_exact_posterior_and_evidence(x
         + len(y) * np.log(2 * np.pi)
     )
     assert fit.log_evidence == pytest.approx(exact, rel=1e-9)
+
+
+def test_an_ar1_linear_model_s_laplace_fit_is_its_exact_posterior_and_evidence(x64):
+    # order 2 only: the residual model is the same at either order, and order 1's
+    # prior is checked against the Kalman/RTS smoother in test_trajectory
+    problem, hyper = ar1_problem(2)
+    cov, h, y, noise = dense_model(problem, hyper)
+    start = np.zeros((problem.n_frames, problem.spec.state_size))
+    state, _, converged = posterior_mode(problem, start, hyper)
+    assert converged
+    fit = laplace_at(problem, state, hyper)
+    assert_exact(fit, problem.spec.state_size, cov, h, y, noise)
     assert fit.rho == pytest.approx(RHO)
 
 
@@ -196,22 +202,7 @@ def test_a_linear_model_with_a_varying_sd_is_fitted_to_its_exact_posterior(x64):
     assert converged
     fit = laplace_at(problem, state, hyper)
     np.testing.assert_allclose(fit.sigma_t, sigma_t, rtol=1e-12)
-    gain = cov @ h.T @ np.linalg.inv(h @ cov @ h.T + noise)
-    keep = np.eye(len(cov)) - gain @ h
-    posterior_cov = keep @ cov @ keep.T + gain @ noise @ gain.T
-    size = spec.state_size
-    np.testing.assert_allclose(fit.state.ravel(), gain @ y, rtol=1e-7, atol=1e-9)
-    blocks = np.stack(
-        [posterior_cov[t * size : (t + 1) * size, t * size : (t + 1) * size] for t in range(15)]
-    )
-    np.testing.assert_allclose(fit.covariance, blocks, rtol=1e-6, atol=1e-12)
-    factor = linalg.cho_factor(h @ cov @ h.T + noise)
-    exact = -0.5 * (
-        y @ linalg.cho_solve(factor, y)
-        + 2 * np.sum(np.log(np.diag(factor[0])))
-        + len(y) * np.log(2 * np.pi)
-    )
-    assert fit.log_evidence == pytest.approx(exact, rel=1e-9)
+    assert_exact(fit, spec.state_size, cov, h, y, noise)
 
 
 def test_equal_knots_are_the_constant_sd_model(x64):

@@ -65,6 +65,12 @@ METHODS = (
     "trajectory B-IK, AR(1)",
     "trajectory B-IK, cluster offsets",
 )
+VARIANTS = {
+    "trajectory B-IK, varying sd": {"noise": "varying"},
+    "trajectory B-IK, AR(1)": {"residual": "ar1"},
+    "trajectory B-IK, cluster offsets": {"residual": "cluster"},
+}
+"""The trajectory models beside the default one: ``fit_trajectory`` options."""
 RATE_HZ = 200.0
 SIGMA_MID_M = 1e-3
 GAP_FRACTION = 0.2
@@ -211,52 +217,26 @@ def estimate(obs, rate_hz: float, seed: int) -> dict:
     unwrapped = _unwrap(mean, mask)  # the interval moves with its mean
     lo, hi, mean = lo + unwrapped - mean, hi + unwrapped - mean, unwrapped
     results["per-frame B-IK"] = (mean, lo, hi, np.gradient(mean, axis=0) * rate_hz, none, none)
-    q_lo, q_hi = posterior.interval("q")
-    v_lo, v_hi = posterior.interval("velocity")
-    draws_mean = posterior.q.mean(axis=(0, 1))
-    results["trajectory B-IK"] = (
-        draws_mean,
-        q_lo,
-        q_hi,
-        posterior.velocity.mean(axis=(0, 1)),
-        v_lo,
-        v_hi,
-    )
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        fit_varying = fit_trajectory(obs, rate_hz, noise="varying")
-        varying = sample_trajectory(fit_varying, seed=seed)
-    results["trajectory B-IK, varying sd"] = (
-        varying.q.mean(axis=(0, 1)),
-        *varying.interval("q"),
-        varying.velocity.mean(axis=(0, 1)),
-        *varying.interval("velocity"),
-    )
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        fit_ar1 = fit_trajectory(obs, rate_hz, residual="ar1")
-        ar1 = sample_trajectory(fit_ar1, seed=seed)
-    results["trajectory B-IK, AR(1)"] = (
-        ar1.q.mean(axis=(0, 1)),
-        *ar1.interval("q"),
-        ar1.velocity.mean(axis=(0, 1)),
-        *ar1.interval("velocity"),
-    )
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        fit_cluster = fit_trajectory(obs, rate_hz, residual="cluster")
-        cluster = sample_trajectory(fit_cluster, seed=seed)
-    d = model.n_params  # the pose; the clusters' offsets follow it
-    results["trajectory B-IK, cluster offsets"] = tuple(
-        value[..., :d]
-        for value in (
-            cluster.q.mean(axis=(0, 1)),
-            *cluster.interval("q"),
-            cluster.velocity.mean(axis=(0, 1)),
-            *cluster.interval("velocity"),
-        )
-    )
+    d = model.n_params  # the pose (a cluster model's offsets follow it)
+    results["trajectory B-IK"] = _draw_summaries(posterior, d)
+    for method, options in VARIANTS.items():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            variant = sample_trajectory(fit_trajectory(obs, rate_hz, **options), seed=seed)
+        results[method] = _draw_summaries(variant, d)
     return results
+
+
+def _draw_summaries(posterior, d: int) -> tuple:
+    """A trajectory posterior's ``(q, q_low, q_high, velocity, velocity_low,
+    velocity_high)`` (means and 95% intervals) of its first ``d`` coordinates."""
+    values = (
+        posterior.q.mean(axis=(0, 1)),
+        *posterior.interval("q"),
+        posterior.velocity.mean(axis=(0, 1)),
+        *posterior.interval("velocity"),
+    )
+    return tuple(value[..., :d] for value in values)
 
 
 def score(results: dict, q_true, velocity_true, model, design: str, sim: int) -> list[dict]:

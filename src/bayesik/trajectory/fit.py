@@ -71,7 +71,8 @@ chain's position unidentified (the root cluster's offset is its translation)."""
 
 CLUSTER_DENSITY_START = 1e-4
 """The offsets' spectral density start (m^2 / s^3 at order 1: a drift of
-about 6 mm over a second), scaled by ``s^2`` per order above."""
+about 6 mm over a second, sd ``sqrt(s t^3 / 3)``), four times it at order 2
+(m^2 / s^5: about 4.5 mm over a second, ``sqrt(s t^5 / 20)``)."""
 
 MIN_FRAMES = 10
 """Fewer usable frames than this leave the smoothness barely identified: a warning."""
