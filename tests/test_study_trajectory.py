@@ -129,3 +129,35 @@ def test_the_study_command_refuses_what_it_cannot_do(tmp_path, capsys):
     assert main(argv) == 2
     assert "--overwrite" in capsys.readouterr().err
     assert (tmp_path / "trajectory_scores.csv").read_text() == "kept"
+
+
+def test_a_killed_study_resumes_to_the_result_of_one_uninterrupted_run(
+    stride, tmp_path, monkeypatch, capsys
+):
+    model, t, q, velocity = stride
+    calls = []
+
+    def quick(obs, rate_hz, seed):  # every method: the truth moved by the trial's markers
+        calls.append(seed)
+        moved = q + np.nanmean(obs.markers_m) + 1e-3 * seed
+        none = np.full_like(q, np.nan)
+        return {m: (moved, moved - 0.01, moved + 0.01, velocity, none, none) for m in study.METHODS}
+
+    monkeypatch.setattr(study, "estimate", quick)
+    whole = study.run_trajectory_study(tmp_path / "whole", n=3, progress=False)
+    killed = tmp_path / "killed"
+    study.run_trajectory_study(killed, n=2, progress=False)
+    scores = killed / "trajectory_scores.csv"
+    scores.write_bytes(scores.read_bytes()[:-7])  # killed writing sim 2's last design
+    calls.clear()
+    resumed = study.run_trajectory_study(killed, n=3, progress=False, resume=True)
+    assert len(calls) == 1 + len(study.DESIGNS)  # the one cut off, and sim 3
+    assert resumed["scores"].read_bytes() == whole["scores"].read_bytes()
+    assert resumed["table"].read_bytes() == whole["table"].read_bytes()
+    with pytest.raises(ValueError, match="seed 0"):
+        study.run_trajectory_study(killed, n=3, seed=1, progress=False, resume=True)
+    argv = ["study", "--model", "trajectory", "--quiet", "--resume", "--out"]
+    assert main(argv + [str(tmp_path / "none")]) == 2
+    assert "no trajectory study to resume" in capsys.readouterr().err
+    assert main(argv + [str(killed), "--n", "4"]) == 0  # goes on past the first run's n
+    assert len(calls) == 1 + 2 * len(study.DESIGNS)

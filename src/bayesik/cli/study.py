@@ -154,18 +154,25 @@ def _run_trajectory(args) -> int:
 
     if args.config != "truth-blind":
         raise UsageError(f"bayesik study: --model {TRAJECTORY} is truth-blind only")
-    if args.resume:
-        raise UsageError(f"bayesik study: --model {TRAJECTORY} does not resume: run it again")
-    if (Path(args.out) / "trajectory_scores.csv").exists() and not args.overwrite:
+    if (
+        not args.resume
+        and (Path(args.out) / "trajectory_scores.csv").exists()
+        and not args.overwrite
+    ):
         raise UsageError(
-            f"bayesik study: {args.out} holds a trajectory study: pass --overwrite to replace it"
+            f"bayesik study: {args.out} holds a trajectory study: pass --resume to go on "
+            "with it or --overwrite to replace it"
         )
-    written = trajectory.run_trajectory_study(
-        args.out,
-        n=TRAJECTORY_N if args.n is None else args.n,
-        seed=args.seed,
-        progress=not args.quiet,
-    )
+    try:
+        written = trajectory.run_trajectory_study(
+            args.out,
+            n=TRAJECTORY_N if args.n is None else args.n,
+            seed=args.seed,
+            progress=not args.quiet,
+            resume=args.resume,
+        )
+    except ValueError as error:  # nothing to resume, or another seed's run
+        raise UsageError(f"bayesik study: {error}") from None
     print(written["markdown"].read_text(), end="")
     print(f"wrote {', '.join(path.name for path in written.values())} in {args.out}")
     return 0

@@ -46,6 +46,8 @@ sim])``), so results do not depend on which run first.
 
 from __future__ import annotations
 
+import io
+import json
 import time
 import warnings
 from importlib import resources
@@ -295,18 +297,32 @@ def trajectory_table(scores: pd.DataFrame) -> pd.DataFrame:
     return table.reset_index()
 
 
+RUN_FILE = "trajectory_run.json"
+"""What a run was started with (its seed and designs), for ``resume``."""
+
+
 def run_trajectory_study(
-    out_dir, n: int = 100, seed: int = 0, designs=DESIGNS, progress: bool = True
+    out_dir,
+    n: int = 100,
+    seed: int = 0,
+    designs=DESIGNS,
+    progress: bool = True,
+    resume: bool = False,
 ) -> dict:
     """Run ``n`` simulations of every design; write ``trajectory_scores.csv`` (one row
     per simulation, method, coordinate and quantity, appended as each simulation
     ends, so a killed run keeps what it did, every design's simulation ``i``
     before any design's ``i + 1``), ``trajectory_table.csv`` and ``.md``.
 
+    With ``resume``, a killed run in ``out_dir`` goes on: the simulations it
+    finished are kept, one cut off mid-write is run again, and the rest are run
+    (``n`` may exceed the first run's). The seed and designs must be the first
+    run's (:data:`RUN_FILE`); each simulation's own stream makes the result the
+    same as one uninterrupted run.
+
     Returns ``{name: path}``.
     """
-    from bayesik.io.tables import write_csv_atomic
-    from bayesik.observation import ChainObservation
+    from bayesik.io.tables import read_csv, write_csv_atomic
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -314,27 +330,76 @@ def run_trajectory_study(
     model = model_file.model
     t, q_true, velocity_true = truth_at(RATE_HZ)
     scores_path = out / "trajectory_scores.csv"
-    scores_path.unlink(missing_ok=True)
+    started = {"seed": int(seed), "designs": list(designs)}
+    if resume:
+        done = _finished_simulations(out, started, len(METHODS) * model.n_params * len(QUANTITIES))
+    else:
+        scores_path.unlink(missing_ok=True)
+        (out / RUN_FILE).write_text(json.dumps(started) + "\n")
+        done = set()
     start = time.perf_counter()
     # simulation-major: a run stopped early has as many simulations of every design
     # (each has its own stream, so the order changes no number)
     for sim in range(n):
         for design in designs:
-            markers = simulate_trial(model, t, q_true, design, sim, seed)
-            results = estimate(ChainObservation(model, markers), RATE_HZ, seed + sim)
-            rows = pd.DataFrame(score(results, q_true, velocity_true, model, design, sim))
-            rows.to_csv(scores_path, mode="a", header=not scores_path.exists(), index=False)
+            if (design, sim) in done:
+                continue
+            _run_simulation(scores_path, model, t, q_true, velocity_true, design, sim, seed)
             if progress:
                 print(
                     f"trajectory study: {design} {sim + 1}/{n} "
                     f"({time.perf_counter() - start:.0f} s)",
                     flush=True,
                 )
-    table = trajectory_table(pd.read_csv(scores_path))
+    scores = read_csv(scores_path)
+    table = trajectory_table(scores[scores["sim"] < n])
     write_csv_atomic(table, out / "trajectory_table.csv")
     markdown = out / "trajectory_table.md"
     markdown.write_text(format_table(table, n, seed))
     return {"scores": scores_path, "table": out / "trajectory_table.csv", "markdown": markdown}
+
+
+def _run_simulation(scores_path, model, t, q_true, velocity_true, design, sim, seed) -> None:
+    """Simulate, estimate and score one trial; append its rows to ``scores_path``."""
+    from bayesik.io.tables import csv_text
+    from bayesik.observation import ChainObservation
+
+    markers = simulate_trial(model, t, q_true, design, sim, seed)
+    results = estimate(ChainObservation(model, markers), RATE_HZ, seed + sim)
+    rows = pd.DataFrame(score(results, q_true, velocity_true, model, design, sim))
+    header = not scores_path.exists()
+    with scores_path.open("a") as file:
+        file.write(csv_text(rows, header=header))
+
+
+def _finished_simulations(out: Path, started: dict, rows_each: int) -> set:
+    """The ``(design, sim)`` a killed run in ``out`` finished; its scores file is cut
+    back to them (a simulation cut off mid-write is dropped, to be run again)."""
+    from bayesik.io.tables import read_csv, write_csv_atomic
+
+    run_file = out / RUN_FILE
+    if not run_file.exists():
+        raise ValueError(f"{out} holds no trajectory study to resume (no {RUN_FILE})")
+    first = json.loads(run_file.read_text())
+    if first != started:
+        raise ValueError(
+            f"{out} holds a trajectory study of seed {first['seed']}, designs "
+            f"{', '.join(first['designs'])}: resume it with the same"
+        )
+    scores_path = out / "trajectory_scores.csv"
+    text = scores_path.read_text() if scores_path.exists() else ""
+    lines = text.splitlines(keepends=True)
+    if lines and not lines[-1].endswith("\n"):
+        lines = lines[:-1]  # cut off mid-line
+    if len(lines) < 2:
+        scores_path.unlink(missing_ok=True)
+        return set()
+    scores = read_csv(io.StringIO("".join(lines)))
+    counts = scores.groupby(["design", "sim"]).size()
+    done = set(counts.index[counts == rows_each])
+    kept = scores[[(d, s) in done for d, s in zip(scores["design"], scores["sim"], strict=True)]]
+    write_csv_atomic(kept, scores_path)
+    return done
 
 
 def format_table(table: pd.DataFrame, n: int, seed: int) -> str:
