@@ -5,8 +5,8 @@ standardised coordinates (likelihood from per-plate sufficient statistics,
 :mod:`bayesik.bayes.likelihood`; prior from :mod:`bayesik.bayes.priors`),
 runs ``n_chains`` chains of a sampler on it (the interface of
 :mod:`bayesik.bayes.samplers.base`) and maps their draws back to the model's
-parameters, vmapped over poses; it is compiled once per :class:`ProgramSpec`
-and batch shape (:func:`compiled`). :func:`configure_compilation_cache`
+parameters, vmapped once over every pose's chains; it is compiled once per
+:class:`ProgramSpec` and batch shape (:func:`compiled`). :func:`configure_compilation_cache`
 makes compiled programs persist across runs.
 """
 
@@ -127,8 +127,19 @@ def build_program(spec: ProgramSpec):
             lp = lp - jnp.log(4 * jnp.sin(0.5 * angle) ** 2)  # log |dr/du|
         return lp, rss
 
-    def one_pose(
-        key, stats_row, prior_row, mu, chol, n_coords, anchor, coupling, shift, noise_shape, *fold
+    def one_chain(
+        chain_key,
+        pilot_key,
+        stats_row,
+        prior_row,
+        mu,
+        chol,
+        n_coords,
+        anchor,
+        coupling,
+        shift,
+        noise_shape,
+        *fold,
     ):
         # fold: the pose's bound (normal, offset, scale, power) when ``folded``, else nothing
         p = mu.shape[-1] - 1
@@ -158,23 +169,21 @@ def build_program(spec: ProgramSpec):
             sigma = jnp.exp(theta[p:]) if noise_scale == 1.0 else noise_scale * jnp.exp(theta[p:])
             return jnp.concatenate([pose, sigma])
 
-        keys = jax.random.split(key, n_chains)
         z0 = jnp.zeros(p + 1)
         shape = ProposalShape(coupling * chol[p, p], shift, noise_shape, fold or None)
         # the pilot: the same chains, shorter, on a stream of their own, their
         # densities computed with the chains' own; they decide where the pose is
         # drawn, and their draws are never kept
-        pilot = {"pilot_draws": spec.pilot} if spec.pilot else {}
+        more = {"pilot_key": pilot_key, "pilot_draws": spec.pilot} if spec.pilot else {}
+        return module.sample_chain(chain_key, logdensity, z0, settings, shape, to_params, **more)
 
-        def chain(chain_key, pilot_key):
-            more = {"pilot_key": pilot_key, **pilot} if pilot else {}
-            return module.sample_chain(
-                chain_key, logdensity, z0, settings, shape, to_params, **more
-            )
+    def chain_keys(key):
+        keys = jax.random.split(key, n_chains)
+        return keys, jax.random.split(jax.random.fold_in(key, PILOT_STREAM), n_chains)
 
-        pilot_keys = jax.random.split(jax.random.fold_in(key, PILOT_STREAM), n_chains)
-        # (p + 1, n_chains, n_draws): the parameters of every chain's draws
-        draws, stats = jax.vmap(chain, out_axes=(1, 0))(keys, pilot_keys)
+    def pooled(draws, stats):
+        # one pose's chains: draws (n_chains, p + 1, n_draws), stats chains first
+        draws = jnp.moveaxis(draws, 0, 1)  # (p + 1, n_chains, n_draws)
         if imh.TAIL_STAT in stats:  # pooled over the chains: the proposal's fit
             stats = dict(stats)
             n_steps = settings.n_warmup + settings.n_draws * settings.thin
@@ -183,7 +192,21 @@ def build_program(spec: ProgramSpec):
             stats["pilot_draws"] = jnp.moveaxis(stats["pilot_draws"], 0, 1)
         return draws, stats
 
-    return jax.jit(jax.vmap(one_pose))
+    def program(keys, *pose_args):
+        # one vmap over every (pose, chain): a vmap of the chains inside a vmap of
+        # the poses batches the samplers' nested loops twice, and took twice as
+        # long to trace
+        n_poses = keys.shape[0]
+        keys, pilot_keys = jax.vmap(chain_keys)(keys)  # (n_poses, n_chains, 2) each
+        flat = jax.tree.map(lambda leaf: jnp.repeat(leaf, n_chains, axis=0), pose_args)
+        draws, stats = jax.vmap(one_chain)(
+            keys.reshape(-1, *keys.shape[2:]), pilot_keys.reshape(-1, *keys.shape[2:]), *flat
+        )
+        per_pose = jax.tree.map(lambda leaf: leaf.reshape(n_poses, n_chains, *leaf.shape[1:]),
+                                (draws, stats))  # fmt: skip
+        return jax.vmap(pooled)(*per_pose)
+
+    return jax.jit(program)
 
 
 COMPILED_KEPT = 64
