@@ -12,7 +12,7 @@ that do not use it ignore it); ``output_fn`` maps points (dim, m) to what is
 kept of them (k, m), e.g. the model's parameters. ``draws`` are ``output_fn``
 of the chain's kept positions, components first, shape (k, n_draws); ``stats``
 a dict of scalar chain statistics. :mod:`bayesik.bayes.program` vmaps
-``sample_chain`` over chains and poses.
+``sample_chain`` once over every pose's chains.
 """
 
 from __future__ import annotations
