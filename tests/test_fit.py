@@ -8,6 +8,7 @@ import pytest
 
 from bayesik import ls
 from bayesik.bayes import fit_posterior, prior_by_name
+from bayesik.bayes.quantiles import draw_quantile
 from bayesik.kinematics import chain_markers, nearest_branch
 from bayesik.models import ChainModel, RotationModel, paper_chain
 from bayesik.observation import ChainObservation
@@ -95,7 +96,7 @@ def test_an_angle_at_180_degrees_gives_one_unimodal_posterior():
     low, high = post.interval(0.95)
     shift = nearest_branch(angle.mean(), post.mean[0, 2]) - angle.mean()
     np.testing.assert_allclose(
-        [low[0, 2], high[0, 2]], np.quantile(angle, [0.025, 0.975]) + shift, rtol=0, atol=1e-12
+        [low[0, 2], high[0, 2]], draw_quantile(angle, [0.025, 0.975]) + shift, rtol=0, atol=1e-12
     )
     assert low[0, 2] < post.mean[0, 2] < high[0, 2]
     hist, _ = np.histogram(angle, bins=20)

@@ -11,6 +11,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from bayesik import io, recording
+from bayesik.bayes.quantiles import draw_quantile
 from bayesik.cli import main
 from bayesik.io.opensim import read_storage
 from bayesik.kinematics import so3
@@ -304,7 +305,7 @@ def test_cli_fit_of_a_cluster_writes_its_files(tmp_path, capsys):
         "flexion", "adduction", "rotation", "tx", "ty", "tz", "sigma"
     }  # fmt: skip
     draws = posterior.posterior["flexion"].sel(frame=4).to_numpy()
-    assert np.quantile(draws, 0.025) == pytest.approx(table.loc[4, "flexion_ci_low"], abs=1e-9)
+    assert draw_quantile(draws, 0.025) == pytest.approx(table.loc[4, "flexion_ci_low"], abs=1e-9)
     # a reference frame is refused where the model file gives the local positions
     assert main([*argv, "--overwrite", "--reference-frame", "2"]) == 2
     assert "every frame has its own pose" in capsys.readouterr().err

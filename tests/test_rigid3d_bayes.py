@@ -11,6 +11,7 @@ from scipy.spatial.transform import Rotation
 
 from bayesik.bayes import rigid3d
 from bayesik.bayes.priors import Normal, StudentT, Uniform
+from bayesik.bayes.quantiles import draw_quantile
 from bayesik.kinematics import so3
 from bayesik.models import Rigid3DModel
 from bayesik.observation import Rigid3DObservation
@@ -179,7 +180,7 @@ def test_the_so3_summaries_of_a_known_spread():
     np.testing.assert_allclose(mean[0], [0.3, 0.2, -0.4], atol=5 * s / np.sqrt(20000) * 3)
     # away from +-pi the branch is scipy's: the interval is the draws' own quantiles
     theirs = Rotation.from_matrix(fake.rotation_draws().reshape(-1, 3, 3)).as_euler("ZXY")
-    expected_low, expected_high = np.quantile(theirs, [0.025, 0.975], axis=0)
+    expected_low, expected_high = draw_quantile(theirs, [0.025, 0.975], axis=0)
     np.testing.assert_allclose(low[0], expected_low, atol=1e-12)
     np.testing.assert_allclose(high[0], expected_high, atol=1e-12)
     locked = Rotation.from_euler("ZXY", [0.3, np.pi / 2 - 0.05, -0.4]).as_matrix()

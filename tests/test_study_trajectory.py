@@ -156,6 +156,10 @@ def test_a_killed_study_resumes_to_the_result_of_one_uninterrupted_run(
     assert resumed["table"].read_bytes() == whole["table"].read_bytes()
     with pytest.raises(ValueError, match="seed 0"):
         study.run_trajectory_study(killed, n=3, seed=1, progress=False, resume=True)
+    with monkeypatch.context() as patch:  # edited code: its estimates would not mix
+        patch.setattr(study, "code_fingerprint", lambda: "edited")
+        with pytest.raises(ValueError, match="other code"):
+            study.run_trajectory_study(killed, n=3, progress=False, resume=True)
     argv = ["study", "--model", "trajectory", "--quiet", "--resume", "--out"]
     assert main(argv + [str(tmp_path / "none")]) == 2
     assert "no trajectory study to resume" in capsys.readouterr().err

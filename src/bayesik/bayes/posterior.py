@@ -9,6 +9,7 @@ from functools import cached_property
 import numpy as np
 
 from bayesik.bayes import diagnostics
+from bayesik.bayes.quantiles import draw_quantile
 from bayesik.kinematics import wrap_angles
 
 RHAT_MAX = 1.01
@@ -133,7 +134,7 @@ class Posterior:
         if not 0 < level < 1:
             raise ValueError(f"level must be in (0, 1), got {level}")
         tail = (1 - level) / 2
-        low, high = np.quantile(self._rows(self.draws), [tail, 1 - tail], axis=-1)
+        low, high = draw_quantile(self._rows(self.draws), [tail, 1 - tail], axis=-1)
         shift = np.where(self.angle_mask, self.mean - self.draws.mean(axis=(1, 2)), 0.0)
         return low + shift, high + shift
 
@@ -145,7 +146,7 @@ class Posterior:
     def sigma_interval(self, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
         tail = (1 - level) / 2
         flat = self.sigma_draws.reshape(self.n_poses, -1)
-        low, high = np.quantile(flat, [tail, 1 - tail], axis=-1)
+        low, high = draw_quantile(flat, [tail, 1 - tail], axis=-1)
         return low, high
 
     def _rows(self, draws: np.ndarray) -> np.ndarray:

@@ -53,6 +53,7 @@ import numpy as np
 
 from bayesik.bayes.posterior import Posterior
 from bayesik.bayes.priors import NORMAL, STUDENT_T, UNIFORM, Normal, PriorArrays, StudentT, Uniform
+from bayesik.bayes.quantiles import draw_quantile
 from bayesik.bayes.standardise import prior_standardisation, standardise
 from bayesik.kinematics import so3
 from bayesik.ls import rigid3d as ls_rigid3d
@@ -390,13 +391,13 @@ class Rigid3DPosterior:
     def cone_radius(self, level: float = 0.95) -> np.ndarray:
         """The credible cone: the angle (rad) about the mean rotation within which
         ``level`` of the draws lie, (n,)."""
-        return np.quantile(self.distances_from_mean(), level, axis=(1, 2))
+        return draw_quantile(self.distances_from_mean(), level, axis=(1, 2))
 
     def angle_interval(self, level: float = 0.95) -> np.ndarray:
         """The rotation angle (rad, of ``R`` itself) at the interval's ends, (n, 2)."""
         angles = so3.angle(self.rotation_draws())
         tail = 0.5 * (1 - level)
-        return np.quantile(angles, [tail, 1 - tail], axis=(1, 2)).T
+        return draw_quantile(angles, [tail, 1 - tail], axis=(1, 2)).T
 
     def axis_interval(self, level: float = 0.95):
         """The rotation axis of the mean rotation (n, 3) and the credible cone of the
@@ -409,7 +410,7 @@ class Rigid3DPosterior:
         vectors = so3.log(self.rotation_draws())
         axes = vectors / np.linalg.norm(vectors, axis=-1, keepdims=True)
         cosine = np.clip(np.einsum("ncdi,ni->ncd", axes, axis), -1.0, 1.0)
-        return axis, np.quantile(np.arccos(cosine), level, axis=(1, 2))
+        return axis, draw_quantile(np.arccos(cosine), level, axis=(1, 2))
 
     def euler_draws(self, sequence: str):
         """The mean rotation's angles in ``sequence`` (n, 3), every draw's on the branch
@@ -432,7 +433,7 @@ class Rigid3DPosterior:
         """
         mean, unwrapped, margin = self.euler_draws(sequence)
         tail = 0.5 * (1 - level)
-        low, high = np.quantile(unwrapped, [tail, 1 - tail], axis=(1, 2))
+        low, high = draw_quantile(unwrapped, [tail, 1 - tail], axis=(1, 2))
         near = np.flatnonzero(margin < GIMBAL_WARNING_RAD)
         if len(near):
             warnings.warn(

@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from bayesik.bayes.quantiles import draw_quantile
 from bayesik.kinematics import chain_markers
 from bayesik.observation import ChainObservation
 
@@ -129,8 +130,8 @@ def heldout_marker_coverage(
                 predicted, ok = _trajectory(
                     held, marker, seed, n_draws, rng, rate_hz, residual, noise
                 )
-            low = np.quantile(predicted, tail, axis=1)
-            high = np.quantile(predicted, 1 - tail, axis=1)
+            low = draw_quantile(predicted, tail, axis=1)
+            high = draw_quantile(predicted, 1 - tail, axis=1)
             actual = obs.markers_m[:, marker]
             usable = seen[:, None] & np.isfinite(low) & np.isfinite(high)
             inside = (actual >= low) & (actual <= high)

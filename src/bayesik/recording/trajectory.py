@@ -34,6 +34,7 @@ import warnings
 
 import numpy as np
 
+from bayesik.bayes.quantiles import draw_quantile
 from bayesik.io import BadInput, Recording
 from bayesik.kinematics import branch_shift, wrap_angles
 from bayesik.recording import status
@@ -305,7 +306,7 @@ def _put_summaries(
         (draws, _SUMMARIES),
         (velocity, VELOCITY_SUFFIXES),
     ):
-        low, high = np.quantile(values, (0.025, 0.975), axis=0)
+        low, high = draw_quantile(values, (0.025, 0.975), axis=0)
         summaries = (values.mean(axis=0), values.std(axis=0, ddof=1), low, high)
         for j, name in enumerate(names):
             for suffix, summary in zip(suffixes, summaries, strict=True):

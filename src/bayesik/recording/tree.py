@@ -39,6 +39,7 @@ import warnings
 import numpy as np
 import pandas as pd
 
+from bayesik.bayes.quantiles import draw_quantile
 from bayesik.kinematics import so3
 from bayesik.kinematics.tree import TreeModel, tree_markers
 from bayesik.recording.options import DEFAULT_OPTIONS, FitOptions
@@ -190,7 +191,7 @@ def _flag_gimbal(flags, frames, q, model: TreeModel) -> None:
 def _record_posterior(columns, flags, frames, posterior, names) -> None:
     draws = np.asarray(posterior.draws)  # (n, chains, draws, p)
     sigma = np.asarray(posterior.sigma_draws)
-    low, high = np.quantile(draws, [0.025, 0.975], axis=(1, 2))
+    low, high = draw_quantile(draws, [0.025, 0.975], axis=(1, 2))
     rhat, ess = posterior.rhat, posterior.ess_bulk
     for j, name in enumerate(names):
         columns[f"{name}_mean"][frames] = draws[..., j].mean(axis=(1, 2))
@@ -200,7 +201,7 @@ def _record_posterior(columns, flags, frames, posterior, names) -> None:
         columns[f"{name}_rhat"][frames] = rhat[:, j]
         columns[f"{name}_ess_bulk"][frames] = ess[:, j]
     columns["sigma_mean"][frames] = sigma.mean(axis=(1, 2))
-    s_low, s_high = np.quantile(sigma, [0.025, 0.975], axis=(1, 2))
+    s_low, s_high = draw_quantile(sigma, [0.025, 0.975], axis=(1, 2))
     columns["sigma_ci_low"][frames], columns["sigma_ci_high"][frames] = s_low, s_high
     for i, frame in enumerate(frames):
         slow = [n for n, r in zip(names, rhat[i], strict=False) if r > 1.01]

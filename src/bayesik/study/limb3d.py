@@ -29,6 +29,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from bayesik.bayes.quantiles import draw_quantile
+
 CHUNK = 256
 """Simulations estimated (and written) at a time."""
 
@@ -45,7 +47,7 @@ def estimate(model, markers: np.ndarray, sims: np.ndarray, seed: int) -> dict:
 
     fit = fit_tree_ls(model, markers)
     posterior = fit_tree_posterior(model, markers, fit=fit, seed=seed, frame_ids=sims)
-    low, high = np.quantile(posterior.draws, [0.025, 0.975], axis=(1, 2))
+    low, high = draw_quantile(posterior.draws, [0.025, 0.975], axis=(1, 2))
     return {
         "ls": fit.q,
         "ls_sd": fit.sd,

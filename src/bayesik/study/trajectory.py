@@ -46,6 +46,7 @@ sim])``), so results do not depend on which run first.
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import time
@@ -298,7 +299,7 @@ def trajectory_table(scores: pd.DataFrame) -> pd.DataFrame:
 
 
 RUN_FILE = "trajectory_run.json"
-"""What a run was started with (its seed and designs), for ``resume``."""
+"""What a run was started with (its seed, designs and code), for ``resume``."""
 
 
 def run_trajectory_study(
@@ -316,9 +317,9 @@ def run_trajectory_study(
 
     With ``resume``, a killed run in ``out_dir`` goes on: the simulations it
     finished are kept, one cut off mid-write is run again, and the rest are run
-    (``n`` may exceed the first run's). The seed and designs must be the first
-    run's (:data:`RUN_FILE`); each simulation's own stream makes the result the
-    same as one uninterrupted run.
+    (``n`` may exceed the first run's). The seed, the designs and the code
+    (:func:`code_fingerprint`) must be the first run's (:data:`RUN_FILE`); each
+    simulation's own stream makes the result the same as one uninterrupted run.
 
     Returns ``{name: path}``.
     """
@@ -330,7 +331,7 @@ def run_trajectory_study(
     model = model_file.model
     t, q_true, velocity_true = truth_at(RATE_HZ)
     scores_path = out / "trajectory_scores.csv"
-    started = {"seed": int(seed), "designs": list(designs)}
+    started = {"seed": int(seed), "designs": list(designs), "code": code_fingerprint()}
     if resume:
         done = _finished_simulations(out, started, len(METHODS) * model.n_params * len(QUANTITIES))
     else:
@@ -372,6 +373,17 @@ def _run_simulation(scores_path, model, t, q_true, velocity_true, design, sim, s
         file.write(csv_text(rows, header=header))
 
 
+def code_fingerprint() -> str:
+    """A hash of this bayesik's Python source: a run resumes only under the code it
+    started with."""
+    package = resources.files("bayesik")
+    digest = hashlib.sha256()
+    for path in sorted(Path(str(package)).rglob("*.py")):
+        digest.update(str(path.relative_to(Path(str(package)))).encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
 def _finished_simulations(out: Path, started: dict, rows_each: int) -> set:
     """The ``(design, sim)`` a killed run in ``out`` finished; its scores file is cut
     back to them (a simulation cut off mid-write is dropped, to be run again)."""
@@ -381,6 +393,11 @@ def _finished_simulations(out: Path, started: dict, rows_each: int) -> set:
     if not run_file.exists():
         raise ValueError(f"{out} holds no trajectory study to resume (no {RUN_FILE})")
     first = json.loads(run_file.read_text())
+    if first.get("code") != started["code"]:
+        raise ValueError(
+            f"{out} holds a trajectory study run by other code than this bayesik's: "
+            "resuming would mix two versions' estimates; run it again (--overwrite)"
+        )
     if first != started:
         raise ValueError(
             f"{out} holds a trajectory study of seed {first['seed']}, designs "

@@ -37,6 +37,7 @@ import numpy as np
 
 from bayesik.bayes.diagnostics import summary
 from bayesik.bayes.posterior import ESS_MIN, RHAT_MAX
+from bayesik.bayes.quantiles import draw_quantile
 from bayesik.bayes.samplers.imh import pareto_k_hat
 from bayesik.trajectory import banded
 from bayesik.trajectory.fit import ChainObserve, SegmentwiseObserve, TrajectoryFit
@@ -142,7 +143,7 @@ class TrajectoryPosterior:
         """Equal-tailed interval of ``q`` or ``velocity``, each (T, d)."""
         draws = getattr(self, what).reshape((-1,) + self.q.shape[2:])
         tail = (1 - prob) / 2
-        return np.quantile(draws, tail, axis=0), np.quantile(draws, 1 - tail, axis=0)
+        return draw_quantile(draws, tail, axis=0), draw_quantile(draws, 1 - tail, axis=0)
 
 
 @functools.partial(jax.jit, static_argnums=(0,))

@@ -61,6 +61,7 @@ import pandas as pd
 from scipy import special
 
 from bayesik.bayes import fit_posterior
+from bayesik.bayes.quantiles import draw_quantile
 from bayesik.kinematics import branch_shift
 from bayesik.models import MODEL_NAMES, model_by_name
 from bayesik.simulate import simulate
@@ -113,7 +114,7 @@ def summaries(draws: np.ndarray, sigma_draws: np.ndarray) -> dict:
     ordered = np.sort(flat, axis=0)
     for p in QUANTILES:
         ess = az.ess(data, method="quantile", prob=p)["x"].values
-        out[f"q{p}"] = (np.quantile(flat, p, axis=0), quantile_mcse(ordered, p, ess))
+        out[f"q{p}"] = (draw_quantile(flat, p, axis=0), quantile_mcse(ordered, p, ess))
     out["sd"] = (flat.std(axis=0, ddof=1), _mcse_sd(az, data))
     return out
 
