@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
+from bayesik.bayes.quantiles import draw_quantile
 from bayesik.bayes.tree import TreePrior, fit_tree_posterior, haar_log_density
 from bayesik.io.biomod import BioModError, biomod_text, parse_biomod
 from bayesik.kinematics import so3
@@ -378,7 +379,7 @@ def test_posterior_covers_and_converges():
     posterior = fit_tree_posterior(LIMB, markers)
     assert posterior.draws.shape == (64, 4, 500, LIMB.n_params)
     assert np.mean(posterior.rhat.max(axis=1) <= 1.01) >= 0.95
-    low, high = np.quantile(posterior.draws, [0.025, 0.975], axis=(1, 2))
+    low, high = draw_quantile(posterior.draws, [0.025, 0.975], axis=(1, 2))
     inside = (q >= low) & (q <= high)
     assert abs(inside.mean() - 0.95) < 0.025
     # sigma: its posterior median near the truth
