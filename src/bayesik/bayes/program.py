@@ -194,17 +194,18 @@ def build_program(spec: ProgramSpec):
 
     def program(keys, *pose_args):
         # one vmap over every (pose, chain): a vmap of the chains inside a vmap of
-        # the poses batches the samplers' nested loops twice, and took twice as
-        # long to trace
+        # the poses batches the samplers' nested loops twice, and took 1.6-1.8
+        # times as long to trace
         n_poses = keys.shape[0]
         keys, pilot_keys = jax.vmap(chain_keys)(keys)  # (n_poses, n_chains, 2) each
         flat = jax.tree.map(lambda leaf: jnp.repeat(leaf, n_chains, axis=0), pose_args)
-        draws, stats = jax.vmap(one_chain)(
-            keys.reshape(-1, *keys.shape[2:]), pilot_keys.reshape(-1, *keys.shape[2:]), *flat
+        chains = jax.vmap(one_chain)(
+            keys.reshape(n_poses * n_chains, -1), pilot_keys.reshape(n_poses * n_chains, -1), *flat
         )
-        per_pose = jax.tree.map(lambda leaf: leaf.reshape(n_poses, n_chains, *leaf.shape[1:]),
-                                (draws, stats))  # fmt: skip
-        return jax.vmap(pooled)(*per_pose)
+        by_pose = jax.tree.map(
+            lambda leaf: leaf.reshape(n_poses, n_chains, *leaf.shape[1:]), chains
+        )
+        return jax.vmap(pooled)(*by_pose)
 
     return jax.jit(program)
 

@@ -171,7 +171,7 @@ def _run_trajectory(args) -> int:
             progress=not args.quiet,
             resume=args.resume,
         )
-    except ValueError as error:  # nothing to resume, or another seed's run
+    except ValueError as error:  # nothing to resume, or another seed's, designs' or code's run
         raise UsageError(f"bayesik study: {error}") from None
     print(written["markdown"].read_text(), end="")
     print(f"wrote {', '.join(path.name for path in written.values())} in {args.out}")

@@ -130,8 +130,7 @@ def heldout_marker_coverage(
                 predicted, ok = _trajectory(
                     held, marker, seed, n_draws, rng, rate_hz, residual, noise
                 )
-            low = draw_quantile(predicted, tail, axis=1)
-            high = draw_quantile(predicted, 1 - tail, axis=1)
+            low, high = draw_quantile(predicted, [tail, 1 - tail], axis=1)
             actual = obs.markers_m[:, marker]
             usable = seen[:, None] & np.isfinite(low) & np.isfinite(high)
             inside = (actual >= low) & (actual <= high)

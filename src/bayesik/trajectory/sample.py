@@ -143,7 +143,8 @@ class TrajectoryPosterior:
         """Equal-tailed interval of ``q`` or ``velocity``, each (T, d)."""
         draws = getattr(self, what).reshape((-1,) + self.q.shape[2:])
         tail = (1 - prob) / 2
-        return draw_quantile(draws, tail, axis=0), draw_quantile(draws, 1 - tail, axis=0)
+        low, high = draw_quantile(draws, [tail, 1 - tail], axis=0)
+        return low, high
 
 
 @functools.partial(jax.jit, static_argnums=(0,))
