@@ -248,3 +248,39 @@ def test_trajectory_options_are_checked():
         FitOptions(trajectory=True, n_draws=2)
     with pytest.raises(io.BadInput, match="noise must be"):
         FitOptions(trajectory=True, noise="heteroscedastic")
+
+
+def test_a_cluster_residual_fit_moves_the_markers_its_offsets_say(tmp_path):
+    """``--residual cluster``: the table keeps the pose, the posterior file adds every
+    segment's cluster offset, and the predictive markers ride on those offsets."""
+    import arviz as az
+
+    from bayesik.kinematics import clustered_markers
+
+    out = tmp_path / "fit"
+    argv = fit_argv(example_csv(tmp_path), out, "--units", "mm", "--trajectory", "--quiet")
+    options = ["--residual", "cluster", "--smoothness", "1", "--noise", "constant"]
+    assert main(argv + options + ["--sampler", "imh", "--draws", "300"]) == 0
+    table = pd.read_csv(out / "estimates.csv")
+    config = json.loads((out / "config.json").read_text())
+    assert config["trajectory"]["residual"] == "cluster"
+    offsets = ["offset1_x", "offset1_y", "offset2_x", "offset2_y"]
+    assert set(config["trajectory"]["smoothness_density"]) == {"rx", "ry", "phi1", "phi2", *offsets}
+    assert not [c for c in table.columns if c.startswith("offset")]
+    assert table["phi2_mean"].iloc[SEEN].notna().all()
+    data = az.from_netcdf(out / "posterior.nc")
+    posterior = data.posterior
+    names = ["rx", "ry", "phi1", "phi2", *offsets]
+    assert all(posterior[name].dims == ("chain", "draw", "frame") for name in names)
+    draws = np.stack([posterior[name].values for name in names], axis=-1)
+    model = io.read_model(CHAIN_TOML).model
+    # the predictive less each draw's clustered markers is the likelihood's noise alone
+    position = clustered_markers(draws, model)[..., model.marker_names.index("thigh1"), 0]
+    noise = data.posterior_predictive["thigh1_x"].values - position
+    sigma = config["trajectory"]["sigma_m"]
+    n = noise.shape[0] * noise.shape[1]
+    assert np.all(np.abs(noise.mean(axis=(0, 1))) < 4.5 * sigma / np.sqrt(n))
+    np.testing.assert_allclose(noise.std(axis=(0, 1)), sigma, rtol=0.15)
+    # and the offsets moved them: without them the predictive would sit elsewhere
+    offset = np.abs(posterior["offset1_x"].mean(("chain", "draw")).values).max()
+    assert offset > 20 * sigma / np.sqrt(n)

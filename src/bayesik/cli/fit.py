@@ -17,7 +17,7 @@ from bayesik.cli._common import (
     positive_int,
     rate_hz,
 )
-from bayesik.recording.options import MISFIT_SIGMA_M, PRIOR_CHOICES
+from bayesik.recording.options import MISFIT_SIGMA_M, PRIOR_CHOICES, RESIDUAL_CHOICES
 from bayesik.units import LENGTH_UNITS
 
 
@@ -98,11 +98,12 @@ def add_command(subparsers) -> None:
     )
     trajectory.add_argument(
         "--residual",
-        choices=("independent", "ar1", "evidence"),
+        choices=RESIDUAL_CHOICES,
         default="independent",
         help="the trajectory's residuals: independent across frames (default), an AR(1) "
-        "series per marker coordinate (experimental; see README), or the one of higher "
-        "evidence",
+        "series per marker coordinate, independent about clusters that each move rigidly "
+        "on their segment by an offset drifting smoothly (both experimental; see README), "
+        "or the first two's of higher evidence",
     )
     trajectory.add_argument(
         "--noise",

@@ -13,7 +13,12 @@ from bayesik.kinematics.angles import (
     wrap_angle,
     wrap_angles,
 )
-from bayesik.kinematics.chain import chain_jacobian, chain_markers, joint_positions
+from bayesik.kinematics.chain import (
+    chain_jacobian,
+    chain_markers,
+    clustered_markers,
+    joint_positions,
+)
 from bayesik.kinematics.rotation import (
     cor_from_translation,
     rotate_about,
@@ -27,6 +32,7 @@ __all__ = [
     "branch_shift",
     "chain_jacobian",
     "chain_markers",
+    "clustered_markers",
     "cor_from_translation",
     "joint_positions",
     "nearest_branch",

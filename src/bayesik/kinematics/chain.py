@@ -81,6 +81,17 @@ def chain_markers(q, model: ChainModel, xp=np, offsets=None):
     return joints[..., segment, :] + xp.stack([x, y], axis=-1)
 
 
+def clustered_markers(q, model: ChainModel, xp=np):
+    """:func:`chain_markers` of coordinates ``(..., n + 2)`` (a pose) or ``(..., n + 2
+    + 2 n)``: a pose, then every segment's cluster offset ``(x, y)`` in its frame
+    (a trajectory's ``residual="cluster"``, segment 1 first)."""
+    p = model.n_params
+    if q.shape[-1] == p:
+        return chain_markers(q, model, xp=xp)
+    offsets = q[..., p:].reshape(q.shape[:-1] + (model.n_links, 2))
+    return chain_markers(q[..., :p], model, xp=xp, offsets=offsets)
+
+
 def chain_jacobian(q, model: ChainModel) -> tuple[np.ndarray, np.ndarray]:
     """Markers and their analytic Jacobian with respect to the pose.
 

@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 
 from bayesik.bayes.quantiles import draw_quantile
-from bayesik.kinematics import chain_markers
+from bayesik.kinematics import clustered_markers
 from bayesik.observation import ChainObservation
 
 METHODS = ("per-frame", "trajectory")
@@ -35,11 +35,7 @@ def _without(obs: ChainObservation, marker: int) -> ChainObservation:
 def _predictive(q_draws, sigma_draws, model, marker: int, rng) -> np.ndarray:
     """Draws of marker ``marker``'s reading, (..., 2), from pose draws (..., p), or
     (..., p + 2 n) where they end with each cluster's offset (``residual="cluster"``)."""
-    p = model.n_params
-    offsets = None
-    if q_draws.shape[-1] > p:
-        offsets = q_draws[..., p:].reshape(q_draws.shape[:-1] + (model.n_links, 2))
-    position = chain_markers(q_draws[..., :p], model, offsets=offsets)[..., marker, :]
+    position = clustered_markers(q_draws, model)[..., marker, :]
     noise = rng.standard_normal(position.shape) * np.asarray(sigma_draws)[..., None]
     return position + noise
 

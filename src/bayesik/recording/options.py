@@ -21,8 +21,9 @@ residual sd of several means the model does not describe the markers (soft
 tissue moving them, a wrong segment length, a mislabelled marker), whatever
 the rest of the recording does."""
 
-RESIDUAL_CHOICES = ("independent", "ar1", "evidence")
-"""A trajectory's residual model: by evidence, independent, or AR(1) per marker coordinate."""
+RESIDUAL_CHOICES = ("independent", "ar1", "cluster", "evidence")
+"""A trajectory's residual model: independent, AR(1) per marker coordinate, independent
+about clusters moving rigidly on their segments, or the first two's by evidence."""
 
 NOISE_CHOICES = ("evidence", "constant", "varying")
 """A trajectory's noise sd: by evidence, one for the recording, or varying over time."""

@@ -24,8 +24,9 @@ def chain_predictive(model, q, sigma_m, frames, seed: int):
     Parameters
     ----------
     model : ChainModel
-    q : ndarray, shape (chains, draws, frames, p)
-        Pose draws.
+    q : ndarray, shape (chains, draws, frames, p) or (..., p + 2 n)
+        Pose draws, each followed by every segment's cluster offset (x, y) where
+        the model moves clusters (``residual="cluster"``; ``n`` segments).
     sigma_m : float or ndarray, broadcastable to (chains, draws, frames)
         The marker noise sd of each draw (a trajectory's fitted value, or one
         per frame (frames,) where it varies over time).
@@ -42,9 +43,9 @@ def chain_predictive(model, q, sigma_m, frames, seed: int):
         coordinate, the likelihood's own. For a marker missing in a frame,
         the honest fill of the gap.
     """
-    from bayesik.kinematics import chain_markers
+    from bayesik.kinematics import clustered_markers
 
-    predicted = chain_markers(q, model)  # (C, N, B, M, 2)
+    predicted = clustered_markers(q, model)  # (C, N, B, M, 2)
     return _with_noise(predicted, sigma_m, frames, seed, model.marker_names, {"units": "m"})
 
 

@@ -216,8 +216,9 @@ def fit_recording_trajectory(
         sampler=options.sampler,
     )
     table = part.table
-    ls_q = np.column_stack([table.values[f"{name}_ls"] for name in fit.param_names])
-    shift = _branch_shifts(fit.q, ls_q, obs.model.angle_mask)
+    ls_q = np.column_stack([table.values[f"{name}_ls"] for name in fit.param_names[: fit.n_pose]])
+    shift = _branch_shifts(fit.q[:, : fit.n_pose], ls_q, obs.model.angle_mask)
+    shift = np.pad(shift, ((0, 0), (0, len(fit.param_names) - fit.n_pose)))  # offsets: none
     _put_summaries(table, posterior, shift, fit.sigma_t, fallback=options.sampler != "nuts")
     verdict = status.TrajectoryFrames(
         usable=~np.all(np.isnan(ls_q), axis=1),
@@ -268,11 +269,18 @@ def _independence_with(independence: dict, fit) -> dict:
             f"(lag-1 correlation {fit.rho:.3f}) model the first; the second, markers moving "
             "together, they do not"
         )
+    elif fit.residual == "cluster":
+        note = (
+            f"the LS residuals are far from independent noise (lag-1 autocorrelation "
+            f"{lag1:.2f}, cross-correlation {cross:.2f}): the trajectory moves every "
+            "segment's cluster rigidly by a smoothly drifting offset (markers moving "
+            "together); what is left it takes as independent noise"
+        )
     else:
         note = (
             f"the trajectory assumes independent noise, and these residuals are far from it "
             f"(lag-1 autocorrelation {lag1:.2f}, cross-correlation {cross:.2f}): read the "
-            "intervals as too narrow, or fit with --residual ar1"
+            "intervals as too narrow, or fit with --residual ar1 or cluster"
         )
     return independence | {"note": note}
 
@@ -291,11 +299,14 @@ def _put_summaries(
 ) -> None:
     """Every frame's posterior columns and velocity columns from the draws, and
     ``sigma_mean`` the fitted noise sd of each frame (``sigma_t``, (T,))
-    (``bayes_fallback``: NUTS drew where ``fallback`` allowed another sampler)."""
+    (``bayes_fallback``: NUTS drew where ``fallback`` allowed another sampler).
+    The pose's columns only: a cluster model's offsets are in the posterior file;
+    its verdicts read every coordinate."""
     names = posterior.fit.param_names
-    n_frames, d = shift.shape
-    draws = posterior.q.reshape((-1, n_frames, d)) + shift
-    velocity = posterior.velocity.reshape((-1, n_frames, d))
+    n_frames, n_coords = shift.shape
+    d = posterior.fit.n_pose
+    draws = (posterior.q.reshape((-1, n_frames, n_coords)) + shift)[..., :d]
+    velocity = posterior.velocity.reshape((-1, n_frames, n_coords))[..., :d]
     rhat = posterior.per_frame["rhat"]
     ess_bulk = posterior.per_frame["ess_bulk"]
     ess_tail = posterior.per_frame["ess_tail"]
@@ -308,13 +319,13 @@ def _put_summaries(
     ):
         low, high = draw_quantile(values, (0.025, 0.975), axis=0)
         summaries = (values.mean(axis=0), values.std(axis=0, ddof=1), low, high)
-        for j, name in enumerate(names):
+        for j, name in enumerate(names[:d]):
             for suffix, summary in zip(suffixes, summaries, strict=True):
                 column = f"{name}_{suffix}"
                 if column not in table.values:
                     table.values[column] = np.full(n_frames, np.nan)
                 table.put(column, frames, np.where(withhold, np.nan, summary[:, j]))
-    for j, name in enumerate(names):
+    for j, name in enumerate(names[:d]):
         table.put(f"{name}_rhat", frames, rhat[:, j])
         table.put(f"{name}_ess_bulk", frames, ess_bulk[:, j])
     table.put("sigma_mean", frames, np.where(withhold, np.nan, sigma_t))
@@ -371,11 +382,12 @@ def write_trajectory_posterior(path, posterior, obs, shift, marker_names, seed: 
     at a time.
 
     Groups: ``posterior`` (each parameter, on the branch of its frame's LS
-    estimate, and ``<param>_velocity``; dims ``chain, draw, frame``),
+    estimate, and ``<param>_velocity``; dims ``chain, draw, frame``; a cluster
+    model's offsets too, ``offset1_x``...),
     ``posterior_predictive`` (:func:`~bayesik.recording.posterior_file.chain_predictive`:
-    each model marker's reading at every draw, the noise model included; for
-    AR(1) residuals each frame's marginal, N(0, sigma^2), without the
-    correlation across frames),
+    each model marker's reading at every draw, the noise model included, its
+    cluster's offset where the model moves clusters; for AR(1) residuals each
+    frame's marginal, N(0, sigma^2), without the correlation across frames),
     ``sample_stats`` (each chain's acceptance rate) and ``observed_data``
     (the markers, NaN where missing).
     """

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bayesik.bayes.program import configure_compilation_cache
-from bayesik.kinematics import chain_markers
+from bayesik.kinematics import chain_markers, clustered_markers
 from bayesik.ls import fit_chain_ls
 from bayesik.models import ChainModel
 from bayesik.observation import ChainObservation
@@ -116,9 +116,7 @@ class ClusterObserve:
         return self.model.n_params + 2 * self.model.n_links
 
     def __call__(self, q):
-        d, n = self.model.n_params, self.model.n_links
-        offsets = q[..., d:].reshape(q.shape[:-1] + (n, 2))
-        return chain_markers(q[..., :d], self.model, xp=jnp, offsets=offsets)
+        return clustered_markers(q, self.model, xp=jnp)
 
     def __eq__(self, other):
         return isinstance(other, ClusterObserve) and self._key == other._key
@@ -171,6 +169,12 @@ class TrajectoryFit:
         if isinstance(self.laplace.spec.observe, ClusterObserve):
             return "cluster"
         return self.laplace.spec.residual
+
+    @property
+    def n_pose(self) -> int:
+        """The pose's coordinates: the first of ``param_names`` (a cluster model's
+        offsets follow them)."""
+        return self.laplace.spec.observe.model.n_params
 
     @property
     def noise(self) -> str:
