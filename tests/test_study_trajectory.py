@@ -165,3 +165,23 @@ def test_a_killed_study_resumes_to_the_result_of_one_uninterrupted_run(
     assert "no trajectory study to resume" in capsys.readouterr().err
     assert main(argv + [str(killed), "--n", "4"]) == 0  # goes on past the first run's n
     assert len(calls) == 1 + 2 * len(study.DESIGNS)
+
+
+def test_the_shipped_result_is_the_table_of_its_own_scores():
+    # examples/trajectory_study: n = 100 of every design, and its table is what
+    # trajectory_table makes of its scores (nothing edited by hand)
+    from pathlib import Path
+
+    from bayesik.io.tables import read_csv
+
+    folder = Path(__file__).parents[1] / "examples" / "trajectory_study"
+    scores = read_csv(folder / "trajectory_scores.csv")
+    counts = scores.groupby(["design", "sim"]).size()
+    rows_each = len(study.METHODS) * 5 * len(study.QUANTITIES)
+    assert len(counts) == 100 * len(study.DESIGNS) and (counts == rows_each).all()
+    shipped = read_csv(folder / "trajectory_table.csv")
+    table = study.trajectory_table(scores)
+    pd.testing.assert_frame_equal(
+        table.reset_index(drop=True), shipped.reset_index(drop=True), check_dtype=False
+    )
+    assert (shipped["n_sims"] == 100).all()
