@@ -1,5 +1,6 @@
 """The trajectory study's truth, designs and scoring (its estimators are those of
-test_trajectory and test_fit_trajectory; the study's own run is in the closing note)."""
+test_trajectory and test_fit_trajectory; the study's own run, at n = 100, is
+examples/trajectory_study)."""
 
 import numpy as np
 import pandas as pd
