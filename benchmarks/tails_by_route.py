@@ -20,41 +20,28 @@ import argparse
 import numpy as np
 import pandas as pd
 
-from bayesik.bayes import fit_posterior
-from bayesik.kinematics import branch_shift
-from bayesik.models import MODEL_NAMES, model_by_name
-from bayesik.simulate import simulate
+from bayesik.models import MODEL_NAMES
 from bayesik.validate import tails
-from bayesik.validate.reference import QUANTILES, summaries
-from bayesik.validate.stats import check_seed
 
 
 def fits_by_route(name: str, n_poses: int, n_seeds: int, seed: int = 0) -> pd.DataFrame:
     """One row per fit: ``pose``, ``width_error`` (%, mean over the parameters and
     sigma), ``route`` and ``pareto_k``, on check 6a's poses, seeds and reference."""
-    model = model_by_name(name)
-    index = MODEL_NAMES.index(name)
-    _, obs = simulate(model, tails.HIGH_NOISE, n_poses, seed=check_seed(seed, "tails", index))
-    ref_q, _, ref_centre = tails._reference(name, obs, check_seed(seed, "tails", index, 1))
+    fits = tails.tail_fits(name, n_poses, n_seeds, seed)
     pose = np.tile(np.arange(n_poses), n_seeds)
-    posterior = fit_posterior(
-        obs.subset(pose),
-        seed=check_seed(seed, "tails", index, 2),
-        pose_ids=np.arange(pose.size),
-    )
-    shift = np.where(model.angle_mask, branch_shift(posterior.mean, ref_centre[pose]), 0.0)
-    stats = summaries(posterior.draws + shift[:, None, None, :], posterior.sigma_draws)
-    width = stats[f"q{QUANTILES[-1]}"][0] - stats[f"q{QUANTILES[0]}"][0]
-    error = width / (ref_q[pose, -1] - ref_q[pose, 0]) - 1
-    sample_stats = posterior.sample_stats
-    nuts = np.asarray(sample_stats["fallback"]).reshape(pose.size, -1).any(axis=1)
-    extended = np.asarray(sample_stats["extended"]).reshape(pose.size, -1).any(axis=1)
+    width = fits.quantiles[:, -1] - fits.quantiles[:, 0]
+    error = width / (fits.reference[pose, -1] - fits.reference[pose, 0]) - 1
+
+    def per_fit(stat):
+        return np.asarray(fits.posterior.sample_stats[stat]).reshape(pose.size, -1)
+
+    nuts, extended = per_fit("fallback").any(axis=1), per_fit("extended").any(axis=1)
     return pd.DataFrame(
         {
             "pose": pose,
             "width_error": 100 * error.mean(axis=1),
             "route": np.where(nuts, "nuts", np.where(extended, "imh-extended", "imh")),
-            "pareto_k": np.asarray(sample_stats["pareto_k"]).reshape(pose.size, -1).mean(axis=1),
+            "pareto_k": per_fit("pareto_k").mean(axis=1),
         }
     )
 

@@ -178,7 +178,8 @@ def test_the_shipped_result_is_the_table_of_its_own_scores():
     folder = Path(__file__).parents[1] / "examples" / "trajectory_study"
     scores = read_csv(folder / "trajectory_scores.csv")
     counts = scores.groupby(["design", "sim"]).size()
-    rows_each = len(study.METHODS) * 5 * len(study.QUANTITIES)
+    n_params = study.load_stride()[0].model.n_params
+    rows_each = len(study.METHODS) * n_params * len(study.QUANTITIES)
     assert len(counts) == 100 * len(study.DESIGNS) and (counts == rows_each).all()
     shipped = read_csv(folder / "trajectory_table.csv")
     table = study.trajectory_table(scores)

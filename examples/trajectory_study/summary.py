@@ -14,6 +14,11 @@ from pathlib import Path
 from bayesik.io.tables import read_csv
 
 
+def _cell(series, form: str) -> str:
+    """The mean of ``series`` in ``form``; a dash where the method gives none."""
+    return "—" if series.isna().all() else format(series.mean(), form)
+
+
 def summary(table) -> str:
     """Markdown: one block per design, one row per method."""
     angles = table[table["coordinate"].str.startswith("phi")]
@@ -31,14 +36,10 @@ def summary(table) -> str:
             pose = rows[rows["quantity"] == "pose"]
             velocity = rows[rows["quantity"] == "velocity"]
 
-            def cell(series, form):
-                value = series.mean()
-                return "—" if series.isna().all() else format(value, form)
-
             lines.append(
-                f"| {method} | {cell(pose['rmse'], '.3f')} | {cell(pose['coverage_95'], '.1%')} "
-                f"| {cell(pose['width_95'], '.2f')} | {cell(velocity['rmse'], '.1f')} "
-                f"| {cell(velocity['coverage_95'], '.1%')} |"
+                f"| {method} | {_cell(pose['rmse'], '.3f')} | {_cell(pose['coverage_95'], '.1%')} "
+                f"| {_cell(pose['width_95'], '.2f')} | {_cell(velocity['rmse'], '.1f')} "
+                f"| {_cell(velocity['coverage_95'], '.1%')} |"
             )
         lines.append("")
     return "\n".join(lines)

@@ -28,6 +28,7 @@ the same prior: where the two agree, what coverage is lost is the prior's.
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -83,6 +84,49 @@ def _reference(model_name, obs, seed, chains=REFERENCE_CHAINS):
     return quantiles, mcse, nuts.mean
 
 
+class TailFits(NamedTuple):
+    """Check 6a's fits: the reference's ``quantiles`` (n, Q, p + 1) and their MCSE
+    (None where exact), and each fit's (pose ``i`` with seed ``s`` is row
+    ``s * n + i``) ``quantiles`` and ``mcse`` (n * S, Q, p + 1) of its
+    ``posterior``, its angles on the reference's branch."""
+
+    reference: np.ndarray
+    reference_mcse: np.ndarray | None
+    quantiles: np.ndarray
+    mcse: np.ndarray
+    posterior: object
+
+
+def tail_fits(
+    model_name: str,
+    n_poses: int = 20,
+    n_seeds: int = 32,
+    seed: int = 0,
+    sampler: str = "default",
+    reference_chains: int = REFERENCE_CHAINS,
+) -> TailFits:
+    """Fit check 6a's ``n_poses`` poses at 10 mm noise ``n_seeds`` times each (one
+    batch) and compute their reference (see :func:`tail_table`)."""
+    model = model_by_name(model_name)
+    index = MODEL_NAMES.index(model_name)
+    _, obs = simulate(model, HIGH_NOISE, n_poses, seed=check_seed(seed, "tails", index))
+    ref_q, ref_mcse, ref_centre = _reference(
+        model_name, obs, check_seed(seed, "tails", index, 1), reference_chains
+    )
+    pose = np.tile(np.arange(n_poses), n_seeds)
+    posterior = fit_posterior(
+        obs.subset(pose),
+        sampler=sampler,
+        seed=check_seed(seed, "tails", index, 2),
+        pose_ids=np.arange(n_poses * n_seeds),
+    )
+    shift = np.where(model.angle_mask, branch_shift(posterior.mean, ref_centre[pose]), 0.0)
+    stats = summaries(posterior.draws + shift[:, None, None, :], posterior.sigma_draws)
+    value = np.stack([stats[f"q{p}"][0] for p in QUANTILES], axis=1)
+    mcse = np.stack([stats[f"q{p}"][1] for p in QUANTILES], axis=1)
+    return TailFits(ref_q, ref_mcse, value, mcse, posterior)
+
+
 def tail_table(
     model_name: str,
     n_poses: int = 20,
@@ -103,25 +147,10 @@ def tail_table(
         Fractions of the fits drawn by the extended IMH and by NUTS.
     """
     model = model_by_name(model_name)
-    index = MODEL_NAMES.index(model_name)
-    _, obs = simulate(model, HIGH_NOISE, n_poses, seed=check_seed(seed, "tails", index))
-    ref_q, ref_mcse, ref_centre = _reference(
-        model_name, obs, check_seed(seed, "tails", index, 1), reference_chains
-    )
-    tiled = obs.subset(np.tile(np.arange(n_poses), n_seeds))
-    posterior = fit_posterior(
-        tiled,
-        sampler=sampler,
-        seed=check_seed(seed, "tails", index, 2),
-        pose_ids=np.arange(n_poses * n_seeds),
-    )
-    pose = np.tile(np.arange(n_poses), n_seeds)
-    shift = np.where(model.angle_mask, branch_shift(posterior.mean, ref_centre[pose]), 0.0)
-    stats = summaries(posterior.draws + shift[:, None, None, :], posterior.sigma_draws)
-    value = np.stack([stats[f"q{p}"][0] for p in QUANTILES], axis=1)  # (n * S, Q, p + 1)
-    mcse = np.stack([stats[f"q{p}"][1] for p in QUANTILES], axis=1)
-    value = value.reshape(n_seeds, n_poses, *value.shape[1:])
-    mcse = mcse.reshape(n_seeds, n_poses, *mcse.shape[1:])
+    fits = tail_fits(model_name, n_poses, n_seeds, seed, sampler, reference_chains)
+    ref_q, ref_mcse, posterior = fits.reference, fits.reference_mcse, fits.posterior
+    value = fits.quantiles.reshape(n_seeds, n_poses, *fits.quantiles.shape[1:])
+    mcse = fits.mcse.reshape(n_seeds, n_poses, *fits.mcse.shape[1:])
     # the scale: the reference's 95% width / 3.92 (QUANTILES run from 2.5% to 97.5%)
     ref_sd = (ref_q[:, -1] - ref_q[:, 0]) / (2 * special.ndtri(0.975))
     scaled = (value - ref_q) / ref_sd[:, None, :]
