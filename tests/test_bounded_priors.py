@@ -128,22 +128,24 @@ def test_the_folded_imh_is_the_blackjax_chain(scale, offset):
 
 @pytest.mark.usefixtures("x64")
 @pytest.mark.parametrize(
-    "offset, scale, power, shift, noise_shape",
+    "offset, scale, power, shift, noise_shape, q_dof",
     [
-        (0.7, 0.0, 0.0, (0.3, -0.2), 0.0),
-        (0.7, 0.5, 1.5, (0.3, -0.2), 1.5),
-        (1.2, 0.8, 1.0, (-0.4, 0.1), 2.0),
+        (0.7, 0.0, 0.0, (0.3, -0.2), 0.0, 0.0),
+        (0.7, 0.5, 1.5, (0.3, -0.2), 1.5, 0.0),
+        (1.2, 0.8, 1.0, (-0.4, 0.1), 2.0, 0.0),
+        (0.7, 0.0, 0.0, (0.3, -0.2), 0.0, 6.0),
+        (0.7, 0.5, 1.5, (0.3, -0.2), 1.5, 6.0),
     ],
-    ids=["normal", "laplace", "laplace-far"],
+    ids=["normal", "laplace", "laplace-far", "t", "t-laplace"],
 )
 def test_the_folded_proposal_density_is_the_density_of_its_draws(
-    offset, scale, power, shift, noise_shape
+    offset, scale, power, shift, noise_shape, q_dof
 ):
     # E_q[f / q] over the proposal's own draws is the mass of f where q reaches:
     # for f = N(0, I) and the half-space n . z <= offset, Phi(offset). A plane off
     # the proposal's centre and a shifted centre, where q(Rz) != q(z): leaving out
     # the mirror term gives 1.05, 0.94 and 1e36 here
-    settings = imh.IMHSettings()
+    settings = imh.IMHSettings(q_dof=q_dof)
     normal = jnp.array([0.6, -0.8, 0.0])
     fold = (normal, jnp.asarray(offset), jnp.asarray(scale), jnp.asarray(power))
     shift = jnp.array(shift)

@@ -43,9 +43,11 @@ def banana(z):
     return -0.5 * jnp.sum(z**2) - 0.3 * z[0] * z[1] ** 2 / (1 + z[1] ** 2) - 0.02 * z[2] ** 4
 
 
-@pytest.mark.parametrize("thin, noise_shape", [(1, 0.0), (3, 0.0), (1, 1.5)])
-def test_vectorised_imh_is_the_blackjax_chain(thin, noise_shape):
-    settings = imh.IMHSettings(n_warmup=20, n_draws=2000 // thin, thin=thin)
+@pytest.mark.parametrize(
+    "thin, noise_shape, q_dof", [(1, 0.0, 0.0), (3, 0.0, 0.0), (1, 1.5, 0.0), (1, 1.5, 5.0)]
+)
+def test_vectorised_imh_is_the_blackjax_chain(thin, noise_shape, q_dof):
+    settings = imh.IMHSettings(n_warmup=20, n_draws=2000 // thin, thin=thin, q_dof=q_dof)
     key = jax.random.PRNGKey(3)
     z0 = jnp.zeros(4)
     # a proposal whose mean moves with z_s, as under a Gaussian prior
@@ -98,6 +100,19 @@ def test_imh_output_fn_gives_the_chain_mapped_components_first():
     assert plain.shape == (3, 300) and np.all(plain[:, 0] == 0.0)
     assert mapped.shape == (2, 300)
     np.testing.assert_allclose(np.asarray(mapped), np.asarray(output_fn(plain)), rtol=1e-15)
+
+
+@pytest.mark.parametrize("dof", [3.0, 8.0])
+def test_the_t_pose_component_is_scipy_s_multivariate_t(dof):
+    from scipy import stats
+
+    z_q = np.random.default_rng(0).normal(size=(3, 7)) * 2.0
+    z_s, sd_s, q_scale = 0.4, 0.2, 1.3
+    ours = imh._pose_logdensity(jnp.asarray(z_q), z_s, sd_s, q_scale, dof)
+    width = q_scale * np.exp(sd_s * z_s)
+    t = stats.multivariate_t(loc=np.zeros(3), shape=width**2 * np.eye(3), df=dof)
+    # the pose densities leave out the normal's dim / 2 log(2 pi)
+    np.testing.assert_allclose(np.asarray(ours), t.logpdf(z_q.T) + 1.5 * np.log(2 * np.pi))
 
 
 @pytest.mark.parametrize("k", [0.5, 1.5, 8.0])

@@ -15,6 +15,10 @@ FALLBACK_ESS = ESS_MIN
 """The default sampler resamples a pose whose pilot's bulk or tail ESS, scaled to
 the first pass's length, is below this."""
 
+POSE_DOF = 0.0
+"""Degrees of freedom of the per-pose IMH proposal's pose component given sigma
+(``IMHSettings.q_dof``; 0: normal)."""
+
 EXTENDED_IMH = imh.IMHSettings(n_warmup=4 * imh.DEFAULT.n_warmup, thin=4)
 """The resampling of a pose whose pilot mixes too slowly: the same IMH chain four
 times as long, thinned to the same number of draws (cheap: no gradient, no tree)."""
@@ -73,9 +77,9 @@ def settings_for(sampler: str, kind: str, n_draws: int | None = None):
     less ``default``, or a resampling: ``imh-extended``, ``nuts-fallback``) for a model
     of ``kind``; ``n_draws`` replaces the draws per chain of :data:`FLAT_PRIOR_SAMPLERS`."""
     if sampler == "imh":
-        module, settings = imh, imh.IMHSettings()
+        module, settings = imh, imh.IMHSettings(q_dof=POSE_DOF)
     elif sampler == "imh-extended":
-        module, settings = imh, EXTENDED_IMH
+        module, settings = imh, EXTENDED_IMH._replace(q_dof=POSE_DOF)
     elif sampler == "nuts":
         module, settings = nuts, nuts.NUTSSettings()
     elif sampler == "nuts-fallback":

@@ -74,6 +74,10 @@ class IMHSettings(NamedTuple):
     wide_weight: float = 0.05
     wide: float = 2.0
     thin: int = 1
+    q_dof: float = 0.0
+    """0: the pose component given sigma is normal; > 0: a multivariate Student t
+    of this many degrees of freedom (a normal over the root of a chi-square),
+    except across a fold's Laplace, which stays as it is."""
 
 
 def _log_sigma_from_uniform(uniform, noise_shape, s_scale):
@@ -103,12 +107,20 @@ def _folded(z, fold):
 
 
 def proposal_from_noise(
-    normals, uniforms, sd_s, settings: IMHSettings, shift=0.0, noise_shape=0.0, fold=None
+    normals,
+    uniforms,
+    sd_s,
+    settings: IMHSettings,
+    shift=0.0,
+    noise_shape=0.0,
+    fold=None,
+    mixing=None,
 ):
     """Proposals from their randomness: ``normals`` (dim - 1, ...) standard normal,
     ``uniforms`` (2, ...) on (0, 1); returns (dim, ...), components first.
     ``fold``: ``(normal, offset, scale, power)``, a bound to fold the proposal
-    across (None: none; see :func:`sample_chain`)."""
+    across (None: none; see :func:`sample_chain`). ``mixing`` (...):
+    ``sqrt(nu / chi2_nu)`` of each proposal where ``settings.q_dof = nu > 0``."""
     wide = uniforms[1] < settings.wide_weight
     widen = jnp.where(wide, settings.wide, 1.0)
     z_s = jnp.where(
@@ -117,6 +129,8 @@ def proposal_from_noise(
         _log_sigma_from_uniform(uniforms[0], noise_shape, settings.s_scale),
     )
     width = widen * settings.q_scale * jnp.exp(sd_s * z_s)
+    if settings.q_dof > 0:
+        width = width * (mixing if fold is None else jnp.where(fold[2] > 0, 1.0, mixing))
     z_q = along(shift, normals) * z_s + width * normals
     if fold is not None:
         # across the bound, a Laplace of the same normal (its quantile)
@@ -133,12 +147,22 @@ def _uniform(key, shape):
     return jax.random.uniform(key, shape, minval=1e-12, maxval=1 - 1e-12)
 
 
+def _mixing(rng_key, settings: IMHSettings, shape):
+    """``sqrt(nu / chi2_nu)`` (shape), the t's scale, where ``settings.q_dof = nu > 0``;
+    None where the pose component is normal."""
+    if settings.q_dof <= 0:
+        return None
+    chi2 = 2 * jax.random.gamma(rng_key, settings.q_dof / 2, shape)
+    return jnp.sqrt(settings.q_dof / chi2)
+
+
 def proposal_draw(
     rng_key, dim: int, sd_s, settings: IMHSettings, shift=0.0, noise_shape=0.0, fold=None
 ):
     key_u, key_n = jax.random.split(rng_key)
     normals, uniforms = jax.random.normal(key_n, (dim - 1,)), _uniform(key_u, (2,))
-    return proposal_from_noise(normals, uniforms, sd_s, settings, shift, noise_shape, fold)
+    mixing = _mixing(jax.random.fold_in(rng_key, 1), settings, ())
+    return proposal_from_noise(normals, uniforms, sd_s, settings, shift, noise_shape, fold, mixing)
 
 
 def _logistic_logdensity(z_s, s_scale):
@@ -155,9 +179,29 @@ def _gamma_logdensity(z_s, noise_shape):
     return -0.5 * normal**2 - 0.5 * jnp.log(2 * jnp.pi) - z_s / root
 
 
-def _pose_logdensity(z_q, z_s, sd_s, q_scale):
+def _pose_logdensity(z_q, z_s, sd_s, q_scale, dof=0.0):
+    """The pose component's log density given ``z_s``, less ``dim / 2 log(2 pi)``:
+    normal, or where ``dof > 0`` the multivariate t."""
+    dim = z_q.shape[0]
     log_width = jnp.log(q_scale) + sd_s * z_s
-    return -z_q.shape[0] * log_width - 0.5 * jnp.sum(z_q**2, axis=0) * jnp.exp(-2 * log_width)
+    radius2 = jnp.sum(z_q**2, axis=0) * jnp.exp(-2 * log_width)
+    if dof <= 0:
+        return -dim * log_width - 0.5 * radius2
+    log_norm = (
+        jax.scipy.special.gammaln((dof + dim) / 2)
+        - jax.scipy.special.gammaln(dof / 2)
+        - 0.5 * dim * jnp.log(dof / 2)
+    )
+    return log_norm - dim * log_width - 0.5 * (dof + dim) * jnp.log1p(radius2 / dof)
+
+
+def _pose_density_of(z_q, z_s, sd_s, q_scale, settings: IMHSettings, fold):
+    """:func:`_pose_logdensity` of ``settings``'s family: the t's, normal across a
+    fold's Laplace."""
+    t = _pose_logdensity(z_q, z_s, sd_s, q_scale, settings.q_dof)
+    if settings.q_dof <= 0 or fold is None:
+        return t
+    return jnp.where(fold[2] > 0, _pose_logdensity(z_q, z_s, sd_s, q_scale), t)
 
 
 def _across_correction(z_q, z_s, sd_s, widen, settings: IMHSettings, fold):
@@ -192,9 +236,9 @@ def _unfolded_logdensity(z, sd_s, settings: IMHSettings, shift=0.0, noise_shape=
         _gamma_logdensity(z_s, noise_shape),
         _logistic_logdensity(z_s, settings.s_scale),
     )
-    main = main_s + _pose_logdensity(z_q, z_s, sd_s, settings.q_scale)
-    wide = _logistic_logdensity(z_s, settings.wide * settings.s_scale) + _pose_logdensity(
-        z_q, z_s, sd_s, settings.wide * settings.q_scale
+    main = main_s + _pose_density_of(z_q, z_s, sd_s, settings.q_scale, settings, fold)
+    wide = _logistic_logdensity(z_s, settings.wide * settings.s_scale) + _pose_density_of(
+        z_q, z_s, sd_s, settings.wide * settings.q_scale, settings, fold
     )
     if fold is not None:
         main = main + _across_correction(z_q, z_s, sd_s, 1.0, settings, fold)
@@ -285,7 +329,10 @@ def _chain_randomness(
     single = single + 2.0**-25  # on (0, 1): the midpoints of the grid
     normals = jax.random.normal(key_n, (dim - 1, n_steps), dtype=jnp.float32).astype(float)
     uniforms = jnp.stack([_uniform(key_s, (n_steps,)), single[0]])
-    proposals = proposal_from_noise(normals, uniforms, sd_s, settings, shift, noise_shape, fold)
+    mixing = _mixing(jax.random.fold_in(rng_key, 1), settings, (n_steps,))
+    proposals = proposal_from_noise(
+        normals, uniforms, sd_s, settings, shift, noise_shape, fold, mixing
+    )
     return proposals, single[1]
 
 
