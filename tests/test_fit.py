@@ -435,10 +435,10 @@ def test_the_gamma_noise_proposal_is_used_where_the_likelihood_shapes_the_poster
     assert np.all(shape("paper-uniform", 100 * truth.sigma_m)[0] == 0)
 
 
-def _one_link_missing_two(n, seed):
+def _one_link_missing_two(n, seed, design="code-2021"):
     """A 1-link chain whose frames each miss two of their four markers: one residual
     degree of freedom (4 coordinates, 3 parameters), as in a recording with occlusions."""
-    truth, obs = simulate(paper_chain(1), "code-2021", n, seed=seed)
+    truth, obs = simulate(paper_chain(1), design, n, seed=seed)
     markers = np.array(obs.markers_m)
     rng = np.random.default_rng(seed)
     for i in range(n):
@@ -470,8 +470,11 @@ def test_the_nuts_fallback_skips_poses_it_does_not_converge(monkeypatch):
     # one residual degree of freedom: sigma's posterior falls off as 1 / sigma up to
     # the noise prior's bound, a funnel NUTS does not converge either; such poses
     # keep the longer IMH chain's draws (and fail their diagnostics), and no NUTS
-    # program is built for them (issue 15: 4x slower per frame)
+    # program is built for them (issue 15: 4x slower per frame). Since chains are
+    # sampled at their markers' centroid, the longer chain converges every such
+    # pose of the paper's noise; at 10 mm a few still fail (4 of these 48)
     from bayesik.bayes import fallback
+    from bayesik.validate.tails import HIGH_NOISE
 
     ran = []
     resample = fallback.run_sampler
@@ -481,7 +484,7 @@ def test_the_nuts_fallback_skips_poses_it_does_not_converge(monkeypatch):
         return resample(spec, rows, *args, **kwargs)
 
     monkeypatch.setattr(fallback, "run_sampler", traced)
-    obs = _one_link_missing_two(24, seed=2)
+    obs = _one_link_missing_two(48, seed=2, design=HIGH_NOISE)
     post = fit_posterior(obs, seed=0)
     stats = post.sample_stats
     assert (~post.converged()).any()  # some fail after the longer chain...

@@ -58,3 +58,47 @@ def test_rotation_rss_matches_the_direct_sum(direct_rss):
     stats = likelihood.rotation_plate_stats(holed)
     fast = np.asarray(jax.vmap(likelihood.rotation_rss)(q, stats))
     np.testing.assert_allclose(fast, direct_rss["rotation"](q, holed), rtol=1e-12)
+
+
+@pytest.mark.parametrize("n_links", [1, 3])
+def test_the_marker_offset_is_the_present_markers_centroid_less_the_root(n_links):
+    from bayesik.kinematics import chain_markers
+
+    truth, obs = simulate(paper_chain(n_links), "code-2021", 6, seed=n_links)
+    markers = np.array(obs.markers_m)
+    markers[:, 1] = np.nan  # a missing marker drops out of the centroid
+    holed = ChainObservation(obs.model, markers)
+    stats = likelihood.chain_plate_stats(holed)
+    lengths = jnp.asarray(obs.model.lengths_m)
+    q = truth.q + 0.3
+    ours = jax.vmap(lambda x, s: likelihood.chain_marker_offset(x[2:], s, lengths))(q, stats)
+    placed = chain_markers(q, obs.model)  # (n, markers, 2)
+    present = np.all(np.isfinite(markers), axis=-1)
+    expected = np.array([placed[i][present[i]].mean(axis=0) - q[i, :2] for i in range(len(q))])
+    np.testing.assert_allclose(np.asarray(ours), expected, rtol=0, atol=1e-12)
+
+
+def test_the_centroid_coordinates_preserve_volume_and_the_mode():
+    # theta -> curved_root(theta): the identity at the mode and to first order
+    # there, triangular with a unit diagonal everywhere (no Jacobian term)
+    from bayesik.bayes.program import curved_root
+
+    truth, obs = simulate(paper_chain(3), "code-2021", 1, seed=4)
+    stats = jax.tree.map(lambda x: x[0], likelihood.chain_plate_stats(obs))
+    lengths = jnp.asarray(obs.model.lengths_m)
+    mode = jnp.concatenate([jnp.asarray(truth.q[0]), jnp.array([-4.0])])
+
+    def move(theta):
+        return curved_root(theta, mode[2:5], stats, lengths)
+
+    np.testing.assert_allclose(np.asarray(move(mode)), np.asarray(mode), atol=1e-15)
+    np.testing.assert_allclose(np.asarray(jax.jacfwd(move)(mode)), np.eye(6), atol=1e-12)
+    far = mode + jnp.array([0.01, -0.02, 0.4, -0.3, 0.5, 0.2])
+    jacobian = np.asarray(jax.jacfwd(move)(far))
+    assert abs(np.linalg.det(jacobian) - 1) < 1e-12
+    assert np.abs(jacobian[:2, 2:5]).max() > 1e-3  # it does move the root there
+    # batched points, components first, move alike
+    points = jnp.stack([mode, far], axis=1)
+    np.testing.assert_allclose(
+        np.asarray(move(points)), np.stack([move(mode), move(far)], axis=1), atol=1e-15
+    )

@@ -202,6 +202,12 @@ def fit_posterior(
         moved = relinearised(obs, own_laplace, standard, translation)
         if moved is not None:
             standard = standardise(moved, prior_rows, n_coords, foldable)
+    if kind == "chain" and use_likelihood:
+        # the root's sampler coordinates at the markers' centroid (no banana),
+        # except where a bound on the root's position is folded across: that
+        # bound is a plane of the root's coordinates, not the centroid's
+        on_root = (standard.fold_index == 0) | (standard.fold_index == 1)
+        standard = standard._replace(centroid=np.where(on_root, 0.0, 1.0))
     if cor_params:
         # about the before-frame's marker centroid (data): no banana in u
         standard = to_translation_coordinates(standard, stats.local_mean[:, 0])

@@ -52,6 +52,25 @@ def chain_rss(q, stats_row, lengths_m):
     return total
 
 
+def chain_marker_offset(angles, stats_row, lengths_m):
+    """The centroid of a pose's markers, as the chain's angles (n, ...) place them,
+    less the root's position: (2, ...) (m). The root's position enters every
+    marker alike, so given the angles the likelihood's centre in the centroid
+    ``root + offset`` does not move with them."""
+    x, y, psi = 0.0, 0.0, 0.0
+    total_x, total_y = 0.0, 0.0
+    for j in range(lengths_m.shape[0]):
+        psi = psi + angles[j]
+        c, s = jnp.cos(psi), jnp.sin(psi)
+        count, local = stats_row.count[j], stats_row.local_mean[j]
+        total_x = total_x + count * (x + c * local[0] - s * local[1])
+        total_y = total_y + count * (y + s * local[0] + c * local[1])
+        x = x + lengths_m[j] * c
+        y = y + lengths_m[j] * s
+    markers = jnp.maximum(jnp.sum(stats_row.count), 1.0)
+    return jnp.stack([total_x, total_y]) / markers
+
+
 def rotation_rss(q, stats_row):
     """Residual sum of squares of rotations ``q = (rx, ry, dphi)`` (3, ...) (m^2).
 
@@ -81,6 +100,7 @@ def gaussian_loglik(rss, log_sigma, n_coords):
 __all__ = [
     "PlateStats",
     "chain_plate_stats",
+    "chain_marker_offset",
     "chain_rss",
     "gaussian_loglik",
     "rotation_plate_stats",

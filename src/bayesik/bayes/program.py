@@ -78,6 +78,24 @@ class ProgramSpec(NamedTuple):
     haar: bool = False
 
 
+def curved_root(theta, mode_angles, stats_row, lengths_m, centroid=1.0):
+    """Chain poses ``theta`` (p + 1, ...) whose root is read at the markers' centroid,
+    linearised at ``mode_angles``, turned into the root's own (see :func:`build_program`):
+    the root less ``centroid`` times the curvature of
+    :func:`~bayesik.bayes.likelihood.chain_marker_offset` about the mode."""
+
+    def offset(angles):
+        return likelihood.chain_marker_offset(angles, stats_row, lengths_m)
+
+    angles = theta[2 : 2 + lengths_m.shape[0]]
+    slope = jax.jacfwd(offset)(mode_angles)  # (2, n_links)
+    linear = along(offset(mode_angles), angles) + jnp.tensordot(
+        slope, angles - along(mode_angles, angles), axes=1
+    )
+    root = theta[:2] - centroid * (offset(angles) - linear)
+    return jnp.concatenate([root, theta[2:]])
+
+
 @functools.lru_cache(maxsize=32)
 def build_program(spec: ProgramSpec):
     """The jitted program of ``spec``: (keys, data) -> (draws, stats).
@@ -94,6 +112,20 @@ def build_program(spec: ProgramSpec):
     target carries the Jacobian ``|dr/du| = 1 / (4 sin^2(dphi / 2))``, unless the
     prior carries its inverse (``translation_measure``): then the prior is flat
     in ``u`` on the image of the CoR's box.
+
+    Chains are sampled, likewise, with the root at the markers' centroid
+    ``c = r + f(phi)`` (``f``: :func:`~bayesik.bayes.likelihood.chain_marker_offset`)
+    where the pose's ``centroid`` is 1: the root position enters every marker
+    alike, so given the angles the likelihood is Gaussian in ``c`` about the
+    measured centroid, whatever the angles, where in ``r`` its centre sweeps an
+    arc as they turn (a banana, far into the tails at high noise). The
+    standardisation is not changed: ``theta = mu + L z`` is read as
+    ``(c - f(phi_mu) - f'(phi_mu) (phi - phi_mu), phi)``, whose map to
+    ``(r, phi)`` subtracts the curvature of ``f`` from the root: triangular with
+    unit diagonal, so the density needs no Jacobian, and the identity to first
+    order at the mode. At sigma = 10 mm this raised the IMH's acceptance on
+    chain1 from 0.75 to 0.93 and its bulk ESS of the pose from 150-1250 to
+    1400-1970 of 2000 (``benchmarks/tails_by_route.py``).
     """
     kind, _, sampler, n_chains, use_likelihood, cor_params, prior_terms, n_draws, folded = spec[:9]
     noise_scale = spec.noise_scale
@@ -139,6 +171,7 @@ def build_program(spec: ProgramSpec):
         coupling,
         shift,
         noise_shape,
+        centroid,
         *fold,
     ):
         # fold: the pose's bound (normal, offset, scale, power) when ``folded``, else nothing
@@ -146,7 +179,10 @@ def build_program(spec: ProgramSpec):
 
         def to_theta(z):
             # z (p + 1,) or points components first (p + 1, m)
-            return along(mu, z) + jnp.tensordot(chol, z, axes=1)
+            theta = along(mu, z) + jnp.tensordot(chol, z, axes=1)
+            if kind != "chain":
+                return theta
+            return curved_root(theta, mu[2:p], stats_row, lengths, centroid)
 
         def logdensity(z):
             # z (p + 1,) or, for IMH, every proposal at once (p + 1, n_steps)

@@ -63,6 +63,7 @@ class SamplerInputs(NamedTuple):
             standard.coupling,
             standard.shift,
             standard.noise_shape,
+            standard.centroid,
             *fold,
         )
 

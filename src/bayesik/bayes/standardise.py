@@ -58,7 +58,9 @@ class Standardisation(NamedTuple):
     bound; ``fold_scale`` (n,): where the Gaussian's mean lies beyond the bound,
     the mean distance from it of the posterior across it (standardised units),
     which scales as ``sigma^fold_power`` (n,); 0 where the mode is inside (see
-    :meth:`fold_plane`).
+    :meth:`fold_plane`). ``centroid`` (n,), chains only: 1 where the sampler's
+    coordinates of the root are those of the markers' centroid (see
+    :func:`bayesik.bayes.program.build_program`), 0 where they are the root's.
     """
 
     mu: np.ndarray
@@ -73,6 +75,7 @@ class Standardisation(NamedTuple):
     fold_upper: np.ndarray
     fold_scale: np.ndarray
     fold_power: np.ndarray
+    centroid: np.ndarray
 
     def subset(self, index) -> Standardisation:
         return Standardisation(*(field[index] for field in self))
@@ -203,7 +206,15 @@ def standardise(
     likelihood_shaped = gamma_shaped & (coupling > 0.99) & ok
     noise_shape = np.where(likelihood_shaped, 0.5 * dof, 0.0)
     standard = Standardisation(
-        mu, chol, ok & (n_coords > p), anchor, coupling, shift, noise_shape, *no_folds(n)
+        mu,
+        chol,
+        ok & (n_coords > p),
+        anchor,
+        coupling,
+        shift,
+        noise_shape,
+        *no_folds(n),
+        np.zeros(n),
     )
     foldable = np.ones(p, dtype=bool) if foldable is None else np.asarray(foldable, dtype=bool)
     bounded = uniform & foldable & ok[:, None]
@@ -403,6 +414,7 @@ def prior_standardisation(prior: PriorArrays) -> Standardisation:
         np.zeros(centre.shape),
         np.zeros(n),
         *no_folds(n),
+        np.zeros(n),
     )
 
 
