@@ -134,8 +134,10 @@ def tail_table(
     seed: int = 0,
     sampler: str = "default",
     reference_chains: int = REFERENCE_CHAINS,
+    fits: TailFits | None = None,
 ):
-    """The default sampler's quantiles against the reference at 10 mm noise.
+    """The default sampler's quantiles against the reference at 10 mm noise
+    (``fits``: those of :func:`tail_fits` with the same arguments, if computed).
 
     Returns
     -------
@@ -147,7 +149,8 @@ def tail_table(
         Fractions of the fits drawn by the extended IMH and by NUTS.
     """
     model = model_by_name(model_name)
-    fits = tail_fits(model_name, n_poses, n_seeds, seed, sampler, reference_chains)
+    if fits is None:
+        fits = tail_fits(model_name, n_poses, n_seeds, seed, sampler, reference_chains)
     ref_q, ref_mcse, posterior = fits.reference, fits.reference_mcse, fits.posterior
     value = fits.quantiles.reshape(n_seeds, n_poses, *fits.quantiles.shape[1:])
     mcse = fits.mcse.reshape(n_seeds, n_poses, *fits.mcse.shape[1:])
