@@ -71,7 +71,9 @@ def test_the_marker_offset_is_the_present_markers_centroid_less_the_root(n_links
     stats = likelihood.chain_plate_stats(holed)
     lengths = jnp.asarray(obs.model.lengths_m)
     q = truth.q + 0.3
-    ours = jax.vmap(lambda x, s: likelihood.chain_marker_offset(x[2:], s, lengths))(q, stats)
+    ours = jax.vmap(lambda x, s: jnp.stack(likelihood.chain_marker_offset(x[2:], s, lengths)))(
+        q, stats
+    )
     placed = chain_markers(q, obs.model)  # (n, markers, 2)
     present = np.all(np.isfinite(markers), axis=-1)
     expected = np.array([placed[i][present[i]].mean(axis=0) - q[i, :2] for i in range(len(q))])

@@ -54,21 +54,24 @@ def chain_rss(q, stats_row, lengths_m):
 
 def chain_marker_offset(angles, stats_row, lengths_m):
     """The centroid of a pose's markers, as the chain's angles (n, ...) place them,
-    less the root's position: (2, ...) (m). The root's position enters every
-    marker alike, so given the angles the likelihood's centre in the centroid
-    ``root + offset`` does not move with them."""
+    less the root's position: its x and y (each shaped as an angle, m). The
+    root's position enters every marker alike, so given the angles the
+    likelihood's centre in the centroid ``root + offset`` does not move with them.
+
+    Returned as two arrays, not stacked: stacked, XLA computed it four times as
+    slowly over a chain's proposals."""
     x, y, psi = 0.0, 0.0, 0.0
     total_x, total_y = 0.0, 0.0
+    share = stats_row.count / jnp.maximum(jnp.sum(stats_row.count), 1.0)
     for j in range(lengths_m.shape[0]):
         psi = psi + angles[j]
         c, s = jnp.cos(psi), jnp.sin(psi)
-        count, local = stats_row.count[j], stats_row.local_mean[j]
-        total_x = total_x + count * (x + c * local[0] - s * local[1])
-        total_y = total_y + count * (y + s * local[0] + c * local[1])
+        local_x, local_y = stats_row.local_mean[j][0], stats_row.local_mean[j][1]
+        total_x = total_x + share[j] * (x + c * local_x - s * local_y)
+        total_y = total_y + share[j] * (y + s * local_x + c * local_y)
         x = x + lengths_m[j] * c
         y = y + lengths_m[j] * s
-    markers = jnp.maximum(jnp.sum(stats_row.count), 1.0)
-    return jnp.stack([total_x, total_y]) / markers
+    return total_x, total_y
 
 
 def rotation_rss(q, stats_row):

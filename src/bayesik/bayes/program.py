@@ -87,13 +87,22 @@ def curved_root(theta, mode_angles, stats_row, lengths_m, centroid=1.0):
     def offset(angles):
         return likelihood.chain_marker_offset(angles, stats_row, lengths_m)
 
-    angles = theta[2 : 2 + lengths_m.shape[0]]
-    slope = jax.jacfwd(offset)(mode_angles)  # (2, n_links)
-    linear = along(offset(mode_angles), angles) + jnp.tensordot(
-        slope, angles - along(mode_angles, angles), axes=1
-    )
-    root = theta[:2] - centroid * (offset(angles) - linear)
-    return jnp.concatenate([root, theta[2:]])
+    n_links = lengths_m.shape[0]
+    angles = theta[2 : 2 + n_links]
+    at_mode, slopes, now = offset(mode_angles), jax.jacfwd(offset)(mode_angles), offset(angles)
+    # sums written out, as the offsets are: a tensordot there (not fused with the
+    # elementwise work around it) doubled the cost of a chain3 log density
+    root = [
+        theta[k]
+        - centroid
+        * (
+            now[k]
+            - at_mode[k]
+            - sum(slopes[k][j] * (angles[j] - mode_angles[j]) for j in range(n_links))
+        )
+        for k in (0, 1)
+    ]
+    return jnp.concatenate([root[0][None], root[1][None], theta[2:]])
 
 
 @functools.lru_cache(maxsize=32)
