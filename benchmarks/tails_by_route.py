@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 
 from bayesik.bayes import settings
-from bayesik.models import MODEL_NAMES
+from bayesik.models import MODEL_NAMES, model_by_name
 from bayesik.validate import tails
 
 
@@ -116,6 +116,16 @@ def main() -> None:
         f"Pareto k-hat {poses['pareto_k'].median():.3f}; "
         f"fits to NUTS {np.mean(fits['route'] == 'nuts'):.1%}, "
         f"to the extended IMH {np.mean(fits['route'] == 'imh-extended'):.1%}"
+    )
+    pose = np.tile(np.arange(args.poses), args.seeds)
+    width = tail_fits.quantiles[:, -1] - tail_fits.quantiles[:, 0]
+    error = 100 * (width / (tail_fits.reference[pose, -1] - tail_fits.reference[pose, 0]) - 1)
+    spread = np.median(error.reshape(args.seeds, args.poses, -1).std(axis=0, ddof=1), axis=0)
+    names = model_by_name(args.model).param_names + ("sigma",)
+    print(
+        "seed-to-seed sd of each parameter's width error, median over poses (%): "
+        + ", ".join(f"{name} {value:.2f}" for name, value in zip(names, spread, strict=True))
+        + " (independent draws: benchmarks/width_floor.py)"
     )
 
 

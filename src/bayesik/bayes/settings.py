@@ -33,9 +33,12 @@ importance ratios (pooled over the chains: ``sample_stats["pareto_k"]``) is at
 most this (Vehtari et al. 2024: above it importance sampling is unreliable at
 any practical sample size). Above it the proposal's tails are lighter than the
 posterior's, the chain mixes badly there without R-hat seeing it, and the
-fallback gives the pose to NUTS. Under the
-paper's designs no pose of 4 x 1000 exceeds it (largest 0.56-0.70); at sigma =
-10 mm 8-56% do (``benchmarks/bench_proposal_tails.py``)."""
+fallback gives the pose to NUTS. With chains sampled at their markers'
+centroid (:func:`bayesik.bayes.program.build_program`), of 1000 code-2021 poses
+(4 x 500 draws) none exceeds it in chain1, chain2 and the rotation (largest
+-0.01, 0.67, -0.03) and 0.2% do in chain3 (largest 0.84; 0 and 0.57 before);
+at sigma = 10 mm none, 6.5%, 7.2% and 0.4% do (16.5%, 7.9%, 10.5% and 0.4%
+before) (``benchmarks/bench_proposal_tails.py``)."""
 
 PILOT_DRAWS = 128
 """Draws per chain of the default sampler's pilot: the same IMH chains, shorter,
