@@ -90,7 +90,7 @@ def main() -> None:
     if args.reference_cache is not None:
         cache_references(args.reference_cache)
     tail_fits = tails.tail_fits(args.model, args.poses, args.seeds, args.seed)
-    cells, _ = tails.tail_table(args.model, args.poses, args.seeds, args.seed, fits=tail_fits)
+    cells, _ = tails.tail_cells(args.model, tail_fits)
     print("check 6a's summary (bayesik validate):")
     print(tails.tail_summary(cells).round(4).to_string(index=False))
     fits = fits_by_route(tail_fits, args.poses, args.seeds)

@@ -83,15 +83,17 @@ def test_the_marker_offset_is_the_present_markers_centroid_less_the_root(n_links
 def test_the_centroid_coordinates_preserve_volume_and_the_mode():
     # theta -> curved_root(theta): the identity at the mode and to first order
     # there, triangular with a unit diagonal everywhere (no Jacobian term)
-    from bayesik.bayes.program import curved_root
+    from bayesik.bayes.program import centroid_line, curved_root
 
     truth, obs = simulate(paper_chain(3), "code-2021", 1, seed=4)
     stats = jax.tree.map(lambda x: x[0], likelihood.chain_plate_stats(obs))
     lengths = jnp.asarray(obs.model.lengths_m)
     mode = jnp.concatenate([jnp.asarray(truth.q[0]), jnp.array([-4.0])])
 
+    line = centroid_line(mode[2:5], stats, lengths)
+
     def move(theta):
-        return curved_root(theta, mode[2:5], stats, lengths)
+        return curved_root(theta, line, stats, lengths)
 
     np.testing.assert_allclose(np.asarray(move(mode)), np.asarray(mode), atol=1e-15)
     np.testing.assert_allclose(np.asarray(jax.jacfwd(move)(mode)), np.eye(6), atol=1e-12)

@@ -78,18 +78,33 @@ class ProgramSpec(NamedTuple):
     haar: bool = False
 
 
-def curved_root(theta, mode_angles, stats_row, lengths_m, centroid=1.0):
-    """Chain poses ``theta`` (p + 1, ...) whose root is read at the markers' centroid,
-    linearised at ``mode_angles``, turned into the root's own (see :func:`build_program`):
-    the root less ``centroid`` times the curvature of
-    :func:`~bayesik.bayes.likelihood.chain_marker_offset` about the mode."""
+class CentroidLine(NamedTuple):
+    """A pose's :func:`~bayesik.bayes.likelihood.chain_marker_offset` linearised at its
+    mode: the mode's angles, the offset's x and y there and their slopes in the angles."""
+
+    angles: object
+    offset: tuple
+    slopes: tuple
+
+
+def centroid_line(mode_angles, stats_row, lengths_m) -> CentroidLine:
+    """The :class:`CentroidLine` of one pose (computed once per chain, not per step)."""
 
     def offset(angles):
         return likelihood.chain_marker_offset(angles, stats_row, lengths_m)
 
+    return CentroidLine(mode_angles, offset(mode_angles), jax.jacfwd(offset)(mode_angles))
+
+
+def curved_root(theta, line: CentroidLine, stats_row, lengths_m, centroid=1.0):
+    """Chain poses ``theta`` (p + 1, ...) whose root is read at the markers' centroid,
+    linearised as ``line`` says, turned into the root's own (see :func:`build_program`):
+    the root less ``centroid`` times the curvature of
+    :func:`~bayesik.bayes.likelihood.chain_marker_offset` about the mode."""
     n_links = lengths_m.shape[0]
     angles = theta[2 : 2 + n_links]
-    at_mode, slopes, now = offset(mode_angles), jax.jacfwd(offset)(mode_angles), offset(angles)
+    now = likelihood.chain_marker_offset(angles, stats_row, lengths_m)
+    at_mode, slopes, mode_angles = line.offset, line.slopes, line.angles
     # sums written out, as the offsets are: a tensordot there (not fused with the
     # elementwise work around it) doubled the cost of a chain3 log density
     root = [
@@ -185,13 +200,14 @@ def build_program(spec: ProgramSpec):
     ):
         # fold: the pose's bound (normal, offset, scale, power) when ``folded``, else nothing
         p = mu.shape[-1] - 1
+        line = centroid_line(mu[2:p], stats_row, lengths) if kind == "chain" else None
 
         def to_theta(z):
             # z (p + 1,) or points components first (p + 1, m)
             theta = along(mu, z) + jnp.tensordot(chol, z, axes=1)
             if kind != "chain":
                 return theta
-            return curved_root(theta, mu[2:p], stats_row, lengths, centroid)
+            return curved_root(theta, line, stats_row, lengths, centroid)
 
         def logdensity(z):
             # z (p + 1,) or, for IMH, every proposal at once (p + 1, n_steps)

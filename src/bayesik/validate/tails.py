@@ -134,10 +134,9 @@ def tail_table(
     seed: int = 0,
     sampler: str = "default",
     reference_chains: int = REFERENCE_CHAINS,
-    fits: TailFits | None = None,
 ):
-    """The default sampler's quantiles against the reference at 10 mm noise
-    (``fits``: those of :func:`tail_fits` with the same arguments, if computed).
+    """The default sampler's quantiles against the reference at 10 mm noise: the
+    :func:`tail_cells` of :func:`tail_fits`.
 
     Returns
     -------
@@ -148,9 +147,15 @@ def tail_table(
     routing : dict
         Fractions of the fits drawn by the extended IMH and by NUTS.
     """
+    fits = tail_fits(model_name, n_poses, n_seeds, seed, sampler, reference_chains)
+    return tail_cells(model_name, fits)
+
+
+def tail_cells(model_name: str, fits: TailFits):
+    """:func:`tail_table` of ``model_name``'s check 6a ``fits`` (from :func:`tail_fits`)."""
     model = model_by_name(model_name)
-    if fits is None:
-        fits = tail_fits(model_name, n_poses, n_seeds, seed, sampler, reference_chains)
+    n_poses = fits.reference.shape[0]
+    n_seeds = fits.quantiles.shape[0] // n_poses
     ref_q, ref_mcse, posterior = fits.reference, fits.reference_mcse, fits.posterior
     value = fits.quantiles.reshape(n_seeds, n_poses, *fits.quantiles.shape[1:])
     mcse = fits.mcse.reshape(n_seeds, n_poses, *fits.mcse.shape[1:])
